@@ -1,0 +1,52 @@
+cmake_minimum_required(VERSION 3.18...3.31)
+project(${SKBUILD_PROJECT_NAME} LANGUAGES CXX)
+
+if(NOT SKBUILD)
+  message(WARNING "jbr is meant to be built by pip (scikit-build-core): run `pip install .`")
+endif()
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+
+# Eigen comes from the cmeel-eigen wheel, installed under site-packages/cmeel.prefix,
+# which CMake does not search by itself: add that folder below every prefix we know.
+set(_jbr_prefixes ${CMAKE_PREFIX_PATH})
+foreach(_p IN LISTS _jbr_prefixes)
+  list(APPEND CMAKE_PREFIX_PATH "${_p}/cmeel.prefix")
+endforeach()
+find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -c "import sysconfig; print(sysconfig.get_paths()['purelib'])"
+  OUTPUT_VARIABLE _jbr_purelib OUTPUT_STRIP_TRAILING_WHITESPACE)
+list(APPEND CMAKE_PREFIX_PATH "${_jbr_purelib}/cmeel.prefix")
+find_package(Eigen3 3.4 CONFIG REQUIRED)
+
+set(PYBIND11_FINDPYTHON ON)
+find_package(pybind11 CONFIG REQUIRED)
+
+pybind11_add_module(_core MODULE
+  cpp/bindings/module.cpp
+  cpp/bindings/bind_kernel.cpp
+  cpp/bindings/bind_flow.cpp
+  cpp/src/flow.cpp
+  cpp/src/batch.cpp)
+target_include_directories(_core PRIVATE cpp/include)
+target_link_libraries(_core PRIVATE Eigen3::Eigen)
+
+# Local builds target the host CPU (AVX2/FMA here); set JBR_PORTABLE=ON for a
+# distributable wheel. No -ffast-math: it breaks std::isfinite (blow-up detection).
+option(JBR_PORTABLE "Build for baseline x86-64 instead of the host CPU" OFF)
+target_compile_options(_core PRIVATE -O3 -fno-math-errno -fno-trapping-math)
+if(NOT JBR_PORTABLE)
+  include(CheckCXXCompilerFlag)
+  check_cxx_compiler_flag("-march=native" _jbr_has_march_native)
+  if(_jbr_has_march_native)
+    target_compile_options(_core PRIVATE -march=native)
+  endif()
+endif()
+find_package(Threads REQUIRED)
+target_link_libraries(_core PRIVATE Threads::Threads)
+target_compile_definitions(_core PRIVATE JBR_VERSION="${SKBUILD_PROJECT_VERSION}")
+
+install(TARGETS _core DESTINATION ${SKBUILD_PROJECT_NAME})

@@ -1,0 +1,235 @@
+"""Model parameters of the JBR piston (MODEL.md §2), SI units, validated on construction."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, Mapping
+
+__all__ = [
+    "Params",
+    "psig",
+    "to_psig",
+    "PSI",
+    "GAMMA",
+    "R_AIR",
+    "OMEGA",
+    "C1",
+    "C2",
+    "G_ACC",
+    "MU_AIR",
+    "EFFECTS",
+]
+
+PSI = 6894.757293168361  # Pa per psi
+GAMMA = 1.4  # heat-capacity ratio of air
+R_AIR = 287.0  # J/(kg K)
+G_ACC = 9.81  # m/s^2
+MU_AIR = 1.81e-5  # Pa s
+OMEGA = (2.0 / (GAMMA + 1.0)) ** (GAMMA / (GAMMA - 1.0))  # critical pressure ratio, eq. 3-6c
+C1 = math.sqrt(GAMMA / R_AIR * (2.0 / (GAMMA + 1.0)) ** ((GAMMA + 1.0) / (GAMMA - 1.0)))
+C2 = math.sqrt(2.0 * GAMMA / (R_AIR * (GAMMA - 1.0)))
+
+#: The candidate effects of MODEL.md §8: id -> the Params fields that switch it on.
+EFFECTS: dict[str, tuple[str, ...]] = {
+    "cross_leakage": ("leak_cross_area",),
+    "rod_leakage": ("leak_rod_area",),
+    "valve_dead_time": ("valve_dead_time",),
+    "coulomb_friction": ("coulomb_force",),
+    "supply_droop": ("supply_volume", "supply_area"),
+    "tube_delay": ("tube_delay",),
+}
+
+
+def psig(x: float) -> float:
+    """Gauge pressure in psi -> Pa (gauge). ``jbr.psig(25)`` is the default feed."""
+    return float(x) * PSI
+
+
+def to_psig(pa: Any) -> Any:
+    """Gauge pressure in Pa -> psi (works on floats and NumPy arrays)."""
+    return pa / PSI
+
+
+def _f(default: float, lo: float, hi: float, unit: str, doc: str, *,
+       lo_open: bool = False, hi_open: bool = False) -> Any:
+    return field(default=default, metadata=dict(lo=lo, hi=hi, unit=unit, doc=doc,
+                                                lo_open=lo_open, hi_open=hi_open))
+
+
+@dataclass(frozen=True)
+class Params:
+    """One parameter set of the JBR piston model (MODEL.md §2).
+
+    All fields are SI; pressures are absolute except ``p_feed`` (gauge, Pa). Every
+    field is checked on construction: a ``ValueError`` names the field, its value and
+    the allowed range. Use :func:`psig` for lab units, ``params.replace(**changes)`` to
+    derive a new set.
+    """
+
+    p_feed: float = _f(25 * PSI, 0.0, 1.5e6, "Pa (gauge)", "regulated feed pressure", lo_open=True)
+    frequency: float = _f(5.3, 0.0, 100.0, "Hz", "relay frequency", lo_open=True)
+    duty: float = _f(0.5, 0.0, 1.0, "-", "fraction of each period UP is commanded",
+                     lo_open=True, hi_open=True)
+    m_load: float = _f(3.951, 0.0, 1000.0, "kg", "weight load: plate + vessel + solids")
+    m_piston: float = _f(0.5, 0.0, 100.0, "kg", "moving block and rods", lo_open=True)
+    cf: float = _f(0.8, 0.0, 2.0, "-", "empirical mass-flow coefficient", lo_open=True)
+    lv: float = _f(0.5, 0.0, 50.0, "m", "empirical virtual-tube length")
+    fric_beta: float = _f(30.0, 0.0, 1e5, "N/(m/s)^alpha", "kinetic friction coefficient")
+    fric_alpha: float = _f(1.0, 0.0, 3.0, "-", "kinetic friction exponent", lo_open=True)
+    bore: float = _f(0.0508, 0.0, 1.0, "m", "cylinder bore", lo_open=True)
+    stroke: float = _f(0.3048, 0.0, 5.0, "m", "cylinder stroke", lo_open=True)
+    rod_d: float = _f(0.00794, 0.0, 1.0, "m", "rod diameter")
+    n_rods: int = _f(2, 0, 8, "-", "number of rods (upper side)")
+    z0_lower: float = _f(0.005, 0.0, 1.0, "m", "inactive length, lower end")
+    z0_upper: float = _f(0.005, 0.0, 1.0, "m", "inactive length, upper end")
+    tube_d: float = _f(0.009525, 0.0, 0.1, "m", "tube inner diameter", lo_open=True)
+    tube_l: float = _f(0.5, 0.0, 50.0, "m", "tube length (one per chamber)")
+    port_d: float = _f(0.004, 0.0, 0.1, "m", "cylinder port bore", lo_open=True)
+    valve_rh: float = _f(0.00635, 0.0, 0.05, "m", "valve port radius", lo_open=True)
+    spool_travel: float = _f(0.017, 0.01065, 0.017, "m", "spool stroke (Table 3-2 spans 0-17 mm)",
+                             lo_open=True)
+    spool_time: float = _f(0.030, 0.0, 1.0, "s", "time for a full spool stroke", lo_open=True)
+    k_in: float = _f(1.4, 1.0, 1.67, "-", "polytropic exponent, charging")
+    k_out: float = _f(1.0, 1.0, 1.67, "-", "polytropic exponent, discharging")
+    k_vol: float = _f(1.2, 1.0, 1.67, "-", "polytropic exponent, volume change")
+    r_lin: float = _f(0.999, 0.0, 1.0, "-", "pressure ratio above which psi is linear",
+                      lo_open=True)
+    stop_k: float = _f(5e6, 0.0, 1e10, "N/m", "end-stop contact stiffness", lo_open=True)
+    stop_c: float = _f(2000.0, 0.0, 1e7, "N s/m", "end-stop contact damping")
+    v_eps: float = _f(1e-3, 0.0, 1.0, "m/s", "velocity scale smoothing sign(v)", lo_open=True)
+    flow_law: str = field(default="nozzle", metadata=dict(
+        choices=("nozzle", "iso6358"), unit="-", doc="flow law: eq. 3-7 or ISO 6358"))
+    iso_b: float = _f(OMEGA, 0.0, 1.0, "-", "critical pressure ratio of ISO 6358",
+                      lo_open=True, hi_open=True)
+    T: float = _f(293.15, 200.0, 400.0, "K", "lab temperature")
+    p_atm: float = _f(101325.0, 5e4, 1.2e5, "Pa", "atmospheric pressure")
+    # candidate effects (MODEL.md §8), all off by default
+    leak_cross_area: float = _f(0.0, 0.0, 1e-4, "m^2", "cross-piston leakage area")
+    leak_rod_area: float = _f(0.0, 0.0, 1e-4, "m^2", "rod-seal leakage area")
+    valve_dead_time: float = _f(0.0, 0.0, 1.0, "s", "delay from command change to spool motion")
+    coulomb_force: float = _f(0.0, 0.0, 1e5, "N", "Coulomb friction force")
+    supply_volume: float = _f(0.0, 0.0, 10.0, "m^3", "feed volume between regulator and valve")
+    supply_area: float = _f(0.0, 0.0, 1e-2, "m^2", "regulator refill orifice area")
+    tube_delay: bool = field(default=False, metadata=dict(
+        unit="-", doc="delay valve flow by the sound-speed transit tube_l/c"))
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _check_field(f, getattr(self, f.name))
+            v = getattr(self, f.name)
+            if f.type in ("float", float):
+                object.__setattr__(self, f.name, float(v))
+            elif f.type in ("int", int):
+                object.__setattr__(self, f.name, int(v))
+            elif f.type in ("bool", bool):
+                object.__setattr__(self, f.name, bool(v))
+        a_l = math.pi * self.bore**2 / 4
+        a_r = self.n_rods * math.pi * self.rod_d**2 / 4
+        if not a_r < a_l:
+            raise ValueError(
+                f"rod_d={self.rod_d!r} with n_rods={self.n_rods!r}: the rods' area "
+                f"{a_r:.4g} m^2 must be smaller than the bore area {a_l:.4g} m^2")
+        b = self.iso_b if self.flow_law == "iso6358" else OMEGA
+        if not self.r_lin > b:
+            raise ValueError(
+                f"r_lin={self.r_lin!r}: must lie in ({b:.6g}, 1], above the critical "
+                f"pressure ratio of the {self.flow_law!r} law")
+        if self.leak_cross_area >= a_l:
+            raise ValueError(f"leak_cross_area={self.leak_cross_area!r}: must be below the "
+                             f"bore area {a_l:.4g} m^2")
+        if (self.supply_volume > 0) != (self.supply_area > 0):
+            raise ValueError(
+                f"supply_volume={self.supply_volume!r}, supply_area={self.supply_area!r}: "
+                "supply droop needs both > 0 (or both 0 to switch it off)")
+
+    # ------------------------------------------------------------------ helpers
+    def replace(self, **changes: Any) -> "Params":
+        """A copy with some fields changed (validated again)."""
+        unknown = set(changes) - set(FIELD_NAMES)
+        if unknown:
+            raise ValueError(f"unknown Params field(s) {sorted(unknown)}; "
+                             f"known fields: {', '.join(FIELD_NAMES)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Field name -> value (JSON-serialisable)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Params":
+        """Inverse of :meth:`to_dict`; unknown keys are an error."""
+        unknown = set(d) - set(FIELD_NAMES)
+        if unknown:
+            raise ValueError(f"unknown Params field(s) {sorted(unknown)}; "
+                             f"known fields: {', '.join(FIELD_NAMES)}")
+        return cls(**dict(d))
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, s: str) -> "Params":
+        return cls.from_dict(json.loads(s))
+
+    @property
+    def effects(self) -> tuple[str, ...]:
+        """Ids of the §8 candidate effects switched on in this set."""
+        on = []
+        for eid, names in EFFECTS.items():
+            vals = [getattr(self, n) for n in names]
+            if all(bool(v) and v > 0 for v in vals):
+                on.append(eid)
+        return tuple(on)
+
+    @property
+    def period(self) -> float:
+        """1 / frequency, s."""
+        return 1.0 / self.frequency
+
+    def describe(self) -> str:
+        """A table of all fields with units."""
+        rows = []
+        for f in fields(self):
+            v = getattr(self, f.name)
+            rows.append(f"{f.name:16s} {v!s:>14s}  {f.metadata.get('unit', '')}")
+        return "\n".join(rows)
+
+
+FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params))
+FIELDS = {f.name: f for f in fields(Params)}
+
+
+def field_info(name: str) -> dict[str, Any]:
+    """Metadata (unit, doc, range) of a Params field; ValueError if unknown."""
+    if name not in FIELDS:
+        raise ValueError(f"unknown Params field {name!r}; known fields: {', '.join(FIELD_NAMES)}")
+    return dict(FIELDS[name].metadata)
+
+
+def _check_field(f: dataclasses.Field, v: Any) -> None:
+    md = f.metadata
+    name = f.name
+    if "choices" in md:
+        if v not in md["choices"]:
+            raise ValueError(f"{name}={v!r}: must be one of {md['choices']}")
+        return
+    if f.type in ("bool", bool):
+        if not isinstance(v, (bool, int)) or v not in (0, 1, True, False):
+            raise ValueError(f"{name}={v!r}: must be True or False")
+        return
+    if isinstance(v, bool) or not isinstance(v, (int, float)) and not hasattr(v, "__float__"):
+        raise ValueError(f"{name}={v!r}: must be a real number ({md['unit']})")
+    x = float(v)
+    if f.type in ("int", int) and x != int(x):
+        raise ValueError(f"{name}={v!r}: must be an integer")
+    lo, hi = md["lo"], md["hi"]
+    lo_ok = x > lo if md["lo_open"] else x >= lo
+    hi_ok = x < hi if md["hi_open"] else x <= hi
+    if not math.isfinite(x) or not (lo_ok and hi_ok):
+        lb = "(" if md["lo_open"] else "["
+        rb = ")" if md["hi_open"] else "]"
+        raise ValueError(f"{name}={v!r}: must be finite and in {lb}{lo:g}, {hi:g}{rb} "
+                         f"{md['unit']} ({md['doc']})")
