@@ -1,0 +1,75 @@
+#include "pybind11.hpp"
+// (pybind11 first)
+#include <stdexcept>
+#include <string>
+
+#include "jbr/batch.hpp"
+#include "jbr/params.hpp"
+
+namespace jbr_py {
+
+namespace {
+
+using Params2D = py::array_t<double, py::array::c_style | py::array::forcecast>;
+using Longs = py::array_t<long, py::array::c_style | py::array::forcecast>;
+
+void check_params(const Params2D& params) {
+    if (params.ndim() != 2 || params.shape(1) != jbr::kNumParams)
+        throw std::invalid_argument("params must have shape (n_runs, " +
+                                    std::to_string(jbr::kNumParams) + ")");
+}
+
+py::dict run_batch(const Params2D& params, double dt, long sample_every,
+                   const Longs& n_samples, int threads) {
+    check_params(params);
+    if (n_samples.ndim() != 1 || n_samples.shape(0) != params.shape(0))
+        throw std::invalid_argument("n_samples must have one entry per run");
+    jbr::BatchSpec spec;
+    spec.params = params.data();
+    spec.n_runs = static_cast<long>(params.shape(0));
+    spec.dt = dt;
+    spec.sample_every = sample_every;
+    spec.n_samples = n_samples.data();
+    spec.threads = threads;
+    jbr::BatchResult res = jbr::prepare_batch(spec);
+    {
+        py::gil_scoped_release release;  // the whole integration runs without the GIL
+        jbr::run_batch(spec, res);
+    }
+    static const char* names[jbr::kNumChannels] = {
+        "t", "z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply"};
+    py::dict out;
+    for (int c = 0; c < jbr::kNumChannels; ++c) out[names[c]] = to_numpy(std::move(res.chan[c]));
+    out["offset"] = to_numpy(std::move(res.offset));
+    out["status"] = to_numpy(std::move(res.status));
+    out["fail_time"] = to_numpy(std::move(res.fail_time));
+    out["message"] = res.message;
+    return out;
+}
+
+py::array_t<double> rhs(const Params2D& params, const std::vector<double>& y, double x,
+                        double gdl, double gdu) {
+    check_params(params);
+    if (params.shape(0) != 1) throw std::invalid_argument("rhs takes one parameter row");
+    if (y.size() != jbr::kNumStates)
+        throw std::invalid_argument("y must hold (z, v, p_lower, p_upper, p_supply)");
+    return to_numpy(jbr::rhs_single(params.data(), y.data(), x, gdl, gdu));
+}
+
+}  // namespace
+
+void bind_kernel(py::module_& m) {
+    py::list names;
+    for (const auto& s : jbr::param_names()) names.append(s);
+    m.attr("PARAM_NAMES") = py::tuple(names);
+    m.attr("N_LANES") = jbr::kLanes;
+    m.def("run_batch", &run_batch, py::arg("params"), py::arg("dt"), py::arg("sample_every"),
+          py::arg("n_samples"), py::arg("threads") = 0,
+          "Integrate every parameter row with fixed-step RK4; flat channels + offsets.");
+    m.def("rhs", &rhs, py::arg("params"), py::arg("y"), py::arg("x"), py::arg("gv_lower_delayed") = 0.0,
+          py::arg("gv_upper_delayed") = 0.0,
+          "Model RHS at state y=(z, v, p_L, p_U, p_s) and spool position x (m): "
+          "(dz, dv, dp_L, dp_U, dp_s, G_v lower, G_v upper).");
+}
+
+}  // namespace jbr_py

@@ -1,0 +1,44 @@
+// Batch driver: many parameter sets in one call, blocks of kLanes runs split over
+// std::threads. A run's result depends only on its own parameters: blocks always run
+// all kLanes lanes (short blocks are padded), lanes never interact, and the split over
+// threads only decides who computes a block, never what is in it.
+#pragma once
+#include <string>
+#include <vector>
+
+#include "flow.hpp"
+#include "model.hpp"
+#include "rk4.hpp"
+
+namespace jbr {
+
+struct BatchSpec {
+    const double* params = nullptr;  // n_runs × kNumParams, row-major
+    long n_runs = 0;
+    double dt = 2e-5;                // s
+    long sample_every = 50;          // steps per output sample
+    const long* n_samples = nullptr;  // per run, ≥ 1
+    int threads = 0;                 // 0 = all hardware threads
+};
+
+struct BatchResult {
+    std::vector<long> offset;  // start of run i in every channel
+    long total = 0;
+    std::vector<std::vector<double>> chan;  // kNumChannels × total
+    std::vector<int> status;
+    std::vector<double> fail_time;
+    std::vector<std::string> message;
+};
+
+// Validates the spec (std::invalid_argument) and allocates the result.
+BatchResult prepare_batch(const BatchSpec& spec);
+// Integrates every run; no Python, safe to call without the GIL.
+void run_batch(const BatchSpec& spec, BatchResult& res);
+
+// The model RHS for one state (tests): y = (z, v, p_L, p_U, p_s) at spool position x,
+// with delayed valve flows gdl/gdu for the tube_delay effect. Returns dy (5) followed by
+// the valve flows G_v into the lower and upper chamber (kg/s).
+std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl,
+                               double gdu);
+
+}  // namespace jbr

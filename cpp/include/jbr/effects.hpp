@@ -1,0 +1,47 @@
+// MODEL.md §8: candidate effects. Each is a net mass flow added to a chamber or the
+// supply state; leakage paths use cf = 1 (thesis A_leak1, A_leak0). The dead time lives
+// in the Spool (valve.hpp), Coulomb friction in piston.hpp, the tube delay in tube.hpp.
+#pragma once
+#include "flow.hpp"
+#include "lanes.hpp"
+
+namespace jbr {
+
+// G(p1 → p2) of eq. 3-7 across a block of lanes, each lane with its own ψ table, kg/s.
+template <int W>
+inline Vec<W> mass_flow_block(const Vec<W>& p1, const Vec<W>& p2, const Vec<W>& cf_area,
+                              const Vec<W>& inv_sqrt_t, const FlowTable* const* tab) {
+    const Vec<W> pu = p1.max(p2), pd = p1.min(p2);
+    const Vec<W> r = pd / pu;
+    Vec<W> g;
+    for (int l = 0; l < W; ++l) {
+        const double m = cf_area[l] * tab[l]->eval(r[l]) * pu[l] * inv_sqrt_t[l];
+        g[l] = p1[l] >= p2[l] ? m : -m;
+    }
+    return g;
+}
+
+// cross_leakage: flow from the lower to the upper chamber past the piston seal, kg/s.
+template <int W>
+inline Vec<W> cross_leakage(const Vec<W>& p_l, const Vec<W>& p_u, const Vec<W>& area,
+                            const Vec<W>& inv_sqrt_t, const FlowTable* const* tab) {
+    return mass_flow_block<W>(p_l, p_u, area, inv_sqrt_t, tab);
+}
+
+// rod_leakage: flow from the upper chamber to atmosphere past the rod seals, kg/s.
+template <int W>
+inline Vec<W> rod_leakage(const Vec<W>& p_u, const Vec<W>& p_atm, const Vec<W>& area,
+                          const Vec<W>& inv_sqrt_t, const FlowTable* const* tab) {
+    return mass_flow_block<W>(p_u, p_atm, area, inv_sqrt_t, tab);
+}
+
+// supply_droop: dp_s/dt = (R T / V_s)(G(p_atm + p_feed → p_s) − Σ G_v over inflow
+// passages), Pa/s; zero where the effect is off (rt_over_vs = 0).
+template <int W>
+inline Vec<W> supply_dpdt(const Vec<W>& p_s, const Vec<W>& p_reg, const Vec<W>& area,
+                          const Vec<W>& rt_over_vs, const Vec<W>& g_out,
+                          const Vec<W>& inv_sqrt_t, const FlowTable* const* tab) {
+    return rt_over_vs * (mass_flow_block<W>(p_reg, p_s, area, inv_sqrt_t, tab) - g_out);
+}
+
+}  // namespace jbr

@@ -1,0 +1,202 @@
+// The right-hand side of the whole model (MODEL.md §3–§8) over a block of W runs.
+// State per lane: z (m), v (m/s), p_L, p_U (Pa abs), p_s (Pa abs; held at the regulated
+// pressure when supply droop is off, so p_in = p_s always).
+#pragma once
+#include <array>
+#include <cmath>
+
+#include "chamber.hpp"
+#include "constants.hpp"
+#include "effects.hpp"
+#include "flow.hpp"
+#include "lanes.hpp"
+#include "params.hpp"
+#include "piston.hpp"
+#include "tube.hpp"
+#include "valve.hpp"
+
+namespace jbr {
+
+constexpr int kNumStates = 5;
+enum State : int { S_Z = 0, S_V, S_PL, S_PU, S_PS };
+
+// Per-run constants, derived once from the parameter row and hoisted out of the step.
+struct RunConst {
+    double p_reg, p_atm, inv_sqrt_t, rt, a_l, a_u, a_r, inv_m, vd_l, vd_u, stroke;
+    double k_in, k_out, k_vol, beta, alpha, alpha_is_one, fc, inv_veps, stop_k, stop_c;
+    double leak_x, leak_r, rt_over_vs, sup_area, delay, tau;
+    TubeConst tube;
+    ValveGeometry valve;
+    double period, duty, dead, travel, spool_time;
+    const FlowTable* table = nullptr;
+
+    static RunConst make(const double* p, const FlowTable* table) {
+        RunConst c{};
+        const double a_l = kPi * p[P_bore] * p[P_bore] / 4.0;
+        const double a_r = p[P_n_rods] * kPi * p[P_rod_d] * p[P_rod_d] / 4.0;
+        const double a_t = kPi * p[P_tube_d] * p[P_tube_d] / 4.0;
+        const double a_port = kPi * p[P_port_d] * p[P_port_d] / 4.0;
+        const double v_tube = a_t * (p[P_tube_l] + p[P_lv]);  // virtual tube, eq. 3-1
+        c.p_reg = p[P_p_atm] + p[P_p_feed];
+        c.p_atm = p[P_p_atm];
+        c.inv_sqrt_t = 1.0 / std::sqrt(p[P_T]);
+        c.rt = kR * p[P_T];
+        c.a_l = a_l;
+        c.a_u = a_l - a_r;
+        c.a_r = a_r;
+        c.inv_m = 1.0 / (p[P_m_piston] + p[P_m_load]);
+        c.vd_l = a_l * p[P_z0_lower] + v_tube;
+        c.vd_u = (a_l - a_r) * (p[P_z0_upper] + p[P_stroke]) + v_tube;
+        c.stroke = p[P_stroke];
+        c.k_in = p[P_k_in];
+        c.k_out = p[P_k_out];
+        c.k_vol = p[P_k_vol];
+        c.beta = p[P_fric_beta];
+        c.alpha = p[P_fric_alpha];
+        c.alpha_is_one = p[P_fric_alpha] == 1.0 ? 1.0 : 0.0;
+        c.fc = p[P_coulomb_force];
+        c.inv_veps = 1.0 / p[P_v_eps];
+        c.stop_k = p[P_stop_k];
+        c.stop_c = p[P_stop_c];
+        c.leak_x = p[P_leak_cross_area];
+        c.leak_r = p[P_leak_rod_area];
+        const bool droop = p[P_supply_volume] > 0.0 && p[P_supply_area] > 0.0;
+        c.rt_over_vs = droop ? kR * p[P_T] / p[P_supply_volume] : 0.0;
+        c.sup_area = droop ? p[P_supply_area] : 0.0;
+        c.delay = p[P_tube_delay] != 0.0 ? 1.0 : 0.0;
+        c.tau = p[P_tube_l] / std::sqrt(kGamma * kR * p[P_T]);  // s
+        c.tube = TubeConst::make(p[P_tube_d], p[P_tube_l], p[P_T]);
+        c.valve = {p[P_valve_rh], a_t, port_equivalent_area(a_port, a_t, a_l), p[P_cf]};
+        c.period = 1.0 / p[P_frequency];
+        c.duty = p[P_duty];
+        c.dead = p[P_valve_dead_time];
+        c.travel = p[P_spool_travel];
+        c.spool_time = p[P_spool_time];
+        c.table = table;
+        return c;
+    }
+};
+
+// The same constants as lane arrays for a block.
+template <int W>
+struct BlockConst {
+    Vec<W> p_reg, p_atm, inv_sqrt_t, rt, a_l, a_u, a_r, inv_m, vd_l, vd_u, stroke;
+    Vec<W> k_in, k_out, k_vol, beta, alpha, alpha_is_one, fc, inv_veps, stop_k, stop_c;
+    Vec<W> leak_x, leak_r, rt_over_vs, sup_area, delay, tau;
+    Vec<W> ka, lam, turb, re_k;
+    std::array<const FlowTable*, W> table{};
+    bool any_pow = false, any_leak_x = false, any_leak_r = false, any_droop = false,
+         any_delay = false;
+
+    void set(int l, const RunConst& c) {
+#define JBR_SET(f) f[l] = c.f;
+        JBR_SET(p_reg) JBR_SET(p_atm) JBR_SET(inv_sqrt_t) JBR_SET(rt) JBR_SET(a_l)
+        JBR_SET(a_u) JBR_SET(a_r) JBR_SET(inv_m) JBR_SET(vd_l) JBR_SET(vd_u)
+        JBR_SET(stroke) JBR_SET(k_in) JBR_SET(k_out) JBR_SET(k_vol) JBR_SET(beta)
+        JBR_SET(alpha) JBR_SET(alpha_is_one) JBR_SET(fc) JBR_SET(inv_veps)
+        JBR_SET(stop_k) JBR_SET(stop_c) JBR_SET(leak_x) JBR_SET(leak_r)
+        JBR_SET(rt_over_vs) JBR_SET(sup_area) JBR_SET(delay) JBR_SET(tau)
+#undef JBR_SET
+        ka[l] = c.tube.ka;
+        lam[l] = c.tube.lam;
+        turb[l] = c.tube.turb;
+        re_k[l] = c.tube.re_k;
+        table[l] = c.table;
+    }
+    // Flags that skip whole terms for a block; skipping only ever drops exact zeros,
+    // so a run's result does not depend on its block-mates.
+    void finalise() {
+        any_pow = (alpha_is_one == 0.0).any();
+        any_leak_x = (leak_x > 0.0).any();
+        any_leak_r = (leak_r > 0.0).any();
+        any_droop = (rt_over_vs > 0.0).any();
+        any_delay = (delay > 0.0).any();
+    }
+};
+
+// The valve as seen by a block at one instant: cf·A_path and supply/atmosphere side.
+template <int W>
+struct ValveLanes {
+    Vec<W> cal, cau;  // cf·A_path, m²
+    Vec<W> wl, wu;    // 1 where the passage feeds from the supply, else 0
+    Vec<W> x;         // spool position, m
+};
+
+template <int W>
+inline void set_valve_lane(ValveLanes<W>& vl, int l, double x, const ValveState& s) {
+    vl.cal[l] = s.cal;
+    vl.cau[l] = s.cau;
+    vl.wl[l] = s.model > 0 ? 1.0 : 0.0;
+    vl.wu[l] = s.modeu > 0 ? 1.0 : 0.0;
+    vl.x[l] = x;
+}
+
+template <int W>
+struct Deriv {
+    std::array<Vec<W>, kNumStates> dy;
+    Vec<W> gvl, gvu;  // valve flows into each chamber before attenuation, kg/s
+};
+
+// RHS of the model. gdl/gdu: the delayed valve flows G_v(t − τ) (used by lanes with the
+// tube_delay effect on; ignored elsewhere).
+template <int W>
+inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
+                const ValveLanes<W>& vs, const Vec<W>& gdl, const Vec<W>& gdu,
+                Deriv<W>& out) {
+    const Vec<W>& z = y[S_Z];
+    const Vec<W>& v = y[S_V];
+    const Vec<W>& pl = y[S_PL];
+    const Vec<W>& pu = y[S_PU];
+    const Vec<W>& ps = y[S_PS];
+
+    // §5 valve flow: inflow G(p_in → p_ch) = −G(p_ch → p_in), outflow −G(p_ch → p_atm)
+    const Vec<W> far_l = vs.wl * ps + (1.0 - vs.wl) * c.p_atm;
+    const Vec<W> far_u = vs.wu * ps + (1.0 - vs.wu) * c.p_atm;
+    out.gvl = -mass_flow_block<W>(pl, far_l, vs.cal, c.inv_sqrt_t, c.table.data());
+    out.gvu = -mass_flow_block<W>(pu, far_u, vs.cau, c.inv_sqrt_t, c.table.data());
+
+    // §5 tube attenuation, §8 tube_delay: G_ch(t) = φ·G_v(t − τ)
+    Vec<W> gl = out.gvl, gu = out.gvu;
+    if (c.any_delay) {
+        for (int l = 0; l < W; ++l) {
+            if (c.delay[l] != 0.0) {
+                gl[l] = gdl[l];
+                gu[l] = gdu[l];
+            }
+        }
+    }
+    Vec<W> g_l = attenuate<W>(gl, pl, c.ka, c.lam, c.turb, c.re_k);
+    Vec<W> g_u = attenuate<W>(gu, pu, c.ka, c.lam, c.turb, c.re_k);
+
+    // §8 leakage
+    if (c.any_leak_x) {
+        const Vec<W> gx = cross_leakage<W>(pl, pu, c.leak_x, c.inv_sqrt_t, c.table.data());
+        g_l -= gx;
+        g_u += gx;
+    }
+    if (c.any_leak_r) g_u -= rod_leakage<W>(pu, c.p_atm, c.leak_r, c.inv_sqrt_t, c.table.data());
+
+    // §6 chambers
+    const Vec<W> vol_l = c.vd_l + c.a_l * z, vol_u = c.vd_u - c.a_u * z;  // m³
+    const Vec<W> dvol_l = c.a_l * v, dvol_u = -c.a_u * v;                 // m³/s
+    out.dy[S_PL] = chamber_dpdt<W>(pl, vol_l, dvol_l, g_l, c.rt, c.k_in, c.k_out, c.k_vol);
+    out.dy[S_PU] = chamber_dpdt<W>(pu, vol_u, dvol_u, g_u, c.rt, c.k_in, c.k_out, c.k_vol);
+
+    // §8 supply droop (the supply sees the flow at the valve, before the tube)
+    if (c.any_droop) {
+        const Vec<W> g_out = vs.wl * out.gvl + vs.wu * out.gvu;
+        out.dy[S_PS] = supply_dpdt<W>(ps, c.p_reg, c.sup_area, c.rt_over_vs, g_out,
+                                      c.inv_sqrt_t, c.table.data());
+    } else {
+        out.dy[S_PS].setZero();
+    }
+
+    // §7 piston
+    const Vec<W> ff = friction<W>(v, c.beta, c.alpha, c.alpha_is_one, c.fc, c.inv_veps,
+                                  c.any_pow);
+    const Vec<W> fs = stop_force<W>(z, v, c.stop_k, c.stop_c, c.stroke);
+    out.dy[S_Z] = v;
+    out.dy[S_V] = (pl * c.a_l - pu * c.a_u - c.p_atm * c.a_r - ff + fs) * c.inv_m - kG;
+}
+
+}  // namespace jbr

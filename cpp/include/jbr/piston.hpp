@@ -1,0 +1,40 @@
+// MODEL.md §7: the piston, M a = p_L A_L − p_U A_U − p_atm A_r − M g − F_f + F_stop.
+#pragma once
+#include <algorithm>
+
+#include "constants.hpp"
+#include "lanes.hpp"
+
+namespace jbr {
+
+// F_f = (β|v|^α + F_c)·tanh(v/v_eps), N (Coulomb F_c is the §8 effect coulomb_friction).
+// |v|^α is taken as |v| exactly where α = 1 (no pow on the common path).
+template <int W>
+inline Vec<W> friction(const Vec<W>& v, const Vec<W>& beta, const Vec<W>& alpha,
+                       const Vec<W>& alpha_is_one, const Vec<W>& fc, const Vec<W>& inv_veps,
+                       bool any_pow) {
+    const Vec<W> av = v.abs();
+    Vec<W> pw = av;
+    if (any_pow) {
+        const Vec<W> pa = (alpha * av.log()).exp();
+        for (int l = 0; l < W; ++l) pw[l] = alpha_is_one[l] != 0.0 ? av[l] : pa[l];
+    }
+    // tanh(x) = 1 − 2/(e^{2x} + 1): vectorised exp, exact ±1 limits, no NaN.
+    const Vec<W> th = 1.0 - 2.0 / ((2.0 * v * inv_veps).exp() + 1.0);
+    return (beta * pw + fc) * th;
+}
+
+// End stops: F_stop = max(0, −k z − c v) below 0, min(0, −k (z − stroke) − c v) above.
+template <int W>
+inline Vec<W> stop_force(const Vec<W>& z, const Vec<W>& v, const Vec<W>& k,
+                         const Vec<W>& c, const Vec<W>& stroke) {
+    Vec<W> f;
+    for (int l = 0; l < W; ++l) {
+        const double lo = std::max(0.0, -k[l] * z[l] - c[l] * v[l]);
+        const double hi = std::min(0.0, -k[l] * (z[l] - stroke[l]) - c[l] * v[l]);
+        f[l] = z[l] < 0.0 ? lo : (z[l] > stroke[l] ? hi : 0.0);
+    }
+    return f;
+}
+
+}  // namespace jbr

@@ -1,0 +1,61 @@
+// MODEL.md §5: tube attenuation (eq. 3-20 … 3-23, Richer & Hurmuzlu) and the sound-speed
+// delay history used by the tube_delay effect of §8.
+#pragma once
+#include <cmath>
+#include <vector>
+
+#include "constants.hpp"
+#include "lanes.hpp"
+
+namespace jbr {
+
+// Per-run constants of the attenuation law φ = exp(−R_t·R·T·(L/c) / (2 p_ch)).
+struct TubeConst {
+    double ka = 0.0;    // R·T·(tube_l/c)/2, J/kg·s = m²/s
+    double lam = 0.0;   // laminar R_t = 32 μ / d², Pa·s/m²
+    double turb = 0.0;  // Blasius R_t / Re^(3/4) = 0.1582 μ / d²
+    double re_k = 0.0;  // Re per unit |G|: 4 / (π d μ), s/kg
+    static TubeConst make(double tube_d, double tube_l, double temp) {
+        const double c = std::sqrt(kGamma * kR * temp);  // m/s
+        return {kR * temp * (tube_l / c) / 2.0, 32.0 * kMu / (tube_d * tube_d),
+                0.1582 * kMu / (tube_d * tube_d), 4.0 / (kPi * tube_d * kMu)};
+    }
+};
+
+// Flow reaching the chamber, φ·g, across a block of lanes (kg/s).
+template <int W>
+inline Vec<W> attenuate(const Vec<W>& g, const Vec<W>& p_ch, const Vec<W>& ka,
+                        const Vec<W>& lam, const Vec<W>& turb, const Vec<W>& re_k) {
+    Vec<W> rt;
+    for (int l = 0; l < W; ++l) {
+        const double re = re_k[l] * std::abs(g[l]);
+        const double q = std::sqrt(re);
+        rt[l] = re < 2300.0 ? lam[l] : turb[l] * q * std::sqrt(q);  // Re^0.75 = √Re·√√Re
+    }
+    return (-(rt * ka) / p_ch).exp() * g;
+}
+
+// History of the valve flow G_v at step starts, per lane, in a ring buffer; read back
+// at t − τ with linear interpolation between steps, 0 before t = 0.
+template <int W>
+struct FlowHistory {
+    int cap = 0;
+    std::vector<double> buf;  // [lane][cap]
+    void reset(int capacity) {
+        cap = capacity;
+        buf.assign(static_cast<size_t>(cap) * W, 0.0);
+    }
+    void store(long n, int lane, double g) { buf[lane * cap + n % cap] = g; }
+    // value at time t − tau, dt the step; requires tau ≥ dt (checked upstream)
+    double at(int lane, double t, double tau, double dt) const {
+        const double q = (t - tau) / dt;
+        if (q < 0.0) return 0.0;
+        const long j = static_cast<long>(q);
+        const double f = q - static_cast<double>(j);
+        const double* b = &buf[lane * cap];
+        if (f == 0.0) return b[j % cap];
+        return b[j % cap] * (1.0 - f) + b[(j + 1) % cap] * f;
+    }
+};
+
+}  // namespace jbr

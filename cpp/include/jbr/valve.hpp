@@ -1,0 +1,135 @@
+// MODEL.md §3 and §5: controller, spool kinematics (eq. 3-9, 3-10), Table 3-2 passages,
+// circular-segment port area (eq. 3-11, 3-12), port resistance and series path area.
+#pragma once
+#include <algorithm>
+#include <cmath>
+
+#include "constants.hpp"
+
+namespace jbr {
+
+// Passage state of one chamber: +1 inflow (supply → chamber), −1 outflow
+// (chamber → atmosphere), 0 closed; h is the effective displacement xe (m).
+struct Opening {
+    int mode = 0;
+    double h = 0.0;
+};
+struct Passages {
+    Opening lower, upper;  // "left" = lower chamber, "right" = upper chamber
+};
+
+// Table 3-2; x is the spool position in m (0 ≤ x ≤ 17 mm).
+inline Passages passages(double x) {
+    const double m = x * 1e3;  // mm
+    Passages p;
+    if (m < 1.0) {
+        p.lower = {-1, 6.35 + m};
+        p.upper = {+1, 6.35 - m};
+    } else if (m < 6.35) {
+        p.lower = {-1, 8.35 - m};
+        p.upper = {+1, 6.35 - m};
+    } else if (m < 8.35) {
+        p.lower = {-1, 8.35 - m};
+        p.upper = {0, 0.0};
+    } else if (m < 8.65) {
+        p.lower = {0, 0.0};
+        p.upper = {0, 0.0};
+    } else if (m < 10.65) {
+        p.lower = {0, 0.0};
+        p.upper = {-1, m - 8.65};
+    } else if (m < 16.0) {
+        p.lower = {+1, m - 10.65};
+        p.upper = {-1, m - 8.65};
+    } else {
+        p.lower = {+1, m - 10.65};
+        p.upper = {-1, 3.0 * 6.35 + 4.3 - m};
+    }
+    p.lower.h *= 1e-3;
+    p.upper.h *= 1e-3;
+    if (p.lower.h <= 0.0) p.lower = {0, 0.0};
+    if (p.upper.h <= 0.0) p.upper = {0, 0.0};
+    return p;
+}
+
+// eq. 3-11/3-12: uncovered area of a circular port of radius rh at displacement h, m².
+inline double segment_area(double h, double rh) {
+    if (h <= 0.0) return 0.0;
+    if (h >= 2.0 * rh) return kPi * rh * rh;
+    const double d = rh - h;
+    return rh * rh * std::acos(d / rh) - d * std::sqrt(h * (2.0 * rh - h));
+}
+
+// Tables 3-5/3-6: equivalent orifice of the port (contraction tube → port, expansion
+// port → chamber, ζ referenced to the port velocity): A_eq = A_port / sqrt(ζ), m².
+inline double port_equivalent_area(double a_port, double a_tube, double a_bore) {
+    const double zeta =
+        0.5 * (1.0 - a_port / a_tube) + (1.0 - a_port / a_bore) * (1.0 - a_port / a_bore);
+    return a_port / std::sqrt(zeta);
+}
+
+// §5: series restrictions, (A_v⁻² + A_eq⁻²)^(−1/2); 0 if either is 0.
+inline double path_area(double a_v, double a_eq) {
+    if (a_v <= 0.0 || a_eq <= 0.0) return 0.0;
+    return a_v * a_eq / std::sqrt(a_v * a_v + a_eq * a_eq);
+}
+
+// §3: the relay command, 1 = UP during the first duty fraction of each period.
+inline int command(double t, double period, double duty) {
+    const double ph = t - std::floor(t / period) * period;
+    return ph < duty * period ? 1 : 0;
+}
+
+// §3 spool kinematics: at every command change (delayed by the dead time of §8) the
+// spool starts from rest at its current position and moves toward its target with
+// constant acceleration a_s. State advances lazily; query times must not decrease.
+struct Spool {
+    double period = 1.0, duty = 0.5, dead = 0.0, a_s = 0.0, travel = 0.017;
+    double seg_t0 = 0.0, x0 = 0.0;  // start time (s) and position (m) of this motion
+    int dir = -1;                   // +1 toward travel (UP), −1 toward 0 (DOWN)
+    long next = 0;                  // index of the next command change
+
+    Spool() = default;
+    Spool(double period_, double duty_, double dead_, double travel_, double spool_time)
+        : period(period_), duty(duty_), dead(dead_),
+          a_s(2.0 * travel_ / (spool_time * spool_time)), travel(travel_) {}
+
+    // Time (s) at which the k-th spool motion starts: UP at n·P, DOWN at (n + duty)·P.
+    double edge(long k) const {
+        return static_cast<double>(k / 2) * period + ((k & 1) ? duty * period : 0.0) + dead;
+    }
+    double in_segment(double t) const {
+        const double s = t - seg_t0;
+        return std::clamp(x0 + dir * 0.5 * a_s * s * s, 0.0, travel);
+    }
+    double at(double t) {
+        while (t >= edge(next)) {
+            const double te = edge(next);
+            x0 = in_segment(te);
+            seg_t0 = te;
+            dir = (next & 1) ? -1 : +1;
+            ++next;
+        }
+        return in_segment(t);
+    }
+};
+
+// Geometry of one run's valve path, and the passage areas at a spool position:
+// cf·A_path per chamber (m²) and whether the passage feeds from the supply.
+struct ValveGeometry {
+    double rh = 0.0, a_tube = 0.0, a_eq = 0.0, cf = 1.0;
+};
+struct ValveState {
+    double cal = 0.0, cau = 0.0;  // cf·A_path, m²
+    int model = 0, modeu = 0;     // +1 inflow, −1 outflow, 0 closed
+};
+inline ValveState valve_state(double x, const ValveGeometry& g) {
+    const Passages p = passages(x);
+    auto area = [&](const Opening& o) {
+        if (o.mode == 0) return 0.0;
+        const double a_v = std::min(segment_area(o.h, g.rh), g.a_tube);
+        return g.cf * path_area(a_v, g.a_eq);
+    };
+    return {area(p.lower), area(p.upper), p.lower.mode, p.upper.mode};
+}
+
+}  // namespace jbr

@@ -1,0 +1,149 @@
+// The batch driver (batch.hpp): validation, output layout, block scheduling, threads.
+#include "jbr/batch.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <numeric>
+#include <stdexcept>
+#include <thread>
+
+namespace jbr {
+
+namespace {
+
+void add_tables(std::vector<FlowTable>& tables, const double* p) {
+    const FlowLaw law = p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle;
+    const double b = critical_ratio(law, p[P_iso_b]);
+    for (const FlowTable& t : tables)
+        if (t.law == law && t.r_lin == p[P_r_lin] && t.b == b) return;
+    tables.push_back(FlowTable::build(law, p[P_r_lin], p[P_iso_b]));
+}
+
+}  // namespace
+
+BatchResult prepare_batch(const BatchSpec& spec) {
+    if (spec.n_runs < 0) throw std::invalid_argument("n_runs must be >= 0");
+    if (!(spec.dt > 0.0) || !std::isfinite(spec.dt))
+        throw std::invalid_argument("dt must be a finite positive number of seconds");
+    if (spec.sample_every < 1) throw std::invalid_argument("sample_every must be >= 1");
+    BatchResult res;
+    res.offset.resize(spec.n_runs);
+    long total = 0;
+    for (long i = 0; i < spec.n_runs; ++i) {
+        if (spec.n_samples[i] < 1)
+            throw std::invalid_argument("run " + std::to_string(i) + ": n_samples must be >= 1");
+        const double* p = spec.params + i * kNumParams;
+        for (int k = 0; k < kNumParams; ++k)
+            if (!std::isfinite(p[k]))
+                throw std::invalid_argument("run " + std::to_string(i) + ": parameter " +
+                                            param_names()[k] + " is not finite");
+        res.offset[i] = total;
+        total += spec.n_samples[i];
+    }
+    res.total = total;
+    res.chan.assign(kNumChannels, std::vector<double>(static_cast<size_t>(total), 0.0));
+    res.status.assign(spec.n_runs, 0);
+    res.fail_time.assign(spec.n_runs, 0.0);
+    res.message.assign(spec.n_runs, std::string());
+    return res;
+}
+
+void run_batch(const BatchSpec& spec, BatchResult& res) {
+    const long n = spec.n_runs;
+    if (n == 0) return;
+    // flow tables and per-run constants, built once
+    std::vector<FlowTable> tables;
+    for (long i = 0; i < n; ++i) add_tables(tables, spec.params + i * kNumParams);
+    auto find_table = [&](const double* p) -> const FlowTable* {
+        const FlowLaw law = p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle;
+        const double b = critical_ratio(law, p[P_iso_b]);
+        for (const FlowTable& t : tables)
+            if (t.law == law && t.r_lin == p[P_r_lin] && t.b == b) return &t;
+        return nullptr;
+    };
+    std::vector<RunConst> consts(n);
+    for (long i = 0; i < n; ++i) {
+        const double* p = spec.params + i * kNumParams;
+        consts[i] = RunConst::make(p, find_table(p));
+        if (consts[i].delay != 0.0 && consts[i].tau < spec.dt)
+            throw std::invalid_argument(
+                "run " + std::to_string(i) + ": tube_delay needs dt < tube_l/c = " +
+                std::to_string(consts[i].tau) + " s");
+    }
+    std::vector<RunSink> sinks(n);
+    for (long i = 0; i < n; ++i) {
+        sinks[i].offset = res.offset[i];
+        sinks[i].n_samples = spec.n_samples[i];
+    }
+    // longest runs first, so the runs of a block end together
+    std::vector<long> order(n);
+    std::iota(order.begin(), order.end(), 0L);
+    std::stable_sort(order.begin(), order.end(), [&](long a, long b) {
+        return spec.n_samples[a] > spec.n_samples[b];
+    });
+    const long n_blocks = (n + kLanes - 1) / kLanes;
+    std::vector<double*> chan(kNumChannels);
+    for (int c = 0; c < kNumChannels; ++c) chan[c] = res.chan[c].data();
+
+    std::atomic<long> next{0};
+    auto worker = [&]() {
+        for (long b = next++; b < n_blocks; b = next++) {
+            std::array<const RunConst*, kLanes> runs{};
+            std::array<RunSink*, kLanes> out{};
+            for (int l = 0; l < kLanes; ++l) {
+                const long k = b * kLanes + l;
+                if (k < n) {
+                    runs[l] = &consts[order[k]];
+                    out[l] = &sinks[order[k]];
+                } else {  // padding lane: repeats a real run, writes nothing
+                    runs[l] = &consts[order[b * kLanes]];
+                    out[l] = nullptr;
+                }
+            }
+            BlockIntegrator<kLanes>(runs, out, spec.dt, spec.sample_every, chan.data()).run();
+        }
+    };
+    int n_threads = spec.threads > 0 ? spec.threads
+                                     : static_cast<int>(std::thread::hardware_concurrency());
+    n_threads = std::max(1, std::min<int>(n_threads, static_cast<int>(n_blocks)));
+    if (n_threads == 1) {
+        worker();
+    } else {
+        std::vector<std::thread> pool;
+        for (int k = 0; k < n_threads; ++k) pool.emplace_back(worker);
+        for (auto& th : pool) th.join();
+    }
+    for (long i = 0; i < n; ++i) {
+        res.status[i] = sinks[i].status;
+        res.fail_time[i] = sinks[i].fail_time;
+        res.message[i] = sinks[i].message;
+    }
+}
+
+std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl,
+                               double gdu) {
+    const FlowTable table = FlowTable::build(
+        p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle, p[P_r_lin], p[P_iso_b]);
+    const RunConst rc = RunConst::make(p, &table);
+    BlockConst<1> c;
+    c.set(0, rc);
+    c.finalise();
+    std::array<Vec<1>, kNumStates> ys;
+    for (int s = 0; s < kNumStates; ++s) ys[s][0] = y[s];
+    if (rc.rt_over_vs == 0.0) ys[S_PS][0] = rc.p_reg;  // no droop: p_in is the regulator
+    ValveLanes<1> vs;
+    set_valve_lane(vs, 0, x, valve_state(x, rc.valve));
+    Vec<1> a, b;
+    a[0] = gdl;
+    b[0] = gdu;
+    Deriv<1> d;
+    rhs<1>(c, ys, vs, a, b, d);
+    std::vector<double> out(kNumStates + 2);
+    for (int s = 0; s < kNumStates; ++s) out[s] = d.dy[s][0];
+    out[kNumStates] = d.gvl[0];
+    out[kNumStates + 1] = d.gvu[0];
+    return out;
+}
+
+}  // namespace jbr

@@ -1,0 +1,383 @@
+"""Run the compiled RK4 kernel: one parameter set or a batch (MODEL.md §3–§9)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
+
+import numpy as np
+
+from . import _core
+from .params import FIELD_NAMES, GAMMA, R_AIR, Params
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+    import xarray as xr
+
+__all__ = [
+    "SimulationError",
+    "Trajectory",
+    "BatchResult",
+    "simulate",
+    "simulate_batch",
+    "pack_params",
+    "stable_dt_limit",
+    "rhs",
+]
+
+#: A run blew up numerically (a non-finite or non-positive state); a RuntimeError.
+SimulationError = _core.SimulationError
+
+CHANNELS = ("t", "z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply")
+UNITS = {
+    "t": "s", "z": "m", "v": "m/s", "a": "m/s^2", "p_lower": "Pa", "p_upper": "Pa",
+    "spool": "m", "command": "1 = UP", "p_supply": "Pa",
+}
+# RK4's stability boundary on the negative real axis is -2.785; keep a margin.
+_RK4_REAL_LIMIT = 2.5
+_RK4_IMAG_LIMIT = 2.5
+
+
+@dataclass(frozen=True, repr=False)
+class Trajectory:
+    """One simulated (or measured) run, sampled every ``sample_dt`` from t = 0.
+
+    Arrays are read-only NumPy float64, time-major: ``t`` (s), ``z`` (m, up from the
+    bottom stop), ``v`` (m/s), ``a`` (m/s², stop force included), ``p_lower`` and
+    ``p_upper`` (Pa absolute), ``spool`` (m), ``command`` (1 = UP, 0 = DOWN) and
+    ``p_supply`` (Pa absolute, only with the supply-droop effect, else None).
+    """
+
+    t: np.ndarray
+    z: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    p_lower: np.ndarray
+    p_upper: np.ndarray
+    spool: np.ndarray
+    command: np.ndarray
+    params: Params
+    p_supply: np.ndarray | None = None
+    success: bool = True
+    message: str = ""
+    dt: float = float("nan")
+
+    def __post_init__(self) -> None:
+        for name in CHANNELS:
+            arr = getattr(self, name)
+            if arr is not None:
+                arr = np.asarray(arr, dtype=float)
+                arr.flags.writeable = False
+                object.__setattr__(self, name, arr)
+
+    def __repr__(self) -> str:
+        n = len(self.t)
+        span = f"t=0..{self.t[-1]:.4g} s" if n else "empty"
+        status = "ok" if self.success else f"FAILED: {self.message}"
+        zr = f", z in [{np.nanmin(self.z) * 1e3:.1f}, {np.nanmax(self.z) * 1e3:.1f}] mm" if n else ""
+        return (f"Trajectory({n} samples, {span}{zr}, p_feed={self.params.p_feed / 6894.757:.3g} psig, "
+                f"f={self.params.frequency:g} Hz, m_load={self.params.m_load:g} kg, {status})")
+
+    @property
+    def sample_dt(self) -> float:
+        return float(self.t[1] - self.t[0]) if len(self.t) > 1 else float("nan")
+
+    def channels(self) -> dict[str, np.ndarray]:
+        """Channel name -> array (p_supply only when present)."""
+        return {c: getattr(self, c) for c in CHANNELS if getattr(self, c) is not None}
+
+    def to_pandas(self) -> "pd.DataFrame":
+        """A DataFrame indexed by t (s), one column per channel."""
+        import pandas as pd
+
+        ch = self.channels()
+        t = ch.pop("t")
+        return pd.DataFrame(ch, index=pd.Index(t, name="t"))
+
+    def to_xarray(self) -> "xr.Dataset":
+        """An xarray Dataset along t with units in attrs and the Params in attrs."""
+        import xarray as xr
+
+        ch = self.channels()
+        t = ch.pop("t")
+        ds = xr.Dataset({k: ("t", v, {"units": UNITS[k]}) for k, v in ch.items()},
+                        coords={"t": ("t", t, {"units": "s"})})
+        ds.attrs["params"] = self.params.to_json()
+        ds.attrs["success"] = int(self.success)
+        ds.attrs["message"] = self.message
+        return ds
+
+    def plot(self, axes: Any = None) -> Any:
+        """z, both pressures and the acceleration against time, command UP shaded."""
+        from .plot import trajectory as _plot
+
+        return _plot(self, axes=axes)
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """The runs of one batch, in input order, with per-run success and message."""
+
+    runs: tuple[Trajectory, ...]
+    success: np.ndarray = field(repr=False)
+    messages: tuple[str, ...] = field(repr=False)
+
+    def __len__(self) -> int:
+        return len(self.runs)
+
+    def __getitem__(self, i: int) -> Trajectory:
+        return self.runs[i]
+
+    def __iter__(self):
+        return iter(self.runs)
+
+    def __repr__(self) -> str:
+        ok = int(np.sum(self.success))
+        return f"BatchResult({len(self.runs)} runs, {ok} ok, {len(self.runs) - ok} failed)"
+
+
+# ----------------------------------------------------------------------------- packing
+def pack_params(params: Sequence[Params]) -> np.ndarray:
+    """Parameter sets -> the kernel's (n_runs, n_fields) float matrix, column order of
+    ``jbr._core.PARAM_NAMES``."""
+    names = _core.PARAM_NAMES
+    out = np.empty((len(params), len(names)))
+    for i, p in enumerate(params):
+        if not isinstance(p, Params):
+            raise TypeError(f"params[{i}] is a {type(p).__name__}, expected jbr.Params")
+        d = p.__dict__
+        out[i] = [(1.0 if d[n] == "iso6358" else 0.0) if n == "flow_law" else float(d[n])
+                  for n in names]
+    return out
+
+
+assert set(_core.PARAM_NAMES) == set(FIELD_NAMES), "kernel and Params fields differ"
+
+
+def stable_dt_limit(p: Params) -> tuple[float, str]:
+    """Largest dt (s) RK4 is expected to be stable at for ``p``, and the limiting mode.
+
+    Estimated from the stiffest linearised modes of the model: the end-stop contact
+    (stiffness and damping against the moving mass), the chamber pressure relaxation
+    through the most open passage near equal pressures (the linear tail of §4), and the
+    smoothed friction near v = 0.
+    """
+    m = p.m_piston + p.m_load
+    modes: list[tuple[float, str]] = []
+    # end-stop contact: eigenvalues of m s^2 + c s + k; |lambda| dt must stay in RK4's
+    # region, approximated here by a disc of radius 2.5
+    wn = math.sqrt(p.stop_k / m)
+    zeta = p.stop_c / (2.0 * math.sqrt(p.stop_k * m))
+    lam = wn * (zeta + math.sqrt(zeta * zeta - 1.0)) if zeta > 1.0 else wn
+    modes.append((_RK4_IMAG_LIMIT / lam, f"end-stop contact (stop_k={p.stop_k:g} N/m, "
+                                         f"stop_c={p.stop_c:g} N s/m, mass {m:g} kg)"))
+    # chamber pressure relaxation near equal pressures (linear tail of the flow law)
+    a_l = math.pi * p.bore**2 / 4
+    a_t = math.pi * p.tube_d**2 / 4
+    a_port = math.pi * p.port_d**2 / 4
+    v_min = min(a_l * p.z0_lower, (a_l - p.n_rods * math.pi * p.rod_d**2 / 4) * p.z0_upper) \
+        + a_t * (p.tube_l + p.lv)
+    a_eq = float(_core.port_equivalent_area(a_port, a_t, a_l))
+    a_v = min(math.pi * p.valve_rh**2, a_t)
+    a_path = a_v * a_eq / math.hypot(a_v, a_eq)
+    cond_area = max(p.cf * a_path, p.leak_cross_area, p.leak_rod_area, p.supply_area)
+    if p.r_lin < 1.0:
+        psi_lin = float(_core.psi_exact(np.array([p.r_lin]), p.flow_law, p.r_lin, p.iso_b)[0])
+        k_cond = cond_area * psi_lin / ((1.0 - p.r_lin) * math.sqrt(p.T))  # kg/(s Pa)
+        lam_p = max(p.k_in, p.k_out) * R_AIR * p.T * k_cond / v_min
+        modes.append((_RK4_REAL_LIMIT / lam_p, f"chamber pressure relaxation through the "
+                                               f"linear flow tail (r_lin={p.r_lin:g})"))
+        if p.supply_volume > 0:
+            lam_s = R_AIR * p.T * k_cond / p.supply_volume
+            modes.append((_RK4_REAL_LIMIT / lam_s,
+                          f"supply pressure relaxation (supply_volume={p.supply_volume:g} m^3)"))
+    # friction smoothed by tanh(v/v_eps): slope up to ~ (F_c/v_eps + 2 beta v_eps^(alpha-1))
+    slope = p.coulomb_force / p.v_eps + 2.0 * p.fric_beta * max(1.0, p.v_eps ** (p.fric_alpha - 1.0))
+    if slope > 0:
+        modes.append((_RK4_REAL_LIMIT * m / slope, f"friction near v=0 (v_eps={p.v_eps:g} m/s, "
+                                                   f"coulomb_force={p.coulomb_force:g} N, "
+                                                   f"fric_beta={p.fric_beta:g})"))
+    return min(modes, key=lambda t: t[0])
+
+
+def _check_run_args(p: Params, t_end: float, dt: float, sample_dt: float) -> int:
+    if not isinstance(p, Params):
+        raise TypeError(f"expected jbr.Params, got {type(p).__name__}")
+    limit, mode = stable_dt_limit(p)
+    if dt > limit:
+        raise ValueError(f"dt={dt:g} s cannot be stable for these parameters: {mode} "
+                         f"needs dt < {limit:.3g} s")
+    if p.tube_delay:
+        tau = p.tube_l / math.sqrt(GAMMA * R_AIR * p.T)
+        if dt >= tau:
+            raise ValueError(f"dt={dt:g} s: tube_delay needs dt below the tube transit time "
+                             f"tube_l/c = {tau:.3g} s")
+    if not (math.isfinite(t_end) and t_end > 0):
+        raise ValueError(f"t_end={t_end!r}: must be a finite positive time in s")
+    n_steps = t_end / dt
+    if n_steps > 5e8:
+        raise ValueError(f"t_end={t_end:g} s at dt={dt:g} s is {n_steps:.3g} steps; "
+                         "allowed up to 5e8 per run")
+    return int(math.ceil(t_end / sample_dt - 1e-9)) + 1
+
+
+def _check_common(dt: float, sample_dt: float, n_cycles: float) -> int:
+    for name, v in (("dt", dt), ("sample_dt", sample_dt), ("n_cycles", n_cycles)):
+        if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v > 0):
+            raise ValueError(f"{name}={v!r}: must be a finite positive number")
+    if dt > 1e-3:
+        raise ValueError(f"dt={dt!r}: must be at most 1e-3 s (the valve moves in "
+                         "milliseconds; the default is 2e-5 s)")
+    every = sample_dt / dt
+    if abs(every - round(every)) > 1e-6 * every or round(every) < 1:
+        raise ValueError(f"sample_dt={sample_dt!r}: must be a whole multiple of dt={dt!r}")
+    return int(round(every))
+
+
+def simulate_batch(
+    params: Iterable[Params],
+    *,
+    t_end: float | Sequence[float] | None = None,
+    dt: float = 2e-5,
+    sample_dt: float = 1e-3,
+    n_cycles: float = 12,
+    threads: int | None = None,
+    throw: bool = False,
+) -> BatchResult:
+    """Integrate many parameter sets in one kernel call (all cores, GIL released).
+
+    Parameters
+    ----------
+    params : iterable of Params
+        One parameter set per run.
+    t_end : float or sequence of float, optional
+        Simulated time per run, s; default ``n_cycles / frequency`` of each run.
+    dt : float
+        RK4 step, s (default 2e-5).
+    sample_dt : float
+        Output interval, s; a whole multiple of ``dt`` (default 1e-3 = 1000 fps).
+    n_cycles : float
+        Cycles simulated when ``t_end`` is not given (default 12).
+    threads : int, optional
+        Worker threads; default all cores. Results do not depend on it.
+    throw : bool
+        Raise :class:`SimulationError` on the first failed run instead of returning
+        ``success=False`` and a message for it (default False).
+
+    Returns
+    -------
+    BatchResult
+        Trajectories in input order.
+    """
+    plist = list(params)
+    every = _check_common(dt, sample_dt, n_cycles)
+    if threads is not None and (int(threads) != threads or threads < 1):
+        raise ValueError(f"threads={threads!r}: must be a positive integer or None")
+    if t_end is None:
+        ends = [n_cycles / p.frequency if isinstance(p, Params) else 0.0 for p in plist]
+    elif np.ndim(t_end) == 0:
+        ends = [float(t_end)] * len(plist)
+    else:
+        ends = [float(x) for x in t_end]  # type: ignore[union-attr]
+        if len(ends) != len(plist):
+            raise ValueError(f"t_end has {len(ends)} entries for {len(plist)} runs")
+    n_samples = np.empty(len(plist), dtype=np.int64)
+    for i, (p, te) in enumerate(zip(plist, ends)):
+        try:
+            n_samples[i] = _check_run_args(p, te, dt, sample_dt)
+        except (ValueError, TypeError) as exc:
+            raise type(exc)(f"run {i}: {exc}") from None
+    if not plist:
+        return BatchResult((), np.zeros(0, dtype=bool), ())
+    raw = _core.run_batch(pack_params(plist), dt, every, n_samples, int(threads or 0))
+    return _unpack(raw, plist, dt, throw)
+
+
+def _unpack(raw: dict, plist: list[Params], dt: float, throw: bool) -> BatchResult:
+    off = raw["offset"]
+    status = raw["status"]
+    runs = []
+    for i, p in enumerate(plist):
+        n = int(raw["t"].shape[0] - off[i]) if i == len(plist) - 1 else int(off[i + 1] - off[i])
+        sl = slice(int(off[i]), int(off[i]) + n)
+        ok = status[i] == 0
+        msg = "" if ok else f"run {i}: {raw['message'][i]}"
+        if not ok and throw:
+            raise SimulationError(msg)
+        ch = {c: raw[c][sl] for c in CHANNELS}
+        if not ok:  # samples after the failure were never written
+            keep = ch["t"] < raw["fail_time"][i] - 0.5 * dt
+            keep[0] = True
+            for c in CHANNELS:
+                ch[c] = ch[c][keep]
+        droop = p.supply_volume > 0 and p.supply_area > 0
+        runs.append(Trajectory(
+            t=ch["t"], z=ch["z"], v=ch["v"], a=ch["a"], p_lower=ch["p_lower"],
+            p_upper=ch["p_upper"], spool=ch["spool"], command=ch["command"],
+            p_supply=ch["p_supply"] if droop else None, params=p, success=bool(ok),
+            message=msg, dt=dt))
+    return BatchResult(tuple(runs), status == 0, tuple(r.message for r in runs))
+
+
+def simulate(
+    params: Params | None = None,
+    t_end: float | None = None,
+    dt: float = 2e-5,
+    sample_dt: float = 1e-3,
+    n_cycles: float = 12,
+    *,
+    throw: bool = True,
+) -> Trajectory:
+    """Simulate one parameter set with fixed-step RK4.
+
+    Parameters
+    ----------
+    params : Params, optional
+        The rig and operating point (default: the thesis rig, ``Params()``).
+    t_end : float, optional
+        Simulated time, s; default ``n_cycles / params.frequency``.
+    dt : float
+        RK4 step, s (default 2e-5; checked against a stability estimate).
+    sample_dt : float
+        Output interval, s (a whole multiple of dt; default 1e-3).
+    n_cycles : float
+        Cycles when ``t_end`` is not given (default 12).
+    throw : bool
+        Raise :class:`SimulationError` when the run blows up (default); with False the
+        returned Trajectory has ``success=False`` and a message, and holds the samples
+        before the failure.
+    """
+    p = Params() if params is None else params
+    res = simulate_batch([p], t_end=None if t_end is None else [t_end], dt=dt,
+                         sample_dt=sample_dt, n_cycles=n_cycles, threads=1, throw=throw)
+    return res.runs[0]
+
+
+def rhs(params: Params, y: Sequence[float], x: float, gv_delayed: tuple[float, float] = (0.0, 0.0)
+        ) -> np.ndarray:
+    """The kernel's right-hand side at one state, for tests and analysis.
+
+    Parameters
+    ----------
+    params : Params
+    y : (z, v, p_lower, p_upper[, p_supply])
+        State in SI; p_supply defaults to the regulated pressure.
+    x : float
+        Spool position, m (the valve state is a function of it alone).
+    gv_delayed : (float, float)
+        G_v(t − τ) of the lower and upper path, kg/s, used when ``tube_delay`` is on.
+
+    Returns
+    -------
+    ndarray of 7
+        dz/dt, dv/dt, dp_L/dt, dp_U/dt, dp_s/dt, then the valve flows G_v into the lower
+        and upper chamber (kg/s, before the tube).
+    """
+    y = list(map(float, y))
+    if len(y) == 4:
+        y.append(params.p_atm + params.p_feed)
+    if len(y) != 5:
+        raise ValueError(f"y has {len(y)} entries; expected (z, v, p_lower, p_upper[, p_supply])")
+    return np.asarray(_core.rhs(pack_params([params]), y, float(x), *map(float, gv_delayed)))
+
