@@ -132,6 +132,12 @@ class Params:
             raise ValueError(
                 f"rod_d={self.rod_d!r} with n_rods={self.n_rods!r}: the rods' area "
                 f"{a_r:.4g} m^2 must be smaller than the bore area {a_l:.4g} m^2")
+        if a_l * min(self.z0_lower, self.z0_upper) + math.pi * self.tube_d**2 / 4 * (
+                self.tube_l + self.lv) <= 0:
+            raise ValueError(
+                f"z0_lower={self.z0_lower!r}, z0_upper={self.z0_upper!r}, tube_l={self.tube_l!r}, "
+                f"lv={self.lv!r}: a chamber would have zero volume at its end stop; make the "
+                "inactive length or the (virtual) tube positive")
         b = self.iso_b if self.flow_law == "iso6358" else OMEGA
         if not self.r_lin > b:
             raise ValueError(

@@ -201,11 +201,12 @@ def stable_dt_limit(p: Params) -> tuple[float, str]:
     return min(modes, key=lambda t: t[0])
 
 
-def _check_run_args(p: Params, t_end: float, dt: float, sample_dt: float) -> int:
+def _check_run_args(p: Params, t_end: float, dt: float, sample_dt: float,
+                    check_stability: bool = True) -> int:
     if not isinstance(p, Params):
         raise TypeError(f"expected jbr.Params, got {type(p).__name__}")
     limit, mode = stable_dt_limit(p)
-    if dt > limit:
+    if check_stability and dt > limit:
         raise ValueError(f"dt={dt:g} s cannot be stable for these parameters: {mode} "
                          f"needs dt < {limit:.3g} s")
     if p.tube_delay:
@@ -244,6 +245,7 @@ def simulate_batch(
     n_cycles: float = 12,
     threads: int | None = None,
     throw: bool = False,
+    check_stability: bool = True,
 ) -> BatchResult:
     """Integrate many parameter sets in one kernel call (all cores, GIL released).
 
@@ -264,6 +266,10 @@ def simulate_batch(
     throw : bool
         Raise :class:`SimulationError` on the first failed run instead of returning
         ``success=False`` and a message for it (default False).
+    check_stability : bool
+        Refuse a ``dt`` beyond the stability estimate of :func:`stable_dt_limit`
+        (default). With False the run goes ahead; a blow-up is still detected and
+        reported for that run.
 
     Returns
     -------
@@ -285,16 +291,17 @@ def simulate_batch(
     n_samples = np.empty(len(plist), dtype=np.int64)
     for i, (p, te) in enumerate(zip(plist, ends)):
         try:
-            n_samples[i] = _check_run_args(p, te, dt, sample_dt)
+            n_samples[i] = _check_run_args(p, te, dt, sample_dt, check_stability)
         except (ValueError, TypeError) as exc:
             raise type(exc)(f"run {i}: {exc}") from None
     if not plist:
         return BatchResult((), np.zeros(0, dtype=bool), ())
     raw = _core.run_batch(pack_params(plist), dt, every, n_samples, int(threads or 0))
-    return _unpack(raw, plist, dt, throw)
+    return _unpack(raw, plist, dt, every * dt, throw)
 
 
-def _unpack(raw: dict, plist: list[Params], dt: float, throw: bool) -> BatchResult:
+def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: bool
+            ) -> BatchResult:
     off = raw["offset"]
     status = raw["status"]
     runs = []
@@ -306,11 +313,10 @@ def _unpack(raw: dict, plist: list[Params], dt: float, throw: bool) -> BatchResu
         if not ok and throw:
             raise SimulationError(msg)
         ch = {c: raw[c][sl] for c in CHANNELS}
-        if not ok:  # samples after the failure were never written
-            keep = ch["t"] < raw["fail_time"][i] - 0.5 * dt
-            keep[0] = True
+        if not ok:  # keep the samples written before the failure (last good step)
+            n_keep = int(np.floor((raw["fail_time"][i] - dt) / sample_dt + 1e-9)) + 1
             for c in CHANNELS:
-                ch[c] = ch[c][keep]
+                ch[c] = ch[c][:max(1, min(n, n_keep))]
         droop = p.supply_volume > 0 and p.supply_area > 0
         runs.append(Trajectory(
             t=ch["t"], z=ch["z"], v=ch["v"], a=ch["a"], p_lower=ch["p_lower"],

@@ -56,7 +56,8 @@ inline double segment_area(double h, double rh) {
     if (h <= 0.0) return 0.0;
     if (h >= 2.0 * rh) return kPi * rh * rh;
     const double d = rh - h;
-    return rh * rh * std::acos(d / rh) - d * std::sqrt(h * (2.0 * rh - h));
+    // max(): the two terms cancel to rounding as h -> 0
+    return std::max(0.0, rh * rh * std::acos(d / rh) - d * std::sqrt(h * (2.0 * rh - h)));
 }
 
 // Tables 3-5/3-6: equivalent orifice of the port (contraction tube → port, expansion

@@ -1,0 +1,712 @@
+"""An independent, slow reference implementation of the JBR piston model.
+
+Written from ``MODEL.md`` alone (§1-§8 and the trajectory part of §9), in plain
+Python/NumPy/SciPy, so that the compiled RK4 kernel can be checked by a second
+route. Nothing here is shared with the kernel: the flow function is evaluated
+exactly (no table, §4.3), and trajectories come from ``scipy.integrate.solve_ivp``
+at tight tolerance, integrated piecewise between the instants where the valve law
+has kinks, instead of fixed-step RK4.
+
+Units are SI throughout; pressures are absolute except ``p_feed`` (gauge).
+Parameter dictionaries use the ``MODEL.md`` §2 field names (``default_params()``).
+
+Public API
+----------
+constants   GAMMA, R_GAS, G_ACC, MU_AIR, OMEGA, C1, C2, RHO0, T0, PSI
+flow        psi, mass_flow                         (§4)
+valve       segment_area, passages, path_area,     (§3, §5)
+            port_zeta, port_area, tube_phi, TABLE_BREAKS
+controller  command, SpoolSchedule, spool_position (§3, §8 valve_dead_time)
+model       derived, rhs, acceleration             (§5-§8)
+solution    solve, rk4_solve, default_params       (§7, §9)
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+# --------------------------------------------------------------------------- §1
+GAMMA = 1.4  # heat-capacity ratio of air
+R_GAS = 287.0  # J/(kg K)
+G_ACC = 9.81  # m/s^2
+MU_AIR = 1.81e-5  # Pa s, air viscosity
+OMEGA = (2.0 / (GAMMA + 1.0)) ** (GAMMA / (GAMMA - 1.0))  # eq. 3-6c, critical ratio
+C1 = math.sqrt(GAMMA / R_GAS * (2.0 / (GAMMA + 1.0)) ** ((GAMMA + 1.0) / (GAMMA - 1.0)))  # 3-6a
+C2 = math.sqrt(2.0 * GAMMA / (R_GAS * (GAMMA - 1.0)))  # eq. 3-6b
+RHO0 = 1.185  # kg/m^3, ISO 6358 reference density (§4.2)
+T0 = 293.15  # K, ISO 6358 reference temperature (§4.2)
+PSI = 6894.757293168361  # Pa per psi
+RE_CRIT = 2300.0  # laminar/turbulent switch of the tube resistance (§5)
+
+
+def default_params() -> dict[str, Any]:
+    """The MODEL.md §2 defaults (the thesis' JBR), SI, as a dict of field names."""
+    return dict(
+        p_feed=25 * PSI, frequency=5.3, duty=0.5, m_load=3.951, m_piston=0.5,
+        cf=0.8, lv=0.5, fric_beta=30.0, fric_alpha=1.0,
+        bore=0.0508, stroke=0.3048, rod_d=0.00794, n_rods=2,
+        z0_lower=0.005, z0_upper=0.005, tube_d=0.009525, tube_l=0.5,
+        port_d=0.004, valve_rh=0.00635, spool_travel=0.017, spool_time=0.030,
+        k_in=1.4, k_out=1.0, k_vol=1.2, r_lin=0.999, stop_k=5e6, stop_c=2000.0,
+        v_eps=1e-3, flow_law="nozzle", iso_b=OMEGA, T=293.15, p_atm=101325.0,
+        leak_cross_area=0.0, leak_rod_area=0.0, valve_dead_time=0.0,
+        coulomb_force=0.0, supply_volume=0.0, supply_area=0.0, tube_delay=False,
+    )
+
+
+# --------------------------------------------------------------------------- §4
+def _psi_mid(r: float, flow_law: str, iso_b: float) -> float:
+    """The unlinearised subsonic branch of ψ (eq. 3-7 / §4.2), for r above critical."""
+    if flow_law == "nozzle":
+        return C2 * r ** (1.0 / GAMMA) * math.sqrt(max(0.0, 1.0 - r ** ((GAMMA - 1.0) / GAMMA)))
+    s = (r - iso_b) / (1.0 - iso_b)
+    return C1 * math.sqrt(max(0.0, 1.0 - s * s))
+
+
+def psi(r: float, flow_law: str = "nozzle", r_lin: float = 0.999,
+        iso_b: float = OMEGA) -> float:
+    """Flow function ψ(r) of MODEL.md §4, evaluated exactly, in s·√K/m.
+
+    ``G = sign(p1 - p2)·cf·A·ψ(r)·pu/√T`` with ``r = pd/pu`` (§4.1). For
+    ``flow_law="iso6358"`` the ISO law (§4.2) is written in the same form: with the
+    sonic conductance ``C = cf·A·C1/(ρ0·√T0)``, ``ρ0·C·pu·√(T0/T) = cf·A·C1·pu/√T``,
+    so ψ_iso(r) = C1·(1 for r ≤ b; √(1 - ((r - b)/(1 - b))²) above).
+
+    Both laws are linearised above ``r_lin``: ψ(r) = ψ(r_lin)·(1 - r)/(1 - r_lin).
+    """
+    r = float(r)
+    if not 0.0 <= r <= 1.0:
+        raise ValueError(f"pressure ratio r={r!r} must be in [0, 1]")
+    if flow_law not in ("nozzle", "iso6358"):
+        raise ValueError(f"flow_law={flow_law!r}")
+    crit = OMEGA if flow_law == "nozzle" else float(iso_b)
+    if r <= crit:
+        return C1  # choked, eq. 3-7a
+    if r <= r_lin:
+        return _psi_mid(r, flow_law, iso_b)  # eq. 3-7b / ISO ellipse
+    return _psi_mid(r_lin, flow_law, iso_b) * (1.0 - r) / (1.0 - r_lin)  # §4 tail
+
+
+def mass_flow(p1: float, p2: float, cf_area: float, T: float, flow_law: str = "nozzle",
+              r_lin: float = 0.999, iso_b: float = OMEGA) -> float:
+    """Signed mass flow G(p1 → p2), kg/s, positive from 1 to 2 (MODEL.md §4).
+
+    ``cf_area`` is cf·A (m²); pressures absolute (Pa); T in K.
+    """
+    if p1 == p2:
+        return 0.0
+    if p1 > p2:
+        return cf_area * psi(p2 / p1, flow_law, r_lin, iso_b) * p1 / math.sqrt(T)
+    return -cf_area * psi(p1 / p2, flow_law, r_lin, iso_b) * p2 / math.sqrt(T)
+
+
+# --------------------------------------------------------------------------- §3, §5
+def segment_area(h: float, rh: float) -> float:
+    """Uncovered area of a circular port of radius ``rh`` at spool opening ``h`` (m²).
+
+    Circular segment, eq. 3-11/3-12:
+    A = Rh²·acos((Rh - h)/Rh) - (Rh - h)·√(h(2Rh - h)) for 0 < h < 2Rh,
+    0 for h ≤ 0, πRh² for h ≥ 2Rh.
+    """
+    if h <= 0.0:
+        return 0.0
+    if h >= 2.0 * rh:
+        return math.pi * rh * rh
+    d = rh - h
+    return rh * rh * math.acos(d / rh) - d * math.sqrt(h * (2.0 * rh - h))
+
+
+#: Spool positions (m) where Table 3-2 changes row.
+TABLE_BREAKS = (1e-3, 6.35e-3, 8.35e-3, 8.65e-3, 10.65e-3, 16e-3)
+
+# Table 3-2 as rows (x_lo, x_hi, left_mode, (a, b), right_mode, (a, b)), xe = a + b·x.
+_ROWS = (
+    (0.0, 1e-3, "out", (6.35e-3, 1.0), "in", (6.35e-3, -1.0)),
+    (1e-3, 6.35e-3, "out", (8.35e-3, -1.0), "in", (6.35e-3, -1.0)),
+    (6.35e-3, 8.35e-3, "out", (8.35e-3, -1.0), "closed", (0.0, 0.0)),
+    (8.35e-3, 8.65e-3, "closed", (0.0, 0.0), "closed", (0.0, 0.0)),
+    (8.65e-3, 10.65e-3, "closed", (0.0, 0.0), "out", (-8.65e-3, 1.0)),
+    (10.65e-3, 16e-3, "in", (-10.65e-3, 1.0), "out", (-8.65e-3, 1.0)),
+    (16e-3, math.inf, "in", (-10.65e-3, 1.0), "out", (3 * 6.35e-3 + 4.3e-3, -1.0)),
+)
+
+
+def passages(x: float) -> tuple[str, float, str, float]:
+    """Table 3-2: spool position x (m) -> (left_mode, xeL, right_mode, xeU).
+
+    "left" is the lower chamber, "right" the upper; modes are ``"in"`` (supply →
+    chamber), ``"out"`` (chamber → atmosphere) or ``"closed"``; xe in m (0 when
+    closed). Rows are half-open ``[lo, hi)`` as in MODEL.md §3; the last row is
+    used for every x ≥ 16 mm. The breakpoints are the table's literal millimetres.
+    """
+    for lo, hi, lm, (la, lb), rm, (ra, rb) in _ROWS:
+        if x < hi:
+            xel = la + lb * x if lm != "closed" else 0.0
+            xeu = ra + rb * x if rm != "closed" else 0.0
+            return lm, xel, rm, xeu
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def port_zeta(p: Mapping[str, Any]) -> float:
+    """Port local-resistance coefficient ζ (Tables 3-5, 3-6; MODEL.md §5), referenced
+    to the port velocity: 0.5(1 - A_port/A_t) + (1 - A_port/A_L)²."""
+    a_t = math.pi * p["tube_d"] ** 2 / 4
+    a_l = math.pi * p["bore"] ** 2 / 4
+    a_port = math.pi * p["port_d"] ** 2 / 4
+    return 0.5 * (1.0 - a_port / a_t) + (1.0 - a_port / a_l) ** 2
+
+
+def port_area(p: Mapping[str, Any]) -> float:
+    """Equivalent orifice of the cylinder port, A_eq = A_port/√ζ (m², MODEL.md §5)."""
+    return math.pi * p["port_d"] ** 2 / 4 / math.sqrt(port_zeta(p))
+
+
+def path_area(mode: str, xe: float, p: Mapping[str, Any]) -> float:
+    """Area of the valve-to-chamber path (m², MODEL.md §5).
+
+    A_v = min(A_seg(xe), A_t) (eq. 3-11/12 capped by the tube); the open path is the
+    series combination (A_v⁻² + A_eq⁻²)^(-1/2); 0 when the passage is closed or A_v = 0.
+    """
+    if mode == "closed":
+        return 0.0
+    a_t = math.pi * p["tube_d"] ** 2 / 4
+    a_v = min(segment_area(xe, p["valve_rh"]), a_t)
+    if a_v <= 0.0:
+        return 0.0
+    a_eq = port_area(p)
+    return 1.0 / math.sqrt(a_v ** -2 + a_eq ** -2)
+
+
+def tube_phi(g_v: float, p_ch: float, p: Mapping[str, Any]) -> float:
+    """Tube attenuation φ (eq. 3-20..3-23, MODEL.md §5) for valve flow ``g_v`` (kg/s)
+    reaching a chamber at pressure ``p_ch`` (Pa).
+
+    φ = exp(-(R_t·R·T/(2 p_ch))·(tube_l/c)), Re = 4|G_v|/(π·tube_d·μ),
+    R_t = 32μ/d² (Re < 2300) else 0.1582·μ·Re^(3/4)/d² (Blasius).
+    """
+    d = p["tube_d"]
+    re = 4.0 * abs(g_v) / (math.pi * d * MU_AIR)
+    r_t = 32.0 * MU_AIR / d ** 2 if re < RE_CRIT else 0.1582 * MU_AIR * re ** 0.75 / d ** 2
+    c = math.sqrt(GAMMA * R_GAS * p["T"])
+    return math.exp(-(r_t * R_GAS * p["T"] / (2.0 * p_ch)) * (p["tube_l"] / c))
+
+
+def command(t: float, p: Mapping[str, Any]) -> int:
+    """Controller command u(t) (§3): 1 (UP) while (t mod 1/f) < duty/f, else 0 (DOWN)."""
+    period = 1.0 / p["frequency"]
+    phase = t - math.floor(t / period) * period
+    return 1 if phase < p["duty"] * period else 0
+
+
+class SpoolSchedule:
+    """Closed-form spool position x(t) over [0, t_end] (§3 eq. 3-9/3-10, §8 dead time).
+
+    The command changes at s_k (UP at k/f, DOWN at (k + duty)/f). Each change starts a
+    motion at s_k + valve_dead_time from rest, at the position x_k reached then, with
+    constant acceleration a_s = 2·travel/spool_time² toward its target (travel for
+    UP, 0 for DOWN): x = clip(x_k ± a_s (t - t_k)²/2, 0, travel). A later motion that
+    starts mid-travel restarts the law from the position reached (from rest).
+    """
+
+    def __init__(self, p: Mapping[str, Any], t_end: float) -> None:
+        self.travel = float(p["spool_travel"])
+        self.a_s = 2.0 * self.travel / float(p["spool_time"]) ** 2  # m/s^2, eq. 3-9
+        period = 1.0 / float(p["frequency"])
+        d = float(p["valve_dead_time"])
+        self.edges: list[float] = []  # command changes (s)
+        self.starts: list[float] = []  # motion starts (s)
+        self.x0: list[float] = []  # position at each motion start (m)
+        self.sign: list[int] = []  # +1 UP, -1 DOWN
+        k = 0
+        while True:
+            up, down = k * period, (k + float(p["duty"])) * period
+            if up > t_end:
+                break
+            for s, sg in ((up, 1), (down, -1)):
+                if s > t_end:
+                    break
+                start = s + d
+                self.edges.append(s)
+                x_start = self.position(start) if self.starts else 0.0
+                self.starts.append(start)
+                self.x0.append(x_start)
+                self.sign.append(sg)
+            k += 1
+
+    def _motion(self, i: int, t: float) -> float:
+        dx = 0.5 * self.a_s * (t - self.starts[i]) ** 2
+        if self.sign[i] > 0:
+            return min(self.x0[i] + dx, self.travel)
+        return max(self.x0[i] - dx, 0.0)
+
+    def position(self, t: float) -> float:
+        """Spool position x(t), m (0 before the first motion starts)."""
+        i = bisect.bisect_right(self.starts, t) - 1
+        return 0.0 if i < 0 else self._motion(i, t)
+
+    def kinks(self, p: Mapping[str, Any]) -> list[float]:
+        """Instants where the valve law of time is not smooth, sorted.
+
+        Command edges, motion starts, arrivals at the ends, and the instants the spool
+        crosses a Table 3-2 breakpoint or an x where the uncovered area hits one of
+        its own kinks (A_seg = A_t, where the tube cap engages, and h = 2Rh).
+        """
+        xs = sorted(set(TABLE_BREAKS) | set(_area_kink_positions(p)))
+        out = set(self.edges) | set(self.starts)
+        for i, (t0, x0, sg) in enumerate(zip(self.starts, self.x0, self.sign)):
+            t_next = self.starts[i + 1] if i + 1 < len(self.starts) else math.inf
+            target = self.travel if sg > 0 else 0.0
+            if target != x0:
+                t_arr = t0 + math.sqrt(2.0 * abs(target - x0) / self.a_s)
+                if t_arr < t_next:
+                    out.add(t_arr)
+            for xb in xs:
+                if (sg > 0 and x0 < xb < target) or (sg < 0 and target < xb < x0):
+                    tb = t0 + math.sqrt(2.0 * abs(xb - x0) / self.a_s)
+                    if tb < t_next:
+                        out.add(tb)
+        return sorted(out)
+
+
+def _area_kink_positions(p: Mapping[str, Any]) -> list[float]:
+    """Spool positions where A_v(x) = min(A_seg(xe(x)), A_t) has a kink inside a row."""
+    rh = float(p["valve_rh"])
+    a_t = math.pi * float(p["tube_d"]) ** 2 / 4
+    hs = [2.0 * rh]
+    if a_t < math.pi * rh * rh:
+        hs.append(brentq(lambda h: segment_area(h, rh) - a_t, 0.0, 2.0 * rh,
+                         xtol=1e-15, rtol=1e-15))
+    out = []
+    for lo, hi, lm, (la, lb), rm, (ra, rb) in _ROWS:
+        hi = min(hi, float(p["spool_travel"]))
+        for mode, a, b in ((lm, la, lb), (rm, ra, rb)):
+            if mode == "closed" or b == 0.0:
+                continue
+            for h in hs:
+                x = (h - a) / b
+                if lo < x < hi:
+                    out.append(x)
+    return out
+
+
+def spool_position(t: float, p: Mapping[str, Any]) -> float:
+    """Spool position x(t), m (builds a SpoolSchedule; use the class for many calls)."""
+    return SpoolSchedule(p, t).position(t)
+
+
+# --------------------------------------------------------------------------- model
+class _Model:
+    """Per-parameter-set constants and the fast scalar right-hand side (§5-§8)."""
+
+    def __init__(self, p: Mapping[str, Any], t_end: float) -> None:
+        self.p = dict(p)
+        g = lambda k: float(p[k])  # noqa: E731
+        self.T = g("T")
+        self.RT = R_GAS * self.T
+        self.sqrtT = math.sqrt(self.T)
+        self.p_atm = g("p_atm")
+        self.p_sup = self.p_atm + g("p_feed")
+        self.A_L = math.pi * g("bore") ** 2 / 4
+        self.A_r = int(p["n_rods"]) * math.pi * g("rod_d") ** 2 / 4
+        self.A_U = self.A_L - self.A_r
+        self.A_t = math.pi * g("tube_d") ** 2 / 4
+        self.M = g("m_piston") + g("m_load")
+        self.stroke = g("stroke")
+        v_tube = self.A_t * (g("tube_l") + g("lv"))  # eq. 3-1 virtual tube
+        self.VL0 = self.A_L * g("z0_lower") + v_tube  # V_L = VL0 + A_L z
+        self.VU0 = self.A_U * (g("z0_upper") + self.stroke) + v_tube  # V_U = VU0 - A_U z
+        self.cf = g("cf")
+        self.k_in, self.k_out, self.k_vol = g("k_in"), g("k_out"), g("k_vol")
+        self.law = str(p["flow_law"])
+        if self.law not in ("nozzle", "iso6358"):
+            raise ValueError(f"flow_law={self.law!r}")
+        self.iso_b = g("iso_b")
+        self.crit = OMEGA if self.law == "nozzle" else self.iso_b
+        self.r_lin = g("r_lin")
+        self.psi_lin = _psi_mid(self.r_lin, self.law, self.iso_b) if self.r_lin < 1 else 0.0
+        self.stop_k, self.stop_c = g("stop_k"), g("stop_c")
+        self.v_eps = g("v_eps")
+        self.beta, self.alpha, self.fc = g("fric_beta"), g("fric_alpha"), g("coulomb_force")
+        self.a_cross, self.a_rod = g("leak_cross_area"), g("leak_rod_area")
+        self.droop = g("supply_volume") > 0 and g("supply_area") > 0
+        self.V_s, self.a_sup = g("supply_volume"), g("supply_area")
+        self.delay = bool(p["tube_delay"])
+        c = math.sqrt(GAMMA * self.RT)
+        self.tau = g("tube_l") / c  # s, sound-speed transit
+        d = g("tube_d")
+        self.re_k = 4.0 / (math.pi * d * MU_AIR)
+        self.rt_lam = 32.0 * MU_AIR / d ** 2
+        self.rt_turb = 0.1582 * MU_AIR / d ** 2
+        self.phi_k = self.RT / 2.0 * self.tau  # φ = exp(-R_t·phi_k/p_ch)
+        self.sched = SpoolSchedule(p, t_end)
+        self.n = 5 if self.droop else 4
+        # path area memo: A_path depends on time only through x
+        self._x_memo = math.nan
+        self._a_memo = (None, 0.0, None, 0.0)
+        # delay history (set by the driver): G_v(s) for s < 0 is 0
+        self.history: Callable[[float], tuple[float, float]] | None = None
+        self.hist_on = False
+        # end-stop side used by f (None: from the sign of z); the driver fixes it per
+        # solver call and ends the call with an event when z crosses 0 or stroke
+        self.contact: tuple[bool | None, bool | None] = (None, None)
+
+    # -- flow (§4)
+    def psi(self, r: float) -> float:
+        if r <= self.crit:
+            return C1
+        if r > self.r_lin:
+            return self.psi_lin * (1.0 - r) / (1.0 - self.r_lin)
+        if self.law == "nozzle":
+            return C2 * r ** (1.0 / GAMMA) * math.sqrt(1.0 - r ** ((GAMMA - 1.0) / GAMMA))
+        s = (r - self.iso_b) / (1.0 - self.iso_b)
+        return C1 * math.sqrt(1.0 - s * s)
+
+    def G(self, p1: float, p2: float, cfa: float) -> float:
+        if p1 > p2:
+            return cfa * self.psi(p2 / p1) * p1 / self.sqrtT
+        if p2 > p1:
+            return -cfa * self.psi(p1 / p2) * p2 / self.sqrtT
+        return 0.0
+
+    # -- valve (§3, §5)
+    def areas(self, x: float) -> tuple[str, float, str, float]:
+        if x != self._x_memo:
+            lm, xel, rm, xeu = passages(x)
+            self._a_memo = (lm, path_area(lm, xel, self.p), rm, path_area(rm, xeu, self.p))
+            self._x_memo = x
+        return self._a_memo
+
+    def valve_flows(self, t: float, p_l: float, p_u: float, p_s: float
+                    ) -> tuple[float, float, float]:
+        """(G_vL, G_vU, Σ G_v over inflow passages), kg/s, positive into the chamber."""
+        lm, al, rm, au = self.areas(self.sched.position(t))
+        out = []
+        g_in = 0.0
+        for mode, a, p_ch in ((lm, al, p_l), (rm, au, p_u)):
+            if a == 0.0:
+                out.append(0.0)
+            elif mode == "in":
+                g = self.G(p_s, p_ch, self.cf * a)
+                g_in += g
+                out.append(g)
+            else:
+                out.append(-self.G(p_ch, self.p_atm, self.cf * a))
+        return out[0], out[1], g_in
+
+    def phi(self, g_v: float, p_ch: float) -> float:
+        re = self.re_k * abs(g_v)
+        r_t = self.rt_lam if re < RE_CRIT else self.rt_turb * re ** 0.75
+        return math.exp(-r_t * self.phi_k / p_ch)
+
+    # -- piston (§7)
+    def accel(self, z: float, v: float, p_l: float, p_u: float,
+              lower: bool | None = None, upper: bool | None = None) -> float:
+        """a = F/M (§7). ``lower``/``upper`` force the end-stop law's side (the
+        solver's contact mode); by default the side is the sign of z (resp. z - stroke).
+        """
+        f_f = (self.beta * (abs(v) ** self.alpha) + self.fc) * math.tanh(v / self.v_eps)
+        if lower is None:
+            lower, upper = z < 0.0, z > self.stroke
+        f_stop = 0.0
+        if lower:
+            f_stop = max(0.0, -self.stop_k * z - self.stop_c * v)
+        elif upper:
+            f_stop = min(0.0, -self.stop_k * (z - self.stroke) - self.stop_c * v)
+        f = p_l * self.A_L - p_u * self.A_U - self.p_atm * self.A_r - self.M * G_ACC - f_f + f_stop
+        return f / self.M
+
+    # -- right-hand side (§6-§8)
+    def f(self, t: float, y: Sequence[float],
+          gv_delayed: tuple[float, float] | None = None) -> list[float]:
+        z, v, p_l, p_u = y[0], y[1], y[2], y[3]
+        p_s = y[4] if self.droop else self.p_sup
+        g_vl, g_vu, g_in = self.valve_flows(t, p_l, p_u, p_s)
+        if self.delay:
+            if gv_delayed is None:
+                gv_delayed = self.history(t - self.tau) if self.hist_on else (0.0, 0.0)
+            dl, du = gv_delayed
+        else:
+            dl, du = g_vl, g_vu
+        g_l = self.phi(dl, p_l) * dl  # eq. 3-20..23 (delayed with §8 tube_delay)
+        g_u = self.phi(du, p_u) * du
+        if self.a_cross > 0.0:  # §8 cross_leakage
+            g_x = self.G(p_l, p_u, self.a_cross)
+            g_l -= g_x
+            g_u += g_x
+        if self.a_rod > 0.0:  # §8 rod_leakage
+            g_u -= self.G(p_u, self.p_atm, self.a_rod)
+        v_l = self.VL0 + self.A_L * z
+        v_u = self.VU0 - self.A_U * z
+        dp_l = (self.RT / v_l * (self.k_in * max(g_l, 0.0) - self.k_out * max(-g_l, 0.0))
+                - self.k_vol * p_l / v_l * (self.A_L * v))
+        dp_u = (self.RT / v_u * (self.k_in * max(g_u, 0.0) - self.k_out * max(-g_u, 0.0))
+                + self.k_vol * p_u / v_u * (self.A_U * v))
+        out = [v, self.accel(z, v, p_l, p_u, *self.contact), dp_l, dp_u]
+        if self.droop:  # §8 supply_droop
+            out.append(self.RT / self.V_s * (self.G(self.p_sup, p_s, self.a_sup) - g_in))
+        return out
+
+    def y0(self) -> list[float]:
+        """Initial state (§7): z = v = 0, p_L = p_U = p_atm (p_s = p_atm + p_feed)."""
+        y = [0.0, 0.0, self.p_atm, self.p_atm]
+        if self.droop:
+            y.append(self.p_sup)
+        return y
+
+
+def derived(p: Mapping[str, Any]) -> dict[str, float]:
+    """Derived quantities of §1/§2/§5: areas (m²), mass (kg), dead volumes (m³), etc."""
+    m = _Model(p, 0.0)
+    return dict(A_L=m.A_L, A_r=m.A_r, A_U=m.A_U, A_t=m.A_t, A_eq=port_area(p), M=m.M,
+                V_L_dead=m.VL0, V_U_top=m.VU0, tau=m.tau, a_s=m.sched.a_s,
+                c=math.sqrt(GAMMA * m.RT))
+
+
+def rhs(t: float, y: Sequence[float], p: Mapping[str, Any],
+        gv_delayed: tuple[float, float] | None = None) -> np.ndarray:
+    """dy/dt of the model (MODEL.md §3-§8) for y = (z, v, p_L, p_U[, p_s]).
+
+    With ``tube_delay`` on, ``gv_delayed`` = (G_vL, G_vU) at t - tube_l/c must be given
+    for t ≥ tube_l/c (the model is a delay equation); before that it is (0, 0).
+    Slow (rebuilds the parameter set on each call): for tests and spot checks.
+    """
+    m = _Model(p, t)
+    if m.delay and gv_delayed is None:
+        if t >= m.tau:
+            raise ValueError("tube_delay: pass gv_delayed = G_v(t - tau)")
+        gv_delayed = (0.0, 0.0)
+    return np.array(m.f(t, y, gv_delayed))
+
+
+def acceleration(y: Sequence[float], p: Mapping[str, Any]) -> float:
+    """Total piston acceleration a (m/s², §7, stop force included) in state y."""
+    return _Model(p, 0.0).accel(y[0], y[1], y[2], y[3])
+
+
+# --------------------------------------------------------------------------- solve
+class _History:
+    """Dense state history (piecewise polynomials from solve_ivp) -> delayed G_v."""
+
+    def __init__(self, model: _Model) -> None:
+        self.m = model
+        self.t0: list[float] = []
+        self.interp: list[Callable[[float], np.ndarray]] = []
+
+    def add(self, sol: Any) -> None:
+        ts = sol.ts
+        for i, ip in enumerate(sol.interpolants):
+            self.t0.append(float(min(ts[i], ts[i + 1])))
+            self.interp.append(ip)
+
+    def __call__(self, s: float) -> tuple[float, float]:
+        if s < 0.0:
+            return 0.0, 0.0
+        i = max(bisect.bisect_right(self.t0, s) - 1, 0)
+        y = self.interp[i](s)
+        m = self.m
+        p_s = y[4] if m.droop else m.p_sup
+        g_l, g_u, _ = m.valve_flows(s, y[2], y[3], p_s)
+        return g_l, g_u
+
+
+def _grid(t_end: float, dt: float) -> np.ndarray:
+    n = int(round(t_end / dt))
+    if abs(n * dt - t_end) > 1e-9 * max(1.0, t_end):
+        raise ValueError(f"t_end={t_end!r} is not a whole multiple of {dt!r}")
+    return np.arange(n + 1) * dt
+
+
+def _pack(m: _Model, t: np.ndarray, y: np.ndarray) -> dict[str, Any]:
+    a = np.array([m.accel(*y[:4, k]) for k in range(t.size)])
+    return dict(
+        t=t, z=y[0].copy(), v=y[1].copy(), a=a, p_lower=y[2].copy(), p_upper=y[3].copy(),
+        spool=np.array([m.sched.position(tk) for tk in t]),
+        command=np.array([float(command(tk, m.p)) for tk in t]),
+        p_supply=y[4].copy() if m.droop else None,
+    )
+
+
+def _initial_contact(m: _Model, y: np.ndarray) -> tuple[bool, bool]:
+    """Which side of each end-stop law the state starts on (z on the boundary: the side
+    the motion goes to, by v, else by the free acceleration)."""
+    z, v = y[0], y[1]
+    a_free = m.accel(z, v, y[2], y[3], False, False)
+    lower = z < 0.0 or (z == 0.0 and (v < 0.0 or (v == 0.0 and a_free < 0.0)))
+    zu = z - m.stroke
+    upper = zu > 0.0 or (zu == 0.0 and (v > 0.0 or (v == 0.0 and a_free > 0.0)))
+    return lower, upper
+
+
+def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
+          rtol: float = 1e-10, atol: float | Sequence[float] | None = None,
+          y0: Sequence[float] | None = None, method: str = "DOP853") -> dict[str, Any]:
+    """High-accuracy trajectory of the model (MODEL.md §7, §9) with ``solve_ivp``.
+
+    The integration is split at every instant where the right-hand side is not smooth
+    in time (``SpoolSchedule.kinks``: command edges, dead-time-shifted spool starts,
+    spool arrivals, Table 3-2 breakpoints and tube-cap crossings during spool motion),
+    so the solver never steps across a kink of the valve law. State-dependent kinks
+    (end-stop contact, Re = 2300, r = r_lin, sign of the net flow, |v|) are left to the
+    adaptive error control, which at these tolerances resolves them by step rejection.
+
+    Method: DOP853 by default. The system is only mildly stiff (fastest modes ~ 3e3
+    1/s: end-stop contact ω ≈ √(stop_k/M) ≈ 1e3 rad/s, Coulomb smoothing
+    coulomb_force/(v_eps·M), the linearised flow tail) while the accuracy asked for
+    already limits steps to ≲ 1e-4 s, so an explicit 8th-order pair is the cheapest
+    way to reach rtol 1e-10, and it needs no Jacobian of this non-smooth RHS (Radau
+    would difference it; LSODA's stiffness switching is not needed).
+
+    Tube delay (§8) is a delay equation G_ch(t) = φ(p_ch(t), G_v(t - τ))·G_v(t - τ),
+    τ = tube_l/c, G_v = 0 for t < 0. It is solved by the method of steps: segments
+    are at most τ long, so every delayed time lies in already-computed history, which
+    is the solver's dense (7th-order) output; G_v(t - τ) is recomputed from the
+    delayed state. The jump of G_ch at t = τ and the kinks shifted by τ and 2τ are
+    segment boundaries too.
+
+    Parameters
+    ----------
+    p : mapping of MODEL.md §2 field names (SI), e.g. ``default_params()``.
+    t_end : s, a whole multiple of ``sample_dt``.
+    sample_dt : s, output spacing; samples at k·sample_dt, k = 0..round(t_end/sample_dt).
+    rtol, atol : solver tolerances; atol per state defaults to (1e-12 m, 1e-10 m/s,
+        1e-6 Pa, 1e-6 Pa[, 1e-6 Pa]).
+    y0 : initial state (default §7: at rest on the bottom stop, atmospheric chambers).
+
+    Returns
+    -------
+    dict of arrays ``t, z, v, a, p_lower, p_upper, spool, command`` and ``p_supply``
+    (None without supply droop); command is 1.0 for UP, 0.0 for DOWN.
+    """
+    m = _Model(p, t_end)
+    t_s = _grid(t_end, sample_dt)
+    if atol is None:
+        atol = [1e-12, 1e-10] + [1e-6] * (m.n - 2)
+    y = np.array(m.y0() if y0 is None else y0, dtype=float)
+    if y.size != m.n:
+        raise ValueError(f"y0 must have {m.n} components")
+    cuts = set(k for k in m.sched.kinks(p) if 0.0 < k < t_end)
+    hist = None
+    if m.delay:
+        shifted = [0.0] + sorted(cuts)
+        for k in shifted:
+            for j in (1, 2):
+                if 0.0 < k + j * m.tau < t_end:
+                    cuts.add(k + j * m.tau)
+    bounds = [0.0] + sorted(cuts) + [t_end]
+    if m.delay:  # method of steps: no segment longer than τ
+        fine = [0.0]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            n = max(1, math.ceil((b - a) / m.tau * (1 + 1e-12)))
+            fine.extend(a + (b - a) * np.arange(1, n + 1) / n)
+        bounds = fine
+        hist = _History(m)
+        m.history = hist
+    out = np.empty((m.n, t_s.size))
+    j = 0
+    lower, upper = _initial_contact(m, y)
+
+    def ev_lower(t: float, yy: np.ndarray) -> float:
+        return yy[0]
+
+    def ev_upper(t: float, yy: np.ndarray) -> float:
+        return yy[0] - m.stroke
+
+    ev_lower.terminal = ev_upper.terminal = True  # type: ignore[attr-defined]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if b - a <= 1e-15:
+            continue
+        m.hist_on = m.delay and a >= m.tau * (1 - 1e-12)
+        t = a
+        for _ in range(100_000):
+            # the end-stop force jumps by stop_c·|v| when z crosses 0 (or stroke): fix
+            # the side for this call and stop at the crossing, watching only the exit
+            # direction, so that no step straddles that jump either
+            m.contact = (lower, upper)
+            ev_lower.direction = 1.0 if lower else -1.0  # type: ignore[attr-defined]
+            ev_upper.direction = -1.0 if upper else 1.0  # type: ignore[attr-defined]
+            sol = solve_ivp(lambda tt, yy: m.f(tt, yy), (t, b), y, method=method,
+                            rtol=rtol, atol=atol, dense_output=True,
+                            events=[ev_lower, ev_upper])
+            if sol.status < 0:
+                raise RuntimeError(f"solve_ivp failed on [{t}, {b}]: {sol.message}")
+            t_stop = float(sol.t[-1])
+            last = sol.status == 0 and b == bounds[-1]
+            k = j
+            while k < t_s.size and (t_s[k] < t_stop or (last and t_s[k] <= b + 1e-12)):
+                k += 1
+            if k > j:
+                out[:, j:k] = sol.sol(np.clip(t_s[j:k], t, t_stop))
+                j = k
+            if hist is not None:
+                hist.add(sol.sol)
+            y = sol.y[:, -1]
+            if sol.status == 0:
+                break
+            if sol.t_events[0].size:
+                lower = not lower
+            if sol.t_events[1].size:
+                upper = not upper
+            t = t_stop
+        else:  # pragma: no cover
+            raise RuntimeError(f"end-stop chatter: too many contact events near t={t}")
+    m.contact = (None, None)
+    return _pack(m, t_s, out)
+
+
+def rk4_solve(p: Mapping[str, Any], t_end: float, dt: float = 2e-5,
+              sample_dt: float = 1e-3) -> dict[str, Any]:
+    """Fixed-step classical RK4 of *this* reference RHS (a diagnostic, not the kernel).
+
+    It shows the size of the discretisation error that the kernel's scheme (RK4 at dt,
+    MODEL.md §7) must have on this model, which is what the agreement tolerances of
+    ``test_independent.py`` are derived from. Tube delay uses G_v stored at each step
+    start and linearly interpolated (the kernel's documented convention). Slow: about
+    4·t_end/dt pure-Python RHS calls.
+    """
+    m = _Model(p, t_end)
+    n = int(round(t_end / dt))
+    stride = int(round(sample_dt / dt))
+    if abs(stride * dt - sample_dt) > 1e-12 or n % stride:
+        raise ValueError("sample_dt must be a multiple of dt and divide t_end")
+    y = np.array(m.y0())
+    out = np.empty((m.n, n // stride + 1))
+    out[:, 0] = y
+    hl: list[float] = []
+    hu: list[float] = []
+
+    def delayed(s: float) -> tuple[float, float]:
+        if s < 0.0:
+            return 0.0, 0.0
+        u = s / dt
+        i = min(int(u), len(hl) - 1)
+        w = u - i
+        if i + 1 < len(hl):
+            return hl[i] + w * (hl[i + 1] - hl[i]), hu[i] + w * (hu[i + 1] - hu[i])
+        return hl[i], hu[i]
+
+    for i in range(n):
+        t = i * dt
+        if m.delay:
+            p_s = y[4] if m.droop else m.p_sup
+            g_l, g_u, _ = m.valve_flows(t, y[2], y[3], p_s)
+            hl.append(g_l)
+            hu.append(g_u)
+
+        def f(tt: float, yy: np.ndarray) -> np.ndarray:
+            gd = delayed(tt - m.tau) if m.delay else None
+            return np.array(m.f(tt, yy, gd))
+
+        k1 = f(t, y)
+        k2 = f(t + dt / 2, y + dt / 2 * k1)
+        k3 = f(t + dt / 2, y + dt / 2 * k2)
+        k4 = f(t + dt, y + dt * k3)
+        y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if (i + 1) % stride == 0:
+            out[:, (i + 1) // stride] = y
+    return _pack(m, np.arange(out.shape[1]) * sample_dt, out)

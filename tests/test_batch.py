@@ -1,0 +1,93 @@
+"""Batch mode: results independent of thread count, batch size and order; per-run
+failures reported without touching the other runs."""
+
+import numpy as np
+import pytest
+
+import jbr
+from jbr.simulate import CHANNELS
+
+
+def varied_params(n: int, seed: int = 0) -> list[jbr.Params]:
+    rng = np.random.default_rng(seed)
+    effects = [{}, {"leak_cross_area": 1e-6}, {"leak_rod_area": 8e-7},
+               {"valve_dead_time": 0.005}, {"coulomb_force": 12.0},
+               {"supply_volume": 2e-4, "supply_area": 5e-6}, {"tube_delay": True},
+               {"fric_alpha": 0.7}, {"flow_law": "iso6358", "iso_b": 0.35}]
+    out = []
+    for i in range(n):
+        out.append(jbr.Params(p_feed=jbr.psig(rng.uniform(15, 45)),
+                              frequency=float(rng.uniform(3, 8)),
+                              m_load=float(rng.uniform(2, 8)), **effects[i % len(effects)]))
+    return out
+
+
+def same(a: jbr.Trajectory, b: jbr.Trajectory) -> bool:
+    return all(np.array_equal(getattr(a, c), getattr(b, c), equal_nan=True)
+               for c in CHANNELS if getattr(a, c) is not None)
+
+
+@pytest.fixture(scope="module")
+def params64():
+    return varied_params(64)
+
+
+@pytest.fixture(scope="module")
+def batch64(params64):
+    return jbr.simulate_batch(params64, n_cycles=3, threads=2)
+
+
+def test_batch_of_64_equals_batch_of_1(params64, batch64):
+    for i in (0, 1, 5, 6, 7, 8, 13, 40, 63):
+        solo = jbr.simulate_batch([params64[i]], n_cycles=3, threads=1)
+        assert same(solo[0], batch64[i]), f"run {i} differs"
+
+
+def test_thread_count_does_not_change_results(params64, batch64):
+    one = jbr.simulate_batch(params64, n_cycles=3, threads=1)
+    for a, b in zip(one, batch64):
+        assert same(a, b)
+
+
+def test_order_of_runs_does_not_change_results(params64, batch64):
+    perm = np.random.default_rng(1).permutation(len(params64))
+    shuffled = jbr.simulate_batch([params64[i] for i in perm], n_cycles=3, threads=2)
+    for k, i in enumerate(perm):
+        assert same(shuffled[k], batch64[i])
+
+
+def test_runs_have_their_own_lengths(params64, batch64):
+    for p, tr in zip(params64, batch64):
+        assert tr.success
+        assert len(tr.t) == int(np.ceil(3 / p.frequency / 1e-3 - 1e-9)) + 1
+        assert tr.t[0] == 0.0
+        np.testing.assert_allclose(np.diff(tr.t), 1e-3, rtol=1e-9)
+
+
+def test_failure_is_reported_per_run_and_does_not_disturb_others():
+    good = jbr.Params()
+    # a 2e-9 m^3 lower chamber: its pressure mode is far too stiff for dt = 2e-5
+    bad = jbr.Params(z0_lower=1e-6, tube_l=0.0, lv=0.0)
+    res = jbr.simulate_batch([good, bad, good], n_cycles=2, check_stability=False)
+    assert list(res.success) == [True, False, True]
+    assert res[1].message.startswith("run 1: numerical blow-up at t=")
+    assert "reduce dt" in res[1].message
+    assert len(res[1].t) < len(res[0].t)
+    assert np.all(np.isfinite(res[1].z))  # never a silent NaN
+    assert res[1].t[-1] < 1e-3 + 1e-12  # only the samples before the blow-up
+    solo = jbr.simulate_batch([good], n_cycles=2)
+    assert same(res[0], solo[0]) and same(res[2], solo[0])
+    with pytest.raises(jbr.SimulationError, match=r"run 1: numerical blow-up at t=\d"):
+        jbr.simulate_batch([good, bad], n_cycles=2, check_stability=False, throw=True)
+    assert issubclass(jbr.SimulationError, RuntimeError)
+
+
+def test_unstable_dt_rejected_up_front():
+    with pytest.raises(ValueError, match=r"run 1: dt=0.0001 s cannot be stable .* end-stop"):
+        jbr.simulate_batch([jbr.Params(), jbr.Params(stop_k=1e10)], dt=1e-4)
+    with pytest.raises(ValueError, match=r"run 0: dt=2e-05 s cannot be stable .* chamber pressure"):
+        jbr.simulate_batch([jbr.Params(z0_lower=1e-6, tube_l=0.0, lv=0.0)])
+
+
+def test_empty_batch():
+    assert len(jbr.simulate_batch([])) == 0

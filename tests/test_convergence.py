@@ -1,0 +1,50 @@
+"""Convergence of the kernel's fixed-step RK4 (measured, not assumed)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jbr
+
+# A window in which the model's right-hand side is smooth: the spool rests at x = 0
+# (dead time), the upper chamber fills choked (p_U < Ω p_s at 100 psig), the lower
+# chamber sits in the linear tail near atmosphere, the tube is folded into the virtual
+# tube (tube_l = 0, so the Re = 2300 switch of the attenuation is inert) and the piston
+# is pressed into its bottom stop without contact damping (stop force −k z, linear).
+SMOOTH = dict(valve_dead_time=0.05, tube_l=0.0, lv=1.0, p_feed=jbr.psig(100), stop_c=0.0)
+
+
+def test_rk4_is_fourth_order_where_the_model_is_smooth():
+    p = jbr.Params(**SMOOTH)
+    t_end = 0.045
+    ref = jbr.simulate(p, t_end=t_end, dt=2e-4 / 64)
+    errs = []
+    for dt in (2e-4, 1e-4, 5e-5):
+        tr = jbr.simulate(p, t_end=t_end, dt=dt)
+        errs.append(np.max(np.abs(tr.p_upper - ref.p_upper)))
+    ratios = [errs[i] / errs[i + 1] for i in range(len(errs) - 1)]
+    # 2^4 = 16 for a fourth-order method
+    assert all(12 < r < 21 for r in ratios), (errs, ratios)
+
+
+def test_default_dt_within_0p1_mm_of_dt_over_8_over_12_cycles():
+    p = jbr.Params()
+    tr = jbr.simulate(p, dt=2e-5)
+    ref = jbr.simulate(p, dt=2e-5 / 8)
+    assert tr.t.shape == ref.t.shape
+    assert np.max(np.abs(tr.z - ref.z)) < 1e-4
+
+
+def test_error_still_falls_on_the_full_model():
+    """On the full default rig the RHS has kinks and jumps (end-stop damping at
+    contact, Re = 2300 in the tube law, the r_lin tail, Table 3-2 breakpoints), so
+    fixed-step RK4 is not fourth order there. The error must still fall with dt; the
+    observed ratio per halving is recorded in the assertion message."""
+    p = jbr.Params()
+    ref = jbr.simulate(p, dt=2.5e-6, n_cycles=4)
+    errs = [np.max(np.abs(jbr.simulate(p, dt=dt, n_cycles=4).z - ref.z))
+            for dt in (1e-4, 5e-5, 2.5e-5)]
+    assert errs[0] > errs[1] > errs[2], errs
+    order = math.log2(errs[1] / errs[2])
+    assert order > 0.5, f"observed order {order:.2f}; errors {errs}"
