@@ -118,8 +118,17 @@ def segment_area(h: float, rh: float) -> float:
         return 0.0
     if h >= 2.0 * rh:
         return math.pi * rh * rh
-    d = rh - h
-    return rh * rh * math.acos(d / rh) - d * math.sqrt(h * (2.0 * rh - h))
+    if h > rh:  # the complement of the segment of height 2Rh - h
+        return math.pi * rh * rh - segment_area(2.0 * rh - h, rh)
+    # Same formula with a = acos((Rh - h)/Rh) = 2·asin(√(h/2Rh)):
+    # A = Rh²·(a - sin(2a)/2); for small a its series avoids the cancellation.
+    a = 2.0 * math.asin(math.sqrt(h / (2.0 * rh)))
+    if a < 0.05:
+        a2 = a * a
+        w = a * a2 * (2.0 / 3 - a2 * (2.0 / 15 - a2 * (4.0 / 315 - a2 * (2.0 / 2835))))
+    else:
+        w = a - 0.5 * math.sin(2.0 * a)
+    return rh * rh * w
 
 
 #: Spool positions (m) where Table 3-2 changes row.

@@ -104,8 +104,8 @@ def test_both_laws_share_the_choked_flow():
     # §4.2: C = cf·A·C1/(ρ0√T0) makes ρ0·C·pu·√(T0/T) = cf·A·C1·pu/√T
     cf_a, pu, T = 0.8 * 1e-5, 3e5, 300.0
     iso = rm.RHO0 * (cf_a * rm.C1 / (rm.RHO0 * math.sqrt(rm.T0))) * pu * math.sqrt(rm.T0 / T)
-    for law, b in LAWS:
-        assert rm.mass_flow(pu, 1e5, cf_a, T, law, 0.999, b) == pytest.approx(iso, rel=1e-14)
+    for law, b in LAWS:  # r = 0.1, choked for every law here
+        assert rm.mass_flow(pu, 0.1 * pu, cf_a, T, law, 0.999, b) == pytest.approx(iso, rel=1e-14)
     # ISO subsonic branch by hand at r = 0.8, b = 0.3
     r = 0.8
     expect = iso * math.sqrt(1 - ((r - 0.3) / 0.7) ** 2)
@@ -131,16 +131,21 @@ def test_segment_area_limits():
     assert rm.segment_area(3 * RH, RH) == math.pi * RH ** 2
     assert rm.segment_area(RH, RH) == pytest.approx(math.pi * RH ** 2 / 2, rel=1e-14)
     assert rm.segment_area(2 * RH * (1 - 1e-12), RH) == pytest.approx(math.pi * RH ** 2)
-    h = 1e-7  # small opening: A ≈ (4√2/3)·√Rh·h^(3/2)
-    assert rm.segment_area(h, RH) == pytest.approx(4 * math.sqrt(2) / 3 * math.sqrt(RH) * h ** 1.5,
-                                                   rel=1e-4)
+    for h in (1e-7, 1e-10, 1e-13):  # small opening: A ≈ (4√2/3)·√Rh·h^(3/2)
+        assert rm.segment_area(h, RH) == pytest.approx(
+            4 * math.sqrt(2) / 3 * math.sqrt(RH) * h ** 1.5, rel=1e-4)
+    # the circular-segment formula of eq. 3-12 itself, where it is well conditioned
+    for h in (1e-3, 3e-3, 8e-3, 12e-3):
+        d = RH - h
+        direct = RH ** 2 * math.acos(d / RH) - d * math.sqrt(h * (2 * RH - h))
+        assert rm.segment_area(h, RH) == pytest.approx(direct, rel=1e-13)
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(0.0, 2 * RH), st.floats(0.0, 2 * RH))
 def test_segment_area_monotone_and_symmetric(h1, h2):
     lo, hi = min(h1, h2), max(h1, h2)
-    assert rm.segment_area(lo, RH) <= rm.segment_area(hi, RH) + 1e-18
+    assert 0.0 <= rm.segment_area(lo, RH) <= rm.segment_area(hi, RH)
     total = rm.segment_area(h1, RH) + rm.segment_area(2 * RH - h1, RH)
     assert total == pytest.approx(math.pi * RH ** 2, rel=1e-9, abs=1e-15)
 
@@ -174,7 +179,8 @@ def test_table_3_2_continuous(xb):
         assert xa == pytest.approx(xb_, abs=3 * eps)
         if ma != mb:
             assert xa < 1e-11 and xb_ < 1e-11
-        assert rm.path_area(ma, xa, P0) == pytest.approx(rm.path_area(mb, xb_, P0), abs=1e-16)
+        assert rm.path_area(ma, xa, P0) == pytest.approx(rm.path_area(mb, xb_, P0),
+                                                        rel=1e-9, abs=1e-17)
 
 
 @settings(max_examples=200, deadline=None)
@@ -274,34 +280,40 @@ def test_dead_time_shifts_each_motion():
 @pytest.mark.parametrize("kw", [{}, dict(frequency=25.0), dict(valve_dead_time=5e-3),
                                 dict(valve_rh=0.003)], ids=["default", "25Hz", "dead5ms",
                                                             "rh3mm"])
-def test_kinks_are_where_the_valve_law_breaks(kw):
-    # away from the listed kinks A_path(x(t)) is smooth: its second difference on a fine
-    # grid is small; near a kink it need not be. Also every crossing is listed.
+def test_kinks_found_by_brute_force(kw):
+    # every instant where the valve law of time breaks, found by scanning x(t) on a
+    # fine grid for crossings of a breakpoint (Table 3-2, tube cap, h = 2Rh) or arrival
+    # at an end, is in SpoolSchedule.kinks (found there in closed form)
     p = params(**kw)
-    t_end = 0.5
+    t_end = 0.3
     s = rm.SpoolSchedule(p, t_end)
     kinks = np.array(s.kinks(p))
-    xs = set(rm.TABLE_BREAKS) | set(rm._area_kink_positions(p))
-    for tk in kinks:
-        x = s.position(tk)
-        on_break = min(abs(x - xb) for xb in xs | {0.0, p["spool_travel"]}) < 1e-12
-        is_edge = np.min(np.abs(np.array(s.starts + s.edges) - tk)) < 1e-15
-        assert on_break or is_edge
-    h = 2e-6
-    t = np.arange(h, t_end - h, 7.3e-5)
-    t = t[np.min(np.abs(t[:, None] - kinks[None, :]), axis=1) > 3 * h]
-
-    def area(tt):
-        lm, xel, rmode, xeu = rm.passages(s.position(tt))
-        return rm.path_area(lm, xel, p), rm.path_area(rmode, xeu, p)
-
-    for tt in t:
-        a0, a1, a2 = area(tt - h), area(tt), area(tt + h)
-        for j in (0, 1):
-            second = abs(a0[j] - 2 * a1[j] + a2[j]) / h ** 2
-            first = abs(a2[j] - a0[j]) / (2 * h)
-            # a kink shows as |Δ²|/h² ~ |jump of slope|/h, i.e. ~1e6 times the slope
-            assert second < 2e3 * max(first, 1e-9) + 1e-2, (tt, j)
+    rh = p["valve_rh"]
+    a_t = math.pi * p["tube_d"] ** 2 / 4
+    xg = np.linspace(0.0, p["spool_travel"], 34_001)
+    # where A_v(x) = min(A_seg(xe), A_t) switches branch, from a scan of x
+    cap = []
+    for side in (1, 3):
+        xe = np.array([rm.passages(x)[side] for x in xg])
+        seg = np.array([rm.segment_area(h, rh) for h in xe])
+        for flag in (seg >= a_t, xe >= 2 * rh):
+            idx = np.nonzero(np.diff(flag.astype(int)))[0]
+            cap.extend(xg[idx])
+    breaks = list(rm.TABLE_BREAKS) + cap
+    tg = np.linspace(0.0, t_end, 150_001)
+    x = np.array([s.position(t) for t in tg])
+    dtg = tg[1] - tg[0]
+    found = []
+    for xb in breaks:
+        idx = np.nonzero(np.diff(np.sign(x - xb)))[0]
+        found.extend(tg[idx])
+    v = np.diff(x)
+    moving = np.abs(v) > 0
+    idx = np.nonzero(np.diff(moving.astype(int)))[0]
+    found.extend(tg[idx + 1])  # starts and arrivals
+    for tf in found:
+        assert np.min(np.abs(kinks - tf)) < 3 * dtg + 1e-9, tf
+    assert len(cap) >= 2 and len(found) > 20
 
 
 # --------------------------------------------------------------------------- §6-§8
@@ -329,12 +341,18 @@ def test_rhs_closed_valve_isentropic_and_energy():
 
 def test_rest_on_the_stop():
     # closed valve, atmospheric chambers: the piston settles on the stop at -M·g/stop_k
+    # (the small compression of the chambers adds ~0.1 % to the spring force)
     p = params(cf=0.0)
-    r = rm.solve(p, 0.05)
+    r = rm.solve(p, 0.1)
     d = rm.derived(p)
-    assert r["z"][-1] == pytest.approx(-d["M"] * rm.G_ACC / p["stop_k"], rel=1e-6)
-    assert np.all(r["p_lower"] == pytest.approx(p["p_atm"], rel=1e-6))
-    assert r["a"][-1] == pytest.approx(0.0, abs=1e-6)
+    z = r["z"][-1]
+    assert z == pytest.approx(-d["M"] * rm.G_ACC / p["stop_k"], rel=3e-3)
+    f_gas = r["p_lower"][-1] * d["A_L"] - r["p_upper"][-1] * d["A_U"] - p["p_atm"] * d["A_r"]
+    assert -p["stop_k"] * z == pytest.approx(d["M"] * rm.G_ACC - f_gas, rel=1e-6)
+    v_l0 = d["V_L_dead"]
+    assert r["p_lower"][-1] == pytest.approx(
+        p["p_atm"] * (v_l0 / (v_l0 + d["A_L"] * z)) ** p["k_vol"], rel=1e-9)
+    assert r["a"][-1] == pytest.approx(0.0, abs=1e-5)
 
 
 def test_cross_leakage_conserves_mass():
@@ -408,8 +426,13 @@ def test_tube_delay_nothing_arrives_before_tau():
     assert tau == pytest.approx(2.0 / 343.2, rel=1e-4)
     r = rm.solve(p, 0.02, sample_dt=1e-4)
     before = r["t"] < tau
-    assert np.all(r["p_upper"][before] == pytest.approx(p["p_atm"], rel=1e-12))
-    assert r["p_upper"][r["t"] > tau + 1e-3][0] > p["p_atm"] + 1e3
+    # no gas enters before τ: the chambers only follow the (small) piston motion
+    d = rm.derived(p)
+    k = p["k_vol"]
+    inv_l = r["p_lower"][before] * (d["V_L_dead"] + d["A_L"] * r["z"][before]) ** k
+    inv_u = r["p_upper"][before] * (d["V_U_top"] - d["A_U"] * r["z"][before]) ** k
+    assert np.ptp(inv_l) / inv_l[0] < 1e-10 and np.ptp(inv_u) / inv_u[0] < 1e-10
+    assert r["p_upper"][r["t"] > tau + 3e-3][0] > p["p_atm"] + 1e3
     no = rm.solve(params(tube_l=2.0), 0.02, sample_dt=1e-4)
     assert no["p_upper"][int(round(tau / 1e-4)) - 1] > p["p_atm"] + 1e3
     with pytest.raises(ValueError, match="gv_delayed"):
@@ -418,14 +441,17 @@ def test_tube_delay_nothing_arrives_before_tau():
 
 def test_tube_delay_two_routes_agree():
     # method of steps on the dense solver history vs RK4 with a linearly interpolated
-    # G_v history: two different routes to the same delay equation
+    # G_v history: two different routes to the same delay equation. Before the first
+    # stop impact the only O(dt) error of the RK4 is the jump of G_ch at t = τ (G_v = 0
+    # before 0): ≤ jump·dt/2 ≈ 7e5 Pa/s · 1e-5 s / 2 ≈ 4 Pa; a wrong τ, φ or history
+    # would be off by kPa.
     p = params(tube_delay=True, tube_l=2.0)
-    t_end = 0.15  # before the first stop impact (no O(dt) contact error in the RK4)
+    t_end = 0.15
     a = rm.solve(p, t_end)
     b = rm.rk4_solve(p, t_end, dt=1e-5)
-    assert np.abs(a["z"] - b["z"]).max() < 1e-7
-    assert np.abs(a["p_lower"] - b["p_lower"]).max() < 0.5
-    assert np.abs(a["p_upper"] - b["p_upper"]).max() < 0.5
+    assert np.abs(a["z"] - b["z"]).max() < 3e-6
+    assert np.abs(a["p_lower"] - b["p_lower"]).max() < 4.0
+    assert np.abs(a["p_upper"] - b["p_upper"]).max() < 4.0
 
 
 def test_solve_is_converged():

@@ -16,10 +16,10 @@ With ``r`` the reference gauge's resolution (Pa, ``resolution=``):
    gauge division or more on average: a curved, hysteretic or mis-recorded set.
 2. *Curvature* (4 points or more): a quadratic ``p = a + b u + c u^2`` (``u`` = volts
    minus their mean) is fitted; the set is refused when ``c`` is significant, a
-   two-sided t-test with ``n - 3`` degrees of freedom at level ``alpha`` (0.001), **and**
-   it matters, its sagitta ``|c| (V_max - V_min)^2 / 4`` (the gap between the parabola
-   and its chord at mid-span) exceeds ``r``. Curvature smaller than one gauge division
-   is accepted even when significant.
+   two-sided t-test with ``n - 3`` degrees of freedom at level ``alpha`` (0.001),
+   **and** it matters: its sagitta ``|c| (V_max - V_min)^2 / 4`` (the gap between
+   the parabola and its chord at mid-span) exceeds ``r``. Curvature smaller than one
+   gauge division is accepted even when significant.
 
 In both tests the scatter is never taken below ``r / sqrt(12)`` (the gauge's
 quantisation), which also keeps the reported standard errors honest for very few or
@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -41,8 +42,14 @@ from ..params import PSI
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-__all__ = ["TransducerCalibration", "fit_transducer", "apply_calibration",
-           "SENSOR_VOLTS", "SENSOR_PRESSURES", "DEFAULT_RESOLUTION"]
+__all__ = [
+    "TransducerCalibration",
+    "fit_transducer",
+    "apply_calibration",
+    "SENSOR_VOLTS",
+    "SENSOR_PRESSURES",
+    "DEFAULT_RESOLUTION",
+]
 
 #: The thesis transducers' output span, V.
 SENSOR_VOLTS: tuple[float, float] = (0.5, 5.0)
@@ -59,7 +66,9 @@ def _vec(name: str, x: Any) -> np.ndarray:
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: must be a 1-D array of real numbers ({exc})") from None
+        raise ValueError(
+            f"{name}: must be a 1-D array of real numbers ({exc})"
+        ) from None
     if a.ndim != 1:
         raise ValueError(f"{name}: must be a 1-D array, got shape {a.shape}")
     bad = ~np.isfinite(a)
@@ -135,21 +144,36 @@ class TransducerCalibration:
     name: str = ""
 
     def __post_init__(self) -> None:
-        for key in ("slope", "offset", "slope_se", "offset_se", "cov_offset_slope",
-                    "residual_rms", "max_residual", "sigma", "resolution"):
+        for key in (
+            "slope",
+            "offset",
+            "slope_se",
+            "offset_se",
+            "cov_offset_slope",
+            "residual_rms",
+            "max_residual",
+            "sigma",
+            "resolution",
+        ):
             v = getattr(self, key)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            if (
+                not isinstance(v, (int, float))
+                or isinstance(v, bool)
+                or not math.isfinite(v)
+            ):
                 raise ValueError(f"{key}={v!r}: must be a finite real number")
             object.__setattr__(self, key, float(v))
         if self.slope <= 0:
             raise ValueError(f"slope={self.slope!r}: must be > 0 Pa/V")
         lo, hi = (float(v) for v in self.volt_range)
         if not lo < hi:
-            raise ValueError(f"volt_range={self.volt_range!r}: must be (low, high), "
-                             "low < high")
+            raise ValueError(
+                f"volt_range={self.volt_range!r}: must be (low, high), low < high"
+            )
         object.__setattr__(self, "volt_range", (lo, hi))
-        object.__setattr__(self, "pressure_range",
-                           tuple(float(v) for v in self.pressure_range))
+        object.__setattr__(
+            self, "pressure_range", tuple(float(v) for v in self.pressure_range)
+        )
         object.__setattr__(self, "n_points", int(self.n_points))
         object.__setattr__(self, "curvature", float(self.curvature))
         object.__setattr__(self, "curvature_p", float(self.curvature_p))
@@ -163,13 +187,18 @@ class TransducerCalibration:
     def allowed_volts(self, margin: float | None = None) -> tuple[float, float]:
         """The volts :meth:`apply` accepts, V: the calibrated span widened by ``margin``
         (default 10 % of the span) on each side."""
-        m = DEFAULT_MARGIN_FRACTION * self.volt_span if margin is None else float(margin)
+        m = (
+            DEFAULT_MARGIN_FRACTION * self.volt_span
+            if margin is None
+            else float(margin)
+        )
         if not (math.isfinite(m) and m >= 0):
             raise ValueError(f"margin={margin!r}: must be finite and >= 0 V")
         return self.volt_range[0] - m, self.volt_range[1] + m
 
-    def apply(self, volts: Any, *, margin: float | None = None,
-              check: bool = True) -> Any:
+    def apply(
+        self, volts: Any, *, margin: float | None = None, check: bool = True
+    ) -> Any:
         """Convert volts to Pa absolute.
 
         Parameters
@@ -206,10 +235,12 @@ class TransducerCalibration:
             if out.any():
                 i = int(np.flatnonzero(out)[0])
                 raise ValueError(
-                    f"{label}volts[{i}]={float(flat[i])!r} V: outside the calibrated span "
+                    f"{label}volts[{i}]={float(flat[i])!r} V: outside the calibrated "
+                    "span "
                     f"{self.volt_range[0]:.4g}..{self.volt_range[1]:.4g} V widened by "
                     f"the margin to {lo:.4g}..{hi:.4g} V ({int(out.sum())} reading(s) "
-                    "out); recalibrate over a wider range or pass a larger margin")
+                    "out); recalibrate over a wider range or pass a larger margin"
+                )
         p = self.slope * v + self.offset
         return float(p) if p.ndim == 0 else p
 
@@ -220,8 +251,9 @@ class TransducerCalibration:
         systematic error of one run).
         """
         v = np.asarray(volts, dtype=np.float64)
-        var = (self.offset_se**2 + 2 * v * self.cov_offset_slope
-               + v**2 * self.slope_se**2)
+        var = (
+            self.offset_se**2 + 2 * v * self.cov_offset_slope + v**2 * self.slope_se**2
+        )
         u = np.sqrt(np.maximum(var, 0.0))
         return float(u) if u.ndim == 0 else u
 
@@ -243,13 +275,15 @@ class TransducerCalibration:
         return d
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "TransducerCalibration":
+    def from_dict(cls, d: Mapping[str, Any]) -> TransducerCalibration:
         """Inverse of :meth:`to_dict`; unknown or missing keys are an error."""
         names = list(cls.__dataclass_fields__)
         unknown = sorted(set(d) - set(names))
         if unknown:
-            raise ValueError(f"unknown TransducerCalibration field(s) {unknown}; "
-                             f"known fields: {', '.join(names)}")
+            raise ValueError(
+                f"unknown TransducerCalibration field(s) {unknown}; "
+                f"known fields: {', '.join(names)}"
+            )
         try:
             return cls(**dict(d))
         except TypeError as exc:
@@ -257,12 +291,13 @@ class TransducerCalibration:
 
     def __repr__(self) -> str:
         label = f"{self.name!r}: " if self.name else ""
+        (v0, v1), (p0, p1) = self.volt_range, self.pressure_range
         return (
             f"TransducerCalibration({label}p = {self.slope:.6g} Pa/V * V "
             f"{'+' if self.offset >= 0 else '-'} {abs(self.offset):.6g} Pa; "
             f"slope ± {self.slope_se:.3g} Pa/V, offset ± {self.offset_se:.3g} Pa; "
-            f"{self.n_points} points over {self.volt_range[0]:.4g}..{self.volt_range[1]:.4g} V "
-            f"({self.pressure_range[0] / 1e3:.4g}..{self.pressure_range[1] / 1e3:.4g} kPa "
+            f"{self.n_points} points over {v0:.4g}..{v1:.4g} V "
+            f"({p0 / 1e3:.4g}..{p1 / 1e3:.4g} kPa "
             f"abs); residual RMS {self.residual_rms:.3g} Pa "
             f"({self.residual_rms / PSI:.3g} psi), max {self.max_residual:.3g} Pa)"
         )
@@ -332,42 +367,59 @@ def fit_transducer(
     if not (0.0 < float(alpha) < 1.0):
         raise ValueError(f"alpha={alpha!r}: must be in (0, 1)")
     if v.size != p.size:
-        raise ValueError(f"reference_pressures: length {p.size} does not match volts "
-                         f"(length {v.size})")
+        raise ValueError(
+            f"reference_pressures: length {p.size} does not match volts "
+            f"(length {v.size})"
+        )
     n = v.size
     if n < 3:
-        raise ValueError(f"volts: {n} calibration point(s); need at least 3 (a line "
-                         "and its residual)")
+        raise ValueError(
+            f"volts: {n} calibration point(s); need at least 3 (a line "
+            "and its residual)"
+        )
     v0, v1 = (float(x) for x in sensor_volts)
     p0, p1 = (float(x) for x in sensor_pressures)
     if not (v0 < v1 and p0 < p1):
-        raise ValueError(f"sensor_volts={sensor_volts!r}, sensor_pressures="
-                         f"{sensor_pressures!r}: must be increasing pairs (low, high)")
+        raise ValueError(
+            f"sensor_volts={sensor_volts!r}, sensor_pressures="
+            f"{sensor_pressures!r}: must be increasing pairs (low, high)"
+        )
     span = float(v.max() - v.min())
     if span < 0.01:
-        raise ValueError(f"volts: span {span:.3g} V over {n} points (from "
-                         f"{v.min():.6g} V): the volts are (nearly) constant; allowed "
-                         ">= 0.01 V. Spread the reference pressures over the working range")
+        raise ValueError(
+            f"volts: span {span:.3g} V over {n} points (from "
+            f"{v.min():.6g} V): the volts are (nearly) constant; allowed "
+            ">= 0.01 V. Spread the reference pressures over the working range"
+        )
     vm = float(volt_margin)
     lo, hi = v0 - vm, v1 + vm
     out = (v < lo) | (v > hi)
     if out.any():
         i = int(np.flatnonzero(out)[0])
-        raise ValueError(f"volts[{i}]={float(v[i])!r} V: outside the sensor's {v0:g}-{v1:g} V "
-                         f"span by more than the margin {vm:g} V (allowed {lo:g}..{hi:g} "
-                         "V): a wiring fault, a saturated sensor or the wrong channel?")
+        raise ValueError(
+            f"volts[{i}]={float(v[i])!r} V: outside the sensor's {v0:g}-{v1:g} V "
+            f"span by more than the margin {vm:g} V (allowed {lo:g}..{hi:g} "
+            "V): a wiring fault, a saturated sensor or the wrong channel?"
+        )
     tol = 1e-9 * (p1 - p0)
     out = (p < p0 - tol) | (p > p1 + tol)
     if out.any():
         i = int(np.flatnonzero(out)[0])
-        hint = (" A gauge pressure with vacuum? Give absolute Pa" if p[i] < p0
-                else " Give Pa absolute")
-        raise ValueError(f"reference_pressures[{i}]={float(p[i])!r} Pa: outside the sensor's "
-                         f"range {p0:g}..{p1:g} Pa absolute ({p0 / PSI:g}-{p1 / PSI:g} "
-                         f"psia).{hint}")
+        hint = (
+            " A gauge pressure with vacuum? Give absolute Pa"
+            if p[i] < p0
+            else " Give Pa absolute"
+        )
+        raise ValueError(
+            f"reference_pressures[{i}]={float(p[i])!r} Pa: outside the sensor's "
+            f"range {p0:g}..{p1:g} Pa absolute ({p0 / PSI:g}-{p1 / PSI:g} "
+            f"psia).{hint}"
+        )
     if float(p.max() - p.min()) <= 0.0:
-        raise ValueError(f"reference_pressures: all {n} points are {float(p[0])!r} Pa; they "
-                         "must vary to fit a slope")
+        raise ValueError(
+            f"reference_pressures: all {n} points are {float(p[0])!r} Pa; they "
+            "must vary to fit a slope"
+        )
 
     # Linear fit on centred volts (stable), then back to slope and offset.
     vbar = float(v.mean())
@@ -396,20 +448,24 @@ def fit_transducer(
                 f"({p1 - p0:g} Pa over {v1 - v0:g} V); allowed within "
                 f"{nominal_tolerance:.0%}. Are the reference pressures in psi, kPa or "
                 "bar? Give Pa absolute (or pass check_nominal=False / sensor_pressures "
-                "for another sensor)")
+                "for another sensor)"
+            )
         if abs(p_at_v0 - p0) > ptol:
             raise ValueError(
                 f"offset={offset:.6g} Pa: the line gives {p_at_v0:.6g} Pa at {v0:g} V "
                 f"where the sensor reads {p0:g} Pa absolute; allowed within "
                 f"±{ptol:.6g} Pa. Are the reference pressures gauge? Add the "
-                "atmospheric pressure (or pass check_nominal=False)")
+                "atmospheric pressure (or pass check_nominal=False)"
+            )
 
     if rms > res:
         raise ValueError(
             f"residual RMS {rms:.4g} Pa exceeds the reference-gauge resolution "
             f"{res:.4g} Pa (allowed <= resolution): not a linear set. Worst point "
-            f"{i_max}: {v[i_max]:g} V, {p[i_max]:g} Pa, residual {resid[i_max]:+.4g} Pa. "
-            "Check the readings, or pass the gauge's real resolution=")
+            f"{i_max}: {v[i_max]:g} V, {p[i_max]:g} Pa, residual "
+            f"{resid[i_max]:+.4g} Pa. "
+            "Check the readings, or pass the gauge's real resolution="
+        )
 
     curv, curv_p = math.nan, math.nan
     if n >= 4:
@@ -428,15 +484,25 @@ def fit_transducer(
                 f"alpha = {alpha:g}) and its sagitta {sagitta:.4g} Pa over "
                 f"{v.min():.4g}..{v.max():.4g} V exceeds the gauge resolution "
                 f"{res:.4g} Pa (allowed <= resolution): not a linear set "
-                "(a saturating sensor or a pressure out of its range?)")
+                "(a saturating sensor or a pressure out of its range?)"
+            )
 
     return TransducerCalibration(
-        slope=slope, offset=offset, slope_se=math.sqrt(var_b),
-        offset_se=math.sqrt(var_offset), cov_offset_slope=cov_os, residual_rms=rms,
-        max_residual=float(abs(resid[i_max])), sigma=sigma, n_points=n,
+        slope=slope,
+        offset=offset,
+        slope_se=math.sqrt(var_b),
+        offset_se=math.sqrt(var_offset),
+        cov_offset_slope=cov_os,
+        residual_rms=rms,
+        max_residual=float(abs(resid[i_max])),
+        sigma=sigma,
+        n_points=n,
         volt_range=(float(v.min()), float(v.max())),
-        pressure_range=(float(p.min()), float(p.max())), resolution=res,
-        curvature=curv, curvature_p=curv_p, name=str(name),
+        pressure_range=(float(p.min()), float(p.max())),
+        resolution=res,
+        curvature=curv,
+        curvature_p=curv_p,
+        name=str(name),
     )
 
 
@@ -445,14 +511,14 @@ def _default_name(col: str) -> str:
 
 
 def apply_calibration(
-    daq: "str | os.PathLike[str] | pd.DataFrame",
+    daq: str | os.PathLike[str] | pd.DataFrame,
     calibrations: Mapping[str, TransducerCalibration],
     *,
     time_column: str = "t",
     rename: Mapping[str, str] | None = None,
     margin: float | None = None,
-    out: "str | os.PathLike[str] | None" = None,
-) -> "pd.DataFrame":
+    out: str | os.PathLike[str] | None = None,
+) -> pd.DataFrame:
     """Convert the voltage columns of a DAQ recording to pressures, Pa absolute.
 
     Parameters
@@ -504,29 +570,38 @@ def apply_calibration(
             raise ValueError(f"{src}: not a readable CSV ({exc})") from None
         df.columns = [str(c).strip() for c in df.columns]
     if not isinstance(calibrations, Mapping) or not calibrations:
-        raise ValueError(f"calibrations={calibrations!r}: must be a non-empty mapping "
-                         "column -> TransducerCalibration")
+        raise ValueError(
+            f"calibrations={calibrations!r}: must be a non-empty mapping "
+            "column -> TransducerCalibration"
+        )
     cols = list(df.columns)
     if time_column not in cols:
         raise ValueError(f"{src}: missing time column {time_column!r}; columns: {cols}")
     rename = dict(rename or {})
     unknown = sorted(set(rename) - set(calibrations))
     if unknown:
-        raise ValueError(f"rename: key(s) {unknown} are not calibrated columns "
-                         f"{sorted(calibrations)}")
+        raise ValueError(
+            f"rename: key(s) {unknown} are not calibrated columns "
+            f"{sorted(calibrations)}"
+        )
     for col, cal in calibrations.items():
         if not isinstance(cal, TransducerCalibration):
-            raise ValueError(f"calibrations[{col!r}]={cal!r}: must be a "
-                             "TransducerCalibration (from fit_transducer)")
+            raise ValueError(
+                f"calibrations[{col!r}]={cal!r}: must be a "
+                "TransducerCalibration (from fit_transducer)"
+            )
         if col not in cols:
             raise ValueError(f"{src}: missing voltage column {col!r}; columns: {cols}")
     names = {col: rename.get(col, _default_name(col)) for col in calibrations}
     kept = [c for c in cols if c not in calibrations]
     clash = sorted(set(names.values()) & set(kept)) + sorted(
-        {n for n in names.values() if list(names.values()).count(n) > 1})
+        {n for n in names.values() if list(names.values()).count(n) > 1}
+    )
     if clash:
-        raise ValueError(f"output column(s) {clash} clash with existing or other "
-                         "output columns; pass rename=")
+        raise ValueError(
+            f"output column(s) {clash} clash with existing or other "
+            "output columns; pass rename="
+        )
     line0 = 2  # header is line 1 (comment lines aside)
     for col, cal in calibrations.items():
         raw = df[col]
@@ -534,15 +609,19 @@ def apply_calibration(
         bad = ~np.isfinite(vals)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"{src}: {col} row {i} (data line {i + line0}) = "
-                             f"{raw.iloc[i]!r}: voltages must be finite numbers")
+            raise ValueError(
+                f"{src}: {col} row {i} (data line {i + line0}) = "
+                f"{raw.iloc[i]!r}: voltages must be finite numbers"
+            )
         try:
             p = cal.apply(vals, margin=margin)
         except ValueError as exc:
             lo, hi = cal.allowed_volts(margin)
             i = int(np.flatnonzero((vals < lo) | (vals > hi))[0])
             t_i = df[time_column].iloc[i]
-            raise ValueError(f"{src}: column {col!r}, row {i} (t={t_i}): {exc}") from None
+            raise ValueError(
+                f"{src}: column {col!r}, row {i} (t={t_i}): {exc}"
+            ) from None
         df[col] = p
     df = df.rename(columns=names)
     if out is not None:

@@ -34,22 +34,30 @@ import glob as _glob
 import json
 import math
 import os
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
 from ..params import FIELD_NAMES, Params
 from .measurement import CHANNELS, OPERATING_POINT, Measurement
 
-__all__ = ["read_measurement", "read_measurements", "write_measurement",
-           "FORMAT", "VERSION"]
+__all__ = [
+    "read_measurement",
+    "read_measurements",
+    "write_measurement",
+    "FORMAT",
+    "VERSION",
+]
 
 FORMAT = "jbr.measurement"
 VERSION = 1
 _SIDECAR_KEYS = ("format", "version", "params", "metadata")
-_SIDECAR_EXAMPLE = ('{"params": {"p_feed": 172368.93, "frequency": 5.3, '
-                    '"m_load": 3.951, "duty": 0.5}, "metadata": {}}')
+_SIDECAR_EXAMPLE = (
+    '{"params": {"p_feed": 172368.93, "frequency": 5.3, '
+    '"m_load": 3.951, "duty": 0.5}, "metadata": {}}'
+)
 
 PathLike = str | os.PathLike
 
@@ -61,8 +69,10 @@ def _csv_path(path: PathLike) -> Path:
     if p.suffix == "":
         return p.with_suffix(".csv")
     if p.suffix.lower() != ".csv":
-        raise ValueError(f"path={str(path)!r}: a measurement is a .csv file (with a "
-                         f".json sidecar); got suffix {p.suffix!r}")
+        raise ValueError(
+            f"path={str(path)!r}: a measurement is a .csv file (with a "
+            f".json sidecar); got suffix {p.suffix!r}"
+        )
     return p
 
 
@@ -80,14 +90,18 @@ def write_measurement(m: Measurement, path: PathLike) -> Path:
     with open(csv_path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(cols)
-        for row in zip(*arrays):
+        for row in zip(*arrays, strict=True):
             w.writerow(["" if math.isnan(v) else repr(float(v)) for v in row])
     default = Params().to_dict()
     pd_ = m.params.to_dict()
     params = {k: pd_[k] for k in OPERATING_POINT}
     params.update({k: v for k, v in pd_.items() if k not in params and v != default[k]})
-    doc = {"format": FORMAT, "version": VERSION, "params": params,
-           "metadata": dict(m.metadata)}
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "params": params,
+        "metadata": dict(m.metadata),
+    }
     side.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     return csv_path
 
@@ -97,40 +111,53 @@ def _read_sidecar(csv_path: Path) -> tuple[Params, dict[str, Any]]:
     if not side.is_file():
         raise FileNotFoundError(
             f"{csv_path}: missing JSON sidecar {side.name} with the operating point; "
-            f"write one like {_SIDECAR_EXAMPLE}")
+            f"write one like {_SIDECAR_EXAMPLE}"
+        )
     try:
         doc = json.loads(side.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise ValueError(f"{side}: not valid JSON ({exc})") from None
     if not isinstance(doc, dict):
-        raise ValueError(f"{side}: must hold a JSON object like {_SIDECAR_EXAMPLE}, "
-                         f"got {type(doc).__name__}")
+        raise ValueError(
+            f"{side}: must hold a JSON object like {_SIDECAR_EXAMPLE}, "
+            f"got {type(doc).__name__}"
+        )
     unknown = sorted(set(doc) - set(_SIDECAR_KEYS))
     if unknown:
-        raise ValueError(f"{side}: unknown key(s) {unknown}; allowed: "
-                         f"{', '.join(_SIDECAR_KEYS)} (Params fields go under \"params\", "
-                         "anything else under \"metadata\")")
+        raise ValueError(
+            f"{side}: unknown key(s) {unknown}; allowed: "
+            f'{", ".join(_SIDECAR_KEYS)} (Params fields go under "params", '
+            'anything else under "metadata")'
+        )
     if "format" in doc and doc["format"] != FORMAT:
         raise ValueError(f"{side}: format={doc['format']!r}; allowed: {FORMAT!r}")
     if "version" in doc and doc["version"] != VERSION:
-        raise ValueError(f"{side}: version={doc['version']!r}; this jbr reads "
-                         f"version {VERSION}")
+        raise ValueError(
+            f"{side}: version={doc['version']!r}; this jbr reads version {VERSION}"
+        )
     if "params" not in doc:
-        raise ValueError(f"{side}: missing \"params\" (the operating point); "
-                         f"write it like {_SIDECAR_EXAMPLE}")
+        raise ValueError(
+            f'{side}: missing "params" (the operating point); '
+            f"write it like {_SIDECAR_EXAMPLE}"
+        )
     params = doc["params"]
     if not isinstance(params, dict):
-        raise ValueError(f"{side}: params={params!r} must be a JSON object of "
-                         "jbr.Params fields")
+        raise ValueError(
+            f"{side}: params={params!r} must be a JSON object of jbr.Params fields"
+        )
     unknown = sorted(set(params) - set(FIELD_NAMES))
     if unknown:
-        raise ValueError(f"{side}: unknown Params field(s) {unknown} in \"params\"; "
-                         f"known fields: {', '.join(FIELD_NAMES)}")
+        raise ValueError(
+            f'{side}: unknown Params field(s) {unknown} in "params"; '
+            f"known fields: {', '.join(FIELD_NAMES)}"
+        )
     missing = [k for k in ("p_feed", "frequency", "m_load") if k not in params]
     if missing:
-        raise ValueError(f"{side}: \"params\" lacks {', '.join(missing)}; the "
-                         "operating point needs p_feed (Pa gauge), frequency (Hz), "
-                         "m_load (kg) and optionally duty (default 0.5)")
+        raise ValueError(
+            f'{side}: "params" lacks {", ".join(missing)}; the '
+            "operating point needs p_feed (Pa gauge), frequency (Hz), "
+            "m_load (kg) and optionally duty (default 0.5)"
+        )
     meta = doc.get("metadata", {})
     if not isinstance(meta, dict):
         raise ValueError(f"{side}: metadata={meta!r} must be a JSON object")
@@ -149,11 +176,16 @@ def _read_csv(csv_path: Path) -> dict[str, np.ndarray]:
     except FileNotFoundError:
         raise FileNotFoundError(f"{csv_path}: no such measurement file") from None
     with fh:
-        lines = [(i + 1, ln) for i, ln in enumerate(fh)
-                 if ln.strip() and not ln.lstrip().startswith("#")]
+        lines = [
+            (i + 1, ln)
+            for i, ln in enumerate(fh)
+            if ln.strip() and not ln.lstrip().startswith("#")
+        ]
     if not lines:
-        raise ValueError(f"{csv_path}: empty file; expected a header "
-                         f"{','.join(CHANNELS)} and data rows")
+        raise ValueError(
+            f"{csv_path}: empty file; expected a header "
+            f"{','.join(CHANNELS)} and data rows"
+        )
     rows = list(csv.reader([ln for _, ln in lines]))
     header = [h.strip() for h in rows[0]]
     dup = sorted({h for h in header if header.count(h) > 1})
@@ -161,35 +193,43 @@ def _read_csv(csv_path: Path) -> dict[str, np.ndarray]:
         raise ValueError(f"{csv_path}: duplicate column(s) {dup}")
     unknown = [h for h in header if h not in CHANNELS]
     if unknown:
-        raise ValueError(f"{csv_path}: unknown column(s) {unknown}; allowed: "
-                         f"{', '.join(CHANNELS)} (SI units, pressures absolute; convert "
-                         "DAQ volts with jbr.measure.apply_calibration)")
+        raise ValueError(
+            f"{csv_path}: unknown column(s) {unknown}; allowed: "
+            f"{', '.join(CHANNELS)} (SI units, pressures absolute; convert "
+            "DAQ volts with jbr.measure.apply_calibration)"
+        )
     missing = [c for c in ("t", "z") if c not in header]
     if missing:
-        raise ValueError(f"{csv_path}: missing column(s) {missing}; required: t (s), "
-                         "z (m); optional: p_lower, p_upper (Pa absolute)")
+        raise ValueError(
+            f"{csv_path}: missing column(s) {missing}; required: t (s), "
+            "z (m); optional: p_lower, p_upper (Pa absolute)"
+        )
     if len(rows) < 2:
         raise ValueError(f"{csv_path}: no data rows after the header")
     data = {h: np.empty(len(rows) - 1) for h in header}
     for k, row in enumerate(rows[1:]):
         lineno = lines[k + 1][0]
         if len(row) != len(header):
-            raise ValueError(f"{csv_path}, line {lineno}: {len(row)} value(s) for "
-                             f"{len(header)} column(s) {header}")
-        for h, cell in zip(header, row):
+            raise ValueError(
+                f"{csv_path}, line {lineno}: {len(row)} value(s) for "
+                f"{len(header)} column(s) {header}"
+            )
+        for h, cell in zip(header, row, strict=True):
             s = cell.strip()
             if s == "" or s.lower() == "nan":
                 if h != "z":
                     raise ValueError(
                         f"{csv_path}, line {lineno}: empty/NaN {h}={s!r}; only z may "
-                        "have gaps (lost tracking frames)")
+                        "have gaps (lost tracking frames)"
+                    )
                 data[h][k] = math.nan
                 continue
             try:
                 data[h][k] = float(s)
             except ValueError:
-                raise ValueError(f"{csv_path}, line {lineno}: {h}={s!r} is not a "
-                                 "number") from None
+                raise ValueError(
+                    f"{csv_path}, line {lineno}: {h}={s!r} is not a number"
+                ) from None
     return data
 
 
@@ -222,9 +262,15 @@ def read_measurement(path: PathLike) -> Measurement:
     params, meta = _read_sidecar(csv_path)
     data = _read_csv(csv_path)
     try:
-        return Measurement(data["t"], data["z"], data.get("p_lower"),
-                           data.get("p_upper"), params=params, name=csv_path.stem,
-                           metadata=meta)
+        return Measurement(
+            data["t"],
+            data["z"],
+            data.get("p_lower"),
+            data.get("p_upper"),
+            params=params,
+            name=csv_path.stem,
+            metadata=meta,
+        )
     except ValueError as exc:
         raise ValueError(f"{csv_path}: {exc}") from None
 
@@ -260,8 +306,10 @@ def read_measurements(source: PathLike | Iterable[PathLike]) -> list[Measurement
             matched = [Path(s) for s in _glob.glob(str(source), recursive=True)]
             paths = [q for q in matched if q.suffix.lower() == ".csv" and q.is_file()]
         if not paths:
-            raise FileNotFoundError(f"{str(source)!r}: no measurement .csv files match "
-                                    "(give a folder, a glob like 'data/*.csv' or a list)")
+            raise FileNotFoundError(
+                f"{str(source)!r}: no measurement .csv files match "
+                "(give a folder, a glob like 'data/*.csv' or a list)"
+            )
     else:
         paths = [Path(s) for s in source]
         if not paths:

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import json
 import types
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,8 +31,12 @@ OPERATING_POINT: tuple[str, ...] = ("p_feed", "frequency", "m_load", "duty")
 #: Data channels in file order; ``t`` and ``z`` are required.
 CHANNELS: tuple[str, ...] = ("t", "z", "p_lower", "p_upper")
 #: Units of the channels (SI; pressures absolute).
-UNITS: dict[str, str] = {"t": "s", "z": "m", "p_lower": "Pa (absolute)",
-                         "p_upper": "Pa (absolute)"}
+UNITS: dict[str, str] = {
+    "t": "s",
+    "z": "m",
+    "p_lower": "Pa (absolute)",
+    "p_upper": "Pa (absolute)",
+}
 
 # Plausibility limits (documented in the class docstring).
 _P_MIN_ABS = 0.5e5  # Pa: no chamber goes below 0.5 bar absolute
@@ -50,7 +55,9 @@ def _as_1d(name: str, x: Any) -> np.ndarray:
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: must be a 1-D array of real numbers ({exc})") from None
+        raise ValueError(
+            f"{name}: must be a 1-D array of real numbers ({exc})"
+        ) from None
     if a.ndim != 1:
         raise ValueError(f"{name}: must be a 1-D array, got shape {a.shape}")
     return a
@@ -67,7 +74,7 @@ def _nan_runs(mask: np.ndarray) -> tuple[tuple[int, int], ...]:
     d = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
     starts = np.flatnonzero(d == 1)
     stops = np.flatnonzero(d == -1)
-    return tuple((int(a), int(b)) for a, b in zip(starts, stops))
+    return tuple((int(a), int(b)) for a, b in zip(starts, stops, strict=True))
 
 
 @dataclass(frozen=True, eq=False, init=False, repr=False)
@@ -148,8 +155,9 @@ class Measurement:
         name: str = "",
         metadata: Mapping[str, Any] | None = None,
     ) -> None:
-        params = _operating_point(params, p_feed=p_feed, frequency=frequency,
-                                  m_load=m_load, duty=duty)
+        params = _operating_point(
+            params, p_feed=p_feed, frequency=frequency, m_load=m_load, duty=duty
+        )
         if not isinstance(name, str):
             raise ValueError(f"name={name!r}: must be a str")
         meta = {} if metadata is None else metadata
@@ -176,7 +184,9 @@ class Measurement:
                 continue
             pa = _as_1d(key, p)
             if pa.size != n:
-                raise ValueError(f"{key}: length {pa.size} does not match t (length {n})")
+                raise ValueError(
+                    f"{key}: length {pa.size} does not match t (length {n})"
+                )
             _check_pressure(key, ta, pa, params)
             pressures[key] = _readonly(pa)
 
@@ -227,7 +237,7 @@ class Measurement:
 
     @property
     def operating_point(self) -> dict[str, float]:
-        """``{p_feed, frequency, m_load, duty}`` of :attr:`params` (SI, p_feed gauge)."""
+        """``{p_feed, frequency, m_load, duty}`` (SI; p_feed gauge)."""
         return {k: getattr(self.params, k) for k in OPERATING_POINT}
 
     def __repr__(self) -> str:
@@ -242,20 +252,25 @@ class Measurement:
             a = getattr(self, key)
             if a is not None:
                 parts.append(f"{key} {a.min() / 1e3:.4g}..{a.max() / 1e3:.4g} kPa abs")
-        op = (f"p_feed={p.p_feed / PSI:.4g} psig, frequency={p.frequency:.4g} Hz, "
-              f"m_load={p.m_load:.4g} kg, duty={p.duty:.4g}")
+        op = (
+            f"p_feed={p.p_feed / PSI:.4g} psig, frequency={p.frequency:.4g} Hz, "
+            f"m_load={p.m_load:.4g} kg, duty={p.duty:.4g}"
+        )
         if self.gaps:
-            spans = ", ".join(f"{self.t[a]:.4g}..{self.t[b - 1]:.4g} s"
-                              for a, b in self.gaps[:3])
+            spans = ", ".join(
+                f"{self.t[a]:.4g}..{self.t[b - 1]:.4g} s" for a, b in self.gaps[:3]
+            )
             more = ", ..." if len(self.gaps) > 3 else ""
-            gap = (f"; {len(self.gaps)} gap(s) in z, {self.n_missing} sample(s) "
-                   f"missing at t = {spans}{more}")
+            gap = (
+                f"; {len(self.gaps)} gap(s) in z, {self.n_missing} sample(s) "
+                f"missing at t = {spans}{more}"
+            )
         else:
             gap = "; no gaps"
         return f"Measurement({label}{', '.join(parts)}; {op}{gap})"
 
     # ------------------------------------------------------------- converters
-    def to_pandas(self) -> "pd.DataFrame":
+    def to_pandas(self) -> pd.DataFrame:
         """The channels as a DataFrame indexed by ``t`` (s).
 
         Columns ``z`` (m) and the pressures present (Pa absolute); ``df.attrs``
@@ -265,20 +280,30 @@ class Measurement:
 
         data = {c: getattr(self, c) for c in self.channels[1:]}
         df = pd.DataFrame(data, index=pd.Index(self.t, name="t"))
-        df.attrs.update(name=self.name, units={c: UNITS[c] for c in self.channels},
-                        params=self.params.to_dict(), metadata=dict(self.metadata))
+        df.attrs.update(
+            name=self.name,
+            units={c: UNITS[c] for c in self.channels},
+            params=self.params.to_dict(),
+            metadata=dict(self.metadata),
+        )
         return df
 
-    def to_xarray(self) -> "xr.Dataset":
+    def to_xarray(self) -> xr.Dataset:
         """The channels as an ``xarray.Dataset`` on coordinate ``t``, units in attrs."""
         import xarray as xr
 
         ds = xr.Dataset(
-            {c: ("t", getattr(self, c), {"units": UNITS[c]}) for c in self.channels[1:]},
+            {
+                c: ("t", getattr(self, c), {"units": UNITS[c]})
+                for c in self.channels[1:]
+            },
             coords={"t": ("t", self.t, {"units": "s"})},
         )
-        ds.attrs.update(name=self.name, params=json.dumps(self.params.to_dict()),
-                        metadata=json.dumps(dict(self.metadata)))
+        ds.attrs.update(
+            name=self.name,
+            params=json.dumps(self.params.to_dict()),
+            metadata=json.dumps(dict(self.metadata)),
+        )
         return ds
 
     def to_csv(self, path: Any) -> Any:
@@ -290,7 +315,7 @@ class Measurement:
 
         return write_measurement(self, path)
 
-    def plot(self, axes: Sequence[Any] | None = None) -> "Figure":
+    def plot(self, axes: Sequence[Any] | None = None) -> Figure:
         """Plot z (mm) and, if present, the pressures (psig) against t (s).
 
         Parameters
@@ -307,14 +332,16 @@ class Measurement:
         has_p = self.p_lower is not None or self.p_upper is not None
         n_ax = 2 if has_p else 1
         if axes is None:
-            fig, ax = plt.subplots(n_ax, 1, sharex=True, squeeze=False,
-                                   figsize=(7, 2.6 * n_ax))
+            fig, ax = plt.subplots(
+                n_ax, 1, sharex=True, squeeze=False, figsize=(7, 2.6 * n_ax)
+            )
             axes = list(ax[:, 0])
         else:
             axes = list(np.atleast_1d(axes))
             if len(axes) < n_ax:
-                raise ValueError(f"axes: need {n_ax} axes for this measurement, "
-                                 f"got {len(axes)}")
+                raise ValueError(
+                    f"axes: need {n_ax} axes for this measurement, got {len(axes)}"
+                )
             fig = axes[0].figure
         axes[0].plot(self.t, self.z * 1e3, lw=1, label="z")
         axes[0].set_ylabel("z (mm)")
@@ -326,8 +353,9 @@ class Measurement:
             for key, style in (("p_lower", "-"), ("p_upper", "--")):
                 a = getattr(self, key)
                 if a is not None:
-                    axes[1].plot(self.t, (a - self.params.p_atm) / PSI, style, lw=1,
-                                 label=key)
+                    axes[1].plot(
+                        self.t, (a - self.params.p_atm) / PSI, style, lw=1, label=key
+                    )
             axes[1].set_ylabel("pressure (psig)")
             axes[1].legend(loc="best", fontsize="small")
         axes[n_ax - 1].set_xlabel("t (s)")
@@ -342,8 +370,10 @@ def _operating_point(params: Params | None, **fields: float | None) -> Params:
         if missing:
             raise ValueError(
                 f"operating point: {', '.join(missing)} missing; give "
-                "params=jbr.Params(...) or the fields p_feed (Pa gauge), frequency (Hz), "
-                "m_load (kg) and optionally duty (default 0.5)")
+                "params=jbr.Params(...) or the fields p_feed (Pa gauge), "
+                "frequency (Hz), "
+                "m_load (kg) and optionally duty (default 0.5)"
+            )
         params = Params(**given)
     elif not isinstance(params, Params):
         raise ValueError(f"params={params!r}: must be a jbr.Params")
@@ -353,7 +383,8 @@ def _operating_point(params: Params | None, **fields: float | None) -> Params:
         raise ValueError(
             f"p_feed={params.p_feed!r} Pa (gauge) is implausibly low for a JBR run "
             f"(< {_P_FEED_MIN:g} Pa); p_feed is in Pa gauge: did you mean "
-            f"jbr.psig({params.p_feed:g}) = {params.p_feed * PSI:.6g} Pa?")
+            f"jbr.psig({params.p_feed:g}) = {params.p_feed * PSI:.6g} Pa?"
+        )
     return params
 
 
@@ -361,34 +392,45 @@ def _check_time(t: np.ndarray, params: Params) -> None:
     bad = ~np.isfinite(t)
     if bad.any():
         i = _first(bad)
-        raise ValueError(f"t[{i}]={float(t[i])!r}: times must be finite (NaN is allowed only "
-                         "as a gap in z)")
+        raise ValueError(
+            f"t[{i}]={float(t[i])!r}: times must be finite (NaN is allowed only "
+            "as a gap in z)"
+        )
     dt = np.diff(t)
     if (dt == 0).any():
         i = _first(dt == 0)
-        raise ValueError(f"t[{i + 1}]={float(t[i + 1])!r}: duplicate time (same as t[{i}]); "
-                         "times must be strictly increasing")
+        raise ValueError(
+            f"t[{i + 1}]={float(t[i + 1])!r}: duplicate time (same as t[{i}]); "
+            "times must be strictly increasing"
+        )
     if (dt < 0).any():
         i = _first(dt < 0)
-        raise ValueError(f"t[{i + 1}]={float(t[i + 1])!r} < t[{i}]={float(t[i])!r}: times must be "
-                         "strictly increasing (non-monotonic t)")
+        raise ValueError(
+            f"t[{i + 1}]={float(t[i + 1])!r} < t[{i}]={float(t[i])!r}: times must be "
+            "strictly increasing (non-monotonic t)"
+        )
     rate = 1.0 / float(np.median(dt))
     if rate < 2.0 * params.frequency:
         raise ValueError(
             f"t: median sampling rate {rate:.4g} Hz is below twice the relay frequency "
             f"{params.frequency:g} Hz; allowed: >= {2 * params.frequency:g} Hz. "
-            "Is t in ms? Give seconds")
+            "Is t in ms? Give seconds"
+        )
 
 
 def _check_z(t: np.ndarray, z: np.ndarray, params: Params) -> None:
     inf = np.isinf(z)
     if inf.any():
         i = _first(inf)
-        raise ValueError(f"z[{i}]={float(z[i])!r} (t={t[i]:g} s): must be finite or NaN (a gap)")
+        raise ValueError(
+            f"z[{i}]={float(z[i])!r} (t={t[i]:g} s): must be finite or NaN (a gap)"
+        )
     fin = np.isfinite(z)
     if fin.sum() < 2:
-        raise ValueError(f"z: only {int(fin.sum())} finite sample(s) of {z.size}; "
-                         "need at least 2 (NaN marks gaps)")
+        raise ValueError(
+            f"z: only {int(fin.sum())} finite sample(s) of {z.size}; "
+            "need at least 2 (NaN marks gaps)"
+        )
     zmin, zmax = float(z[fin].min()), float(z[fin].max())
     stroke = params.stroke
     span = zmax - zmin
@@ -397,32 +439,39 @@ def _check_z(t: np.ndarray, z: np.ndarray, params: Params) -> None:
             f"z: spans {zmin:.6g}..{zmax:.6g} m ({span:.6g} m), more than "
             f"{_Z_SPAN_FACTOR:g} x the stroke {stroke:g} m (allowed span <= "
             f"{_Z_SPAN_FACTOR * stroke:.6g} m, |z| <= {_Z_ABS_LIMIT:g} m). Is z in mm? "
-            "Give metres (z_mm / 1000)")
+            "Give metres (z_mm / 1000)"
+        )
     lo, hi = -0.5 * stroke, 1.5 * stroke
     if zmin < lo or zmax > hi:
         raise ValueError(
             f"z: values {zmin:.6g}..{zmax:.6g} m lie outside [{lo:.6g}, {hi:.6g}] m "
             f"(-0.5..1.5 x stroke {stroke:g} m); z is measured up from the bottom stop "
-            "(MODEL.md §7): subtract the offset of your origin")
+            "(MODEL.md §7): subtract the offset of your origin"
+        )
 
 
 def _check_pressure(key: str, t: np.ndarray, p: np.ndarray, params: Params) -> None:
     bad = ~np.isfinite(p)
     if bad.any():
         i = _first(bad)
-        raise ValueError(f"{key}[{i}]={float(p[i])!r} (t={t[i]:g} s): pressures must be finite "
-                         "(NaN is allowed only as a gap in z); drop or interpolate it")
+        raise ValueError(
+            f"{key}[{i}]={float(p[i])!r} (t={t[i]:g} s): pressures must be finite "
+            "(NaN is allowed only as a gap in z); drop or interpolate it"
+        )
     i = int(np.argmin(p))
     if p[i] <= 0.0:
         raise ValueError(
-            f"{key}[{i}]={float(p[i])!r} Pa (t={t[i]:g} s): must be an absolute pressure > 0 Pa. "
-            f"A gauge pressure? Add p_atm={params.p_atm:g} Pa")
+            f"{key}[{i}]={float(p[i])!r} Pa (t={t[i]:g} s): must be an absolute "
+            "pressure > 0 Pa. "
+            f"A gauge pressure? Add p_atm={params.p_atm:g} Pa"
+        )
     if p[i] < _P_MIN_ABS:
         raise ValueError(
             f"{key}[{i}]={float(p[i])!r} Pa (t={t[i]:g} s) is below {_P_MIN_ABS:g} Pa "
             "(0.5 bar absolute), which no chamber reaches: allowed >= "
             f"{_P_MIN_ABS:g} Pa absolute. Is it gauge (add p_atm={params.p_atm:g} Pa) "
-            "or in kPa/psi/bar (convert to Pa)?")
+            "or in kPa/psi/bar (convert to Pa)?"
+        )
     p_sup = params.p_atm + params.p_feed
     limit = p_sup + 0.5 * params.p_feed + 1e5
     j = int(np.argmax(p))
@@ -431,5 +480,5 @@ def _check_pressure(key: str, t: np.ndarray, p: np.ndarray, params: Params) -> N
             f"{key}[{j}]={float(p[j])!r} Pa (t={t[j]:g} s) exceeds the supply pressure "
             f"p_atm + p_feed = {p_sup:.6g} Pa by far (allowed <= {limit:.6g} Pa = "
             "supply + 0.5 p_feed + 1 bar): a wrong unit, or a wrong p_feed "
-            f"({params.p_feed:g} Pa gauge = {params.p_feed / PSI:.4g} psig)?")
-
+            f"({params.p_feed:g} Pa gauge = {params.p_feed / PSI:.4g} psig)?"
+        )

@@ -28,9 +28,10 @@ from __future__ import annotations
 import math
 import os
 import sys
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Iterator, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -154,35 +155,45 @@ class TrackResult:
         for r in self.rejected:
             counts[r.reason] = counts.get(r.reason, 0) + 1
         why = ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()))
-        rej = f"{len(self.rejected)} rejected ({why})" if self.rejected else "0 rejected"
+        rej = (
+            f"{len(self.rejected)} rejected ({why})" if self.rejected else "0 rejected"
+        )
         tracked = self.n_frames - len(self.rejected)
         if tracked:
             zr = f"z {np.nanmin(self.z) * 1e3:.4g}..{np.nanmax(self.z) * 1e3:.4g} mm"
         else:
             zr = "no z"
-        return (f"TrackResult({self.source!r}: {self.n_frames} frames at {self.fps:.6g} "
-                f"fps, {tracked} tracked, {rej}; {self.px_per_mm:.4g} px/mm, "
-                f"y0 = {self.y0_px:.2f} px, {zr})")
+        return (
+            f"TrackResult({self.source!r}: {self.n_frames} frames at {self.fps:.6g} "
+            f"fps, {tracked} tracked, {rej}; {self.px_per_mm:.4g} px/mm, "
+            f"y0 = {self.y0_px:.2f} px, {zr})"
+        )
 
-    def to_pandas(self) -> "pd.DataFrame":
-        """``z`` (m), ``x_px``, ``y_px`` and a ``rejected`` reason column, indexed by t."""
+    def to_pandas(self) -> pd.DataFrame:
+        """``z`` (m), ``x_px``, ``y_px`` and the ``rejected`` reason, indexed by t."""
         import pandas as pd
 
         reason = np.array([""] * self.n_frames, dtype=object)
         for r in self.rejected:
             reason[r.index] = r.reason
-        df = pd.DataFrame({"z": self.z, "x_px": self.x_px, "y_px": self.y_px,
-                           "rejected": reason}, index=pd.Index(self.t, name="t"))
-        df.attrs.update(units={"t": "s", "z": "m", "x_px": "px", "y_px": "px"},
-                        fps=self.fps, px_per_m=self.px_per_m, y0_px=self.y0_px,
-                        source=self.source)
+        df = pd.DataFrame(
+            {"z": self.z, "x_px": self.x_px, "y_px": self.y_px, "rejected": reason},
+            index=pd.Index(self.t, name="t"),
+        )
+        df.attrs.update(
+            units={"t": "s", "z": "m", "x_px": "px", "y_px": "px"},
+            fps=self.fps,
+            px_per_m=self.px_per_m,
+            y0_px=self.y0_px,
+            source=self.source,
+        )
         return df
 
     def to_measurement(
         self,
         params: Params | None = None,
         *,
-        pressures: "pd.DataFrame | Mapping[str, Any] | None" = None,
+        pressures: pd.DataFrame | Mapping[str, Any] | None = None,
         name: str | None = None,
         metadata: Mapping[str, Any] | None = None,
         **fields: float,
@@ -209,44 +220,63 @@ class TrackResult:
         if pressures is not None:
             p_cols = _interp_pressures(pressures, self.t)
         meta: dict[str, Any] = {
-            "video": self.source, "fps": self.fps, "px_per_mm": self.px_per_mm,
+            "video": self.source,
+            "fps": self.fps,
+            "px_per_mm": self.px_per_mm,
             "y0_px": self.y0_px,
             "rejected_frames": [[r.index, r.reason] for r in self.rejected],
         }
         meta.update(dict(metadata or {}))
         if name is None:
             name = Path(self.source).stem if self.source != "<frames>" else ""
-        return Measurement(self.t, self.z, p_cols.get("p_lower"), p_cols.get("p_upper"),
-                           params=params, name=name, metadata=meta, **fields)
+        return Measurement(
+            self.t,
+            self.z,
+            p_cols.get("p_lower"),
+            p_cols.get("p_upper"),
+            params=params,
+            name=name,
+            metadata=meta,
+            **fields,
+        )
 
 
 def _interp_pressures(pressures: Any, t: np.ndarray) -> dict[str, np.ndarray]:
     import pandas as pd
 
-    df = pd.DataFrame(pressures) if not isinstance(pressures, pd.DataFrame) else pressures
+    df = (
+        pd.DataFrame(pressures)
+        if not isinstance(pressures, pd.DataFrame)
+        else pressures
+    )
     if "t" in df.columns:
         tp = df["t"].to_numpy(dtype=np.float64)
     elif df.index.name == "t":
         tp = df.index.to_numpy(dtype=np.float64)
     else:
-        raise ValueError(f"pressures: need a 't' column or index (s); columns: "
-                         f"{list(df.columns)}")
+        raise ValueError(
+            f"pressures: need a 't' column or index (s); columns: {list(df.columns)}"
+        )
     keys = [k for k in ("p_lower", "p_upper") if k in df.columns]
     if not keys:
-        raise ValueError(f"pressures: no p_lower or p_upper column; columns: "
-                         f"{list(df.columns)}")
+        raise ValueError(
+            f"pressures: no p_lower or p_upper column; columns: {list(df.columns)}"
+        )
     if tp.size < 2 or not np.all(np.diff(tp) > 0):
         raise ValueError("pressures: t must be strictly increasing with >= 2 samples")
     if t[0] < tp[0] or t[-1] > tp[-1]:
-        raise ValueError(f"pressures: cover t = {tp[0]:g}..{tp[-1]:g} s but the video "
-                         f"spans {t[0]:g}..{t[-1]:g} s; allowed: the video within the "
-                         "pressure record (a shared clock with t = 0 at the same instant)")
+        raise ValueError(
+            f"pressures: cover t = {tp[0]:g}..{tp[-1]:g} s but the video "
+            f"spans {t[0]:g}..{t[-1]:g} s; allowed: the video within the "
+            "pressure record (a shared clock with t = 0 at the same instant)"
+        )
     return {k: np.interp(t, tp, df[k].to_numpy(dtype=np.float64)) for k in keys}
 
 
 # ------------------------------------------------------------------- frames
-def _frames_from(video: Any, cv2: Any) -> tuple[
-        Iterator[np.ndarray], int | None, float | None, str, Any]:
+def _frames_from(
+    video: Any, cv2: Any
+) -> tuple[Iterator[np.ndarray], int | None, float | None, str, Any]:
     """(frame iterator, frame count or None, file fps or None, source, closer)."""
     if isinstance(video, (str, os.PathLike)):
         path = Path(video)
@@ -254,8 +284,10 @@ def _frames_from(video: Any, cv2: Any) -> tuple[
             raise FileNotFoundError(f"{path}: no such video file")
         cap = cv2.VideoCapture(str(path))
         if not cap.isOpened():
-            raise ValueError(f"{path}: OpenCV could not open this video (unknown "
-                             "container or codec?)")
+            raise ValueError(
+                f"{path}: OpenCV could not open this video (unknown "
+                "container or codec?)"
+            )
         count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         file_fps = float(cap.get(cv2.CAP_PROP_FPS))
 
@@ -266,19 +298,27 @@ def _frames_from(video: Any, cv2: Any) -> tuple[
                     return
                 yield frame
 
-        return (gen(), count if count > 0 else None,
-                file_fps if math.isfinite(file_fps) and file_fps > 0 else None,
-                str(path), cap.release)
+        return (
+            gen(),
+            count if count > 0 else None,
+            file_fps if math.isfinite(file_fps) and file_fps > 0 else None,
+            str(path),
+            cap.release,
+        )
     if isinstance(video, np.ndarray):
         if video.ndim != 4:
-            raise ValueError(f"video: an array of frames must have shape (n, height, "
-                             f"width, 3), got {video.shape}")
+            raise ValueError(
+                f"video: an array of frames must have shape (n, height, "
+                f"width, 3), got {video.shape}"
+            )
         return iter(video), int(video.shape[0]), None, "<frames>", None
     if isinstance(video, Iterable):
         count = len(video) if hasattr(video, "__len__") else None
         return iter(video), count, None, "<frames>", None
-    raise ValueError(f"video={video!r}: must be a video path, an array (n, h, w, 3) "
-                     "or an iterable of frames")
+    raise ValueError(
+        f"video={video!r}: must be a video path, an array (n, h, w, 3) "
+        "or an iterable of frames"
+    )
 
 
 def _show_progress(progress: bool | None, count: int | None) -> bool:
@@ -371,17 +411,20 @@ def track_led(
     """
     cv2 = _cv2()
     if (px_per_mm is None) == (stroke_px is None):
-        raise ValueError(f"px_per_mm={px_per_mm!r}, stroke_px={stroke_px!r}: give exactly "
-                         f"one scale (e.g. px_per_mm={THESIS_PX_PER_MM} or "
-                         "stroke_px='auto' on a full-stroke trial)")
+        raise ValueError(
+            f"px_per_mm={px_per_mm!r}, stroke_px={stroke_px!r}: give exactly "
+            f"one scale (e.g. px_per_mm={THESIS_PX_PER_MM} or "
+            "stroke_px='auto' on a full-stroke trial)"
+        )
     if px_per_mm is not None:
         px_per_m = _positive("px_per_mm", px_per_mm) * 1000.0
     else:
         stroke_m = _positive("stroke", stroke)
         if isinstance(stroke_px, str):
             if stroke_px != "auto":
-                raise ValueError(f"stroke_px={stroke_px!r}: must be a number of px or "
-                                 "'auto'")
+                raise ValueError(
+                    f"stroke_px={stroke_px!r}: must be a number of px or 'auto'"
+                )
             px_per_m = math.nan
         else:
             px_per_m = _positive("stroke_px", stroke_px) / stroke_m
@@ -400,8 +443,9 @@ def track_led(
         raise ValueError(f"max_area={max_area!r}: must be >= min_area={min_area}")
     if pad is not None and not (isinstance(pad, (int, np.integer)) and pad >= 0):
         raise ValueError(f"pad={pad!r}: must be an integer >= 0 px")
-    if max_frames is not None and not (isinstance(max_frames, (int, np.integer))
-                                       and max_frames >= 1):
+    if max_frames is not None and not (
+        isinstance(max_frames, (int, np.integer)) and max_frames >= 1
+    ):
         raise ValueError(f"max_frames={max_frames!r}: must be an integer >= 1")
     if not math.isfinite(float(t0)):
         raise ValueError(f"t0={t0!r}: must be finite")
@@ -410,17 +454,30 @@ def track_led(
     try:
         if fps is None:
             if file_fps is None:
-                raise ValueError("fps: required for frames (and for a video that does "
-                                 "not store its frame rate), Hz")
+                raise ValueError(
+                    "fps: required for frames (and for a video that does "
+                    "not store its frame rate), Hz"
+                )
             fps = file_fps
         if max_frames is not None and count is not None:
             count = min(count, int(max_frames))
-        xs, ys, rejected = _track(frames, cv2, fps=fps, t0=float(t0), roi=roi,
-                                  hue_tol=int(hue_tol), s_min=int(s_min),
-                                  v_min=int(v_min), min_area=int(min_area),
-                                  max_area=max_area, pad=pad,
-                                  rgb=channel_order == "rgb", max_frames=max_frames,
-                                  show=_show_progress(progress, count), total=count)
+        xs, ys, rejected = _track(
+            frames,
+            cv2,
+            fps=fps,
+            t0=float(t0),
+            roi=roi,
+            hue_tol=int(hue_tol),
+            s_min=int(s_min),
+            v_min=int(v_min),
+            min_area=int(min_area),
+            max_area=max_area,
+            pad=pad,
+            rgb=channel_order == "rgb",
+            max_frames=max_frames,
+            show=_show_progress(progress, count),
+            total=count,
+        )
     finally:
         if close is not None:
             close()
@@ -432,8 +489,10 @@ def track_led(
     good = np.isfinite(y)
     if math.isnan(px_per_m):
         if good.sum() < 2:
-            raise ValueError(f"{source}: stroke_px='auto' needs a tracked LED in at "
-                             f"least 2 frames; {int(good.sum())} of {n} tracked")
+            raise ValueError(
+                f"{source}: stroke_px='auto' needs a tracked LED in at "
+                f"least 2 frames; {int(good.sum())} of {n} tracked"
+            )
         ext = float(y[good].max() - y[good].min())
         if ext <= 0:
             raise ValueError(f"{source}: stroke_px='auto': the LED did not move")
@@ -446,8 +505,17 @@ def track_led(
             raise ValueError(f"y0_px={y0_px!r}: must be finite")
     t = float(t0) + np.arange(n) / fps
     z = (y0 - y) / px_per_m
-    return TrackResult(t=t, z=z, x_px=x, y_px=y, rejected=tuple(rejected), fps=fps,
-                       px_per_m=px_per_m, y0_px=y0, source=source)
+    return TrackResult(
+        t=t,
+        z=z,
+        x_px=x,
+        y_px=y,
+        rejected=tuple(rejected),
+        fps=fps,
+        px_per_m=px_per_m,
+        y0_px=y0,
+        source=source,
+    )
 
 
 def _positive(name: str, v: Any) -> float:
@@ -460,11 +528,24 @@ def _positive(name: str, v: Any) -> float:
     return x
 
 
-def _track(frames: Iterator[np.ndarray], cv2: Any, *, fps: float, t0: float,
-           roi: tuple[int, int, int, int] | None, hue_tol: int, s_min: int, v_min: int,
-           min_area: int, max_area: int | None, pad: int | None, rgb: bool,
-           max_frames: int | None, show: bool, total: int | None,
-           ) -> tuple[np.ndarray, np.ndarray, list[RejectedFrame]]:
+def _track(
+    frames: Iterator[np.ndarray],
+    cv2: Any,
+    *,
+    fps: float,
+    t0: float,
+    roi: tuple[int, int, int, int] | None,
+    hue_tol: int,
+    s_min: int,
+    v_min: int,
+    min_area: int,
+    max_area: int | None,
+    pad: int | None,
+    rgb: bool,
+    max_frames: int | None,
+    show: bool,
+    total: int | None,
+) -> tuple[np.ndarray, np.ndarray, list[RejectedFrame]]:
     from tqdm import tqdm
 
     xs: list[float] = []
@@ -477,25 +558,30 @@ def _track(frames: Iterator[np.ndarray], cv2: Any, *, fps: float, t0: float,
     lo2 = np.array([180 - hue_tol, s_min, v_min], np.uint8)
     hi2 = np.array([180, 255, 255], np.uint8)
     shape: tuple[int, ...] | None = None
-    bar = tqdm(total=total, disable=not show, unit="frame", desc="track_led",
-               file=sys.stderr)
+    bar = tqdm(
+        total=total, disable=not show, unit="frame", desc="track_led", file=sys.stderr
+    )
     try:
         for i, frame in enumerate(frames):
             if max_frames is not None and i >= max_frames:
                 break
             frame = np.asarray(frame)
             if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-                raise ValueError(f"frame {i}: must be a colour image (height, width, 3) "
-                                 f"of uint8, got shape {frame.shape} dtype {frame.dtype}")
+                raise ValueError(
+                    f"frame {i}: must be a colour image (height, width, 3) "
+                    f"of uint8, got shape {frame.shape} dtype {frame.dtype}"
+                )
             if shape is None:
                 shape = frame.shape
                 x_off, y_off, sub = _roi(roi, shape)
             elif frame.shape != shape:
-                raise ValueError(f"frame {i}: shape {frame.shape} differs from frame 0 "
-                                 f"{shape}")
+                raise ValueError(
+                    f"frame {i}: shape {frame.shape} differs from frame 0 {shape}"
+                )
             img = frame[sub]
-            pos, why = _locate(img, cv2, to_hsv, red, lo1, hi1, lo2, hi2, min_area,
-                               max_area, pad)
+            pos, why = _locate(
+                img, cv2, to_hsv, red, lo1, hi1, lo2, hi2, min_area, max_area, pad
+            )
             if pos is None:
                 xs.append(math.nan)
                 ys.append(math.nan)
@@ -509,8 +595,9 @@ def _track(frames: Iterator[np.ndarray], cv2: Any, *, fps: float, t0: float,
     return np.asarray(xs, float), np.asarray(ys, float), rejected
 
 
-def _roi(roi: tuple[int, int, int, int] | None, shape: tuple[int, ...]
-         ) -> tuple[int, int, tuple[slice, slice]]:
+def _roi(
+    roi: tuple[int, int, int, int] | None, shape: tuple[int, ...]
+) -> tuple[int, int, tuple[slice, slice]]:
     h, w = shape[:2]
     if roi is None:
         return 0, 0, (slice(0, h), slice(0, w))
@@ -518,16 +605,31 @@ def _roi(roi: tuple[int, int, int, int] | None, shape: tuple[int, ...]
         x, y, rw, rh = (int(v) for v in roi)
     except (TypeError, ValueError):
         raise ValueError(f"roi={roi!r}: must be (x, y, width, height) in px") from None
-    if not (0 <= x < w and 0 <= y < h and rw >= 1 and rh >= 1 and x + rw <= w
-            and y + rh <= h):
+    if not (
+        0 <= x < w
+        and 0 <= y < h
+        and rw >= 1
+        and rh >= 1
+        and x + rw <= w
+        and y + rh <= h
+    ):
         raise ValueError(f"roi={roi!r}: must lie within the {w} x {h} px frame")
     return x, y, (slice(y, y + rh), slice(x, x + rw))
 
 
-def _locate(img: np.ndarray, cv2: Any, to_hsv: int, red: int, lo1: np.ndarray,
-            hi1: np.ndarray, lo2: np.ndarray, hi2: np.ndarray, min_area: int,
-            max_area: int | None, pad: int | None,
-            ) -> tuple[tuple[float, float] | None, tuple[str, str]]:
+def _locate(
+    img: np.ndarray,
+    cv2: Any,
+    to_hsv: int,
+    red: int,
+    lo1: np.ndarray,
+    hi1: np.ndarray,
+    lo2: np.ndarray,
+    hi2: np.ndarray,
+    min_area: int,
+    max_area: int | None,
+    pad: int | None,
+) -> tuple[tuple[float, float] | None, tuple[str, str]]:
     hsv = cv2.cvtColor(np.ascontiguousarray(img), to_hsv)
     mask = cv2.bitwise_or(cv2.inRange(hsv, lo1, hi1), cv2.inRange(hsv, lo2, hi2))
     n, _labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
@@ -535,22 +637,34 @@ def _locate(img: np.ndarray, cv2: Any, to_hsv: int, red: int, lo1: np.ndarray,
     big = np.flatnonzero(areas >= min_area) + 1
     if big.size == 0:
         largest = int(areas.max()) if areas.size else 0
-        return None, ("absent", f"no red blob of >= {min_area} px (largest {largest} px)")
+        return None, (
+            "absent",
+            f"no red blob of >= {min_area} px (largest {largest} px)",
+        )
     if big.size > 1:
-        desc = "; ".join(f"{int(stats[k, cv2.CC_STAT_AREA])} px at "
-                         f"({cents[k, 0]:.1f}, {cents[k, 1]:.1f})" for k in big[:5])
+        desc = "; ".join(
+            f"{int(stats[k, cv2.CC_STAT_AREA])} px at "
+            f"({cents[k, 0]:.1f}, {cents[k, 1]:.1f})"
+            for k in big[:5]
+        )
         return None, ("ambiguous", f"{big.size} red blobs: {desc}")
     k = int(big[0])
     area = int(stats[k, cv2.CC_STAT_AREA])
     if max_area is not None and area > max_area:
-        return None, ("too large", f"blob of {area} px > max_area={max_area} px at "
-                                   f"({cents[k, 0]:.1f}, {cents[k, 1]:.1f})")
+        return None, (
+            "too large",
+            f"blob of {area} px > max_area={max_area} px at "
+            f"({cents[k, 0]:.1f}, {cents[k, 1]:.1f})",
+        )
     bx, by = int(stats[k, cv2.CC_STAT_LEFT]), int(stats[k, cv2.CC_STAT_TOP])
     bw, bh = int(stats[k, cv2.CC_STAT_WIDTH]), int(stats[k, cv2.CC_STAT_HEIGHT])
     H, W = mask.shape
     if bx == 0 or by == 0 or bx + bw >= W or by + bh >= H:
-        return None, ("edge", f"blob of {area} px touches the image border at "
-                              f"({cents[k, 0]:.1f}, {cents[k, 1]:.1f})")
+        return None, (
+            "edge",
+            f"blob of {area} px touches the image border at "
+            f"({cents[k, 0]:.1f}, {cents[k, 1]:.1f})",
+        )
     m = max(3, (max(bw, bh) + 1) // 2) if pad is None else int(pad)
     x0, y0 = max(bx - m, 0), max(by - m, 0)
     x1, y1 = min(bx + bw + m, W), min(by + bh + m, H)
@@ -561,7 +675,10 @@ def _locate(img: np.ndarray, cv2: Any, to_hsv: int, red: int, lo1: np.ndarray,
     wgt = np.clip(win - (bg + 3.0 * noise), 0.0, None)
     total = float(wgt.sum())
     if total <= 0.0:
-        return None, ("absent", f"blob of {area} px at ({cents[k, 0]:.1f}, "
-                                f"{cents[k, 1]:.1f}) has no red signal above background")
+        return None, (
+            "absent",
+            f"blob of {area} px at ({cents[k, 0]:.1f}, "
+            f"{cents[k, 1]:.1f}) has no red signal above background",
+        )
     yy, xx = np.mgrid[y0:y1, x0:x1]
     return (float((wgt * xx).sum() / total), float((wgt * yy).sum() / total)), ("", "")

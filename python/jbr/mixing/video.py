@@ -160,12 +160,15 @@ def open_frames(source: Any, *, max_frames: int | None = None) -> FrameSource:
 def _open_video(path: str, max_frames: int | None) -> FrameSource:
     if not os.path.exists(path):
         raise FileNotFoundError(f"video file {path!r} does not exist")
+    if os.path.isfile(path) and os.path.getsize(path) == 0:
+        raise ValueError(f"video file {path!r} is empty (0 bytes); allowed: a video with "
+                         "at least one frame")
     cv2 = require_cv2()
     cap = cv2.VideoCapture(path)
     if not cap.isOpened():
         cap.release()
-        raise ValueError(f"video file {path!r} could not be opened by OpenCV "
-                         "(not a video, or an unsupported codec)")
+        raise ValueError(f"video file {path!r} could not be opened by OpenCV (an empty or "
+                         "truncated file, not a video, or an unsupported codec)")
     fps = float(cap.get(cv2.CAP_PROP_FPS))
     n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
     file_fps = fps if math.isfinite(fps) and fps > 0 else None
