@@ -252,7 +252,7 @@ def test_z_limit_follows_params_stroke():
         (
             np.full(300, 2e6),
             r"{key}\[0\]=2000000.0 Pa .*exceeds the supply pressure p_atm \+ "
-            r"p_feed = 273694 Pa by far \(allowed <= 459878 Pa",
+            r"p_feed = 273694 Pa by far \(allowed <= 921082 Pa = 3 x supply \+ 1 bar\)",
         ),
     ],
     ids=["length", "nan", "negative", "gauge", "kPa", "too-high"],
@@ -576,3 +576,17 @@ def test_path_errors(tmp_path):
     _write(tmp_path, side=None, name="orphan")
     with pytest.raises(FileNotFoundError, match=r"orphan.csv: missing JSON sidecar"):
         read_measurements(tmp_path)
+
+
+# ------------------------------------------------------------------ the engine
+@pytest.mark.parametrize(
+    "psig, frequency, m_load",
+    [(25, 5.3, 3.951), (60, 3.0, 20.0), (100, 5.3, 10.0), (5, 1.0, 0.5)],
+    ids=["thesis", "heavy-load-spike", "high-feed", "low-feed"],
+)
+def test_engine_trajectories_pass_the_plausibility_checks(psig, frequency, m_load):
+    """Simulated runs (pressure spikes of a landing load included) are plausible."""
+    p = jbr.Params(p_feed=jbr.psig(psig), frequency=frequency, m_load=m_load)
+    tr = jbr.simulate(p, n_cycles=3)
+    m = Measurement(tr.t, tr.z, tr.p_lower, tr.p_upper, params=p)
+    assert m.n == tr.t.size and not m.gaps

@@ -6,11 +6,13 @@ Format (version 1)
 
     t,z,p_lower,p_upper
     0.0,0.00012,101325.0,274000.0
-    0.001,,101890.0,273100.0        <- an empty z is a gap (NaN)
+    0.001,,101890.0,273100.0
+    0.002,0.00031,102950.0,271800.0
 
-Columns ``t`` (s) and ``z`` (m, up from the bottom stop) are required; ``p_lower``
-and ``p_upper`` (Pa absolute) are optional, each on its own; no other columns. Lines
-starting with ``#`` are comments. Empty cells (or ``nan``) are allowed only in ``z``.
+(the empty z at t = 0.001 s is a gap: a lost video frame). Columns ``t`` (s) and
+``z`` (m, up from the bottom stop) are required; ``p_lower`` and ``p_upper`` (Pa
+absolute) are optional, each on its own; no other columns. Lines starting with ``#``
+are comments. Empty cells (or ``nan``) are allowed only in ``z``.
 
 ``run01.json`` (the sidecar, same folder and stem)::
 

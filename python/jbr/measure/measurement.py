@@ -113,8 +113,9 @@ class Measurement:
           z is probably in mm; z outside [-0.5, 1.5] × stroke: z is not measured
           from the bottom stop.
         - a pressure below 0.5 bar absolute: a gauge pressure (or kPa, psi, bar);
-          a pressure above ``p_atm + 1.5·p_feed + 1 bar``: a wrong unit or a wrong
-          ``p_feed``.
+          a pressure above ``3 (p_atm + p_feed) + 1 bar``: a wrong unit or a wrong
+          ``p_feed`` (a heavy load landing on the closed lower chamber can compress
+          it to about twice the absolute supply, so the margin is wide).
         - a median sampling rate below twice the relay frequency: t is probably in
           ms.
         - ``p_feed`` below 1 kPa: p_feed is probably in psig (use ``jbr.psig``).
@@ -473,12 +474,12 @@ def _check_pressure(key: str, t: np.ndarray, p: np.ndarray, params: Params) -> N
             "or in kPa/psi/bar (convert to Pa)?"
         )
     p_sup = params.p_atm + params.p_feed
-    limit = p_sup + 0.5 * params.p_feed + 1e5
+    limit = 3.0 * p_sup + 1e5
     j = int(np.argmax(p))
     if p[j] > limit:
         raise ValueError(
             f"{key}[{j}]={float(p[j])!r} Pa (t={t[j]:g} s) exceeds the supply pressure "
             f"p_atm + p_feed = {p_sup:.6g} Pa by far (allowed <= {limit:.6g} Pa = "
-            "supply + 0.5 p_feed + 1 bar): a wrong unit, or a wrong p_feed "
+            "3 x supply + 1 bar): a wrong unit, or a wrong p_feed "
             f"({params.p_feed:g} Pa gauge = {params.p_feed / PSI:.4g} psig)?"
         )

@@ -43,7 +43,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["track_led", "TrackResult", "RejectedFrame", "THESIS_PX_PER_MM"]
 
-#: The thesis' camera scale, px per mm (thesis 4.3: "roughly every 1.25 pixel ... is
+#: The thesis' camera scale, px per mm ("roughly every 1.25 pixel ... is
 #: equivalent to 1 mm").
 THESIS_PX_PER_MM = 1.25
 _AUTO_PROGRESS_FRAMES = 200  # show a bar on a terminal from this many frames
