@@ -103,13 +103,16 @@ def test_psi_non_increasing(r1, r2, law_b, r_lin):
 def test_both_laws_share_the_choked_flow():
     # §4.2: C = cf·A·C1/(ρ0√T0) makes ρ0·C·pu·√(T0/T) = cf·A·C1·pu/√T
     cf_a, pu, T = 0.8 * 1e-5, 3e5, 300.0
-    iso = rm.RHO0 * (cf_a * rm.C1 / (rm.RHO0 * math.sqrt(rm.T0))) * pu * math.sqrt(rm.T0 / T)
+    sonic_c = cf_a * rm.C1 / (rm.RHO0 * math.sqrt(rm.T0))
+    iso = rm.RHO0 * sonic_c * pu * math.sqrt(rm.T0 / T)
     for law, b in LAWS:  # r = 0.1, choked for every law here
-        assert rm.mass_flow(pu, 0.1 * pu, cf_a, T, law, 0.999, b) == pytest.approx(iso, rel=1e-14)
+        g = rm.mass_flow(pu, 0.1 * pu, cf_a, T, law, 0.999, b)
+        assert g == pytest.approx(iso, rel=1e-14)
     # ISO subsonic branch by hand at r = 0.8, b = 0.3
     r = 0.8
     expect = iso * math.sqrt(1 - ((r - 0.3) / 0.7) ** 2)
-    assert rm.mass_flow(pu, r * pu, cf_a, T, "iso6358", 0.999, 0.3) == pytest.approx(expect)
+    g = rm.mass_flow(pu, r * pu, cf_a, T, "iso6358", 0.999, 0.3)
+    assert g == pytest.approx(expect)
 
 
 @settings(max_examples=200, deadline=None)
@@ -175,7 +178,8 @@ def test_table_3_2_continuous(xb):
     eps = 1e-12
     a = rm.passages(xb - eps)
     b = rm.passages(xb + eps)
-    for (ma, xa), (mb, xb_) in (((a[0], a[1]), (b[0], b[1])), ((a[2], a[3]), (b[2], b[3]))):
+    sides = (((a[0], a[1]), (b[0], b[1])), ((a[2], a[3]), (b[2], b[3])))
+    for (ma, xa), (mb, xb_) in sides:
         assert xa == pytest.approx(xb_, abs=3 * eps)
         if ma != mb:
             assert xa < 1e-11 and xb_ < 1e-11
@@ -205,7 +209,8 @@ def test_port_zeta_and_series_path():
     a_eq = a_port / math.sqrt(zeta)
     assert rm.port_area(P0) == pytest.approx(a_eq, rel=1e-15)
     # fully open passage is capped by the tube: A_v = A_t
-    assert rm.path_area("in", 7e-3, P0) == pytest.approx((a_t ** -2 + a_eq ** -2) ** -0.5)
+    full = (a_t ** -2 + a_eq ** -2) ** -0.5
+    assert rm.path_area("in", 7e-3, P0) == pytest.approx(full)
     assert rm.path_area("closed", 5e-3, P0) == 0.0
     assert rm.path_area("out", 0.0, P0) == 0.0
     h = 1e-3
@@ -218,7 +223,8 @@ def test_tube_phi():
     p = P0
     c = math.sqrt(rm.GAMMA * rm.R_GAS * p["T"])
     d, p_ch = p["tube_d"], 2e5
-    lam = math.exp(-(32 * rm.MU_AIR / d ** 2) * rm.R_GAS * p["T"] / (2 * p_ch) * p["tube_l"] / c)
+    lam = math.exp(-(32 * rm.MU_AIR / d ** 2) * rm.R_GAS * p["T"] / (2 * p_ch)
+                   * p["tube_l"] / c)
     assert rm.tube_phi(1e-5, p_ch, p) == pytest.approx(lam, rel=1e-14)
     assert rm.tube_phi(-1e-5, p_ch, p) == rm.tube_phi(1e-5, p_ch, p)
     g = 5e-3
@@ -278,8 +284,8 @@ def test_dead_time_shifts_each_motion():
 
 
 @pytest.mark.parametrize("kw", [{}, dict(frequency=25.0), dict(valve_dead_time=5e-3),
-                                dict(valve_rh=0.003)], ids=["default", "25Hz", "dead5ms",
-                                                            "rh3mm"])
+                                dict(valve_rh=0.003)],
+                         ids=["default", "25Hz", "dead5ms", "rh3mm"])
 def test_kinks_found_by_brute_force(kw):
     # every instant where the valve law of time breaks, found by scanning x(t) on a
     # fine grid for crossings of a breakpoint (Table 3-2, tube cap, h = 2Rh) or arrival
@@ -334,7 +340,8 @@ def test_rhs_closed_valve_isentropic_and_energy():
     assert np.ptp(inv_l) / inv_l[0] < 1e-9
     assert np.ptp(inv_u) / inv_u[0] < 1e-9
     m = d["M"]
-    energy = (0.5 * m * r["v"] ** 2 + m * rm.G_ACC * r["z"] + p["p_atm"] * d["A_r"] * r["z"]
+    energy = (0.5 * m * r["v"] ** 2 + m * rm.G_ACC * r["z"]
+              + p["p_atm"] * d["A_r"] * r["z"]
               + (r["p_lower"] * v_l + r["p_upper"] * v_u) / (k - 1))
     assert np.ptp(energy) / np.abs(energy).max() < 1e-9
 
@@ -347,7 +354,8 @@ def test_rest_on_the_stop():
     d = rm.derived(p)
     z = r["z"][-1]
     assert z == pytest.approx(-d["M"] * rm.G_ACC / p["stop_k"], rel=3e-3)
-    f_gas = r["p_lower"][-1] * d["A_L"] - r["p_upper"][-1] * d["A_U"] - p["p_atm"] * d["A_r"]
+    f_gas = (r["p_lower"][-1] * d["A_L"] - r["p_upper"][-1] * d["A_U"]
+             - p["p_atm"] * d["A_r"])
     assert -p["stop_k"] * z == pytest.approx(d["M"] * rm.G_ACC - f_gas, rel=1e-6)
     v_l0 = d["V_L_dead"]
     assert r["p_lower"][-1] == pytest.approx(
@@ -385,7 +393,8 @@ def test_friction_and_coulomb_force():
     y = [0.1, 0.5, 2e5, 2e5]
     y_neg = [0.1, -0.5, 2e5, 2e5]
     f_f = (30.0 * 0.5 + 15.0) * math.tanh(0.5 / 1e-3)
-    assert rm.acceleration(y_neg, p) - rm.acceleration(y, p) == pytest.approx(2 * f_f / d["M"])
+    diff = rm.acceleration(y_neg, p) - rm.acceleration(y, p)
+    assert diff == pytest.approx(2 * f_f / d["M"])
 
 
 def test_end_stops():
@@ -468,7 +477,8 @@ def test_solve_is_converged():
 
 def test_solve_output_layout():
     r = rm.solve(params(supply_volume=2e-4, supply_area=5e-6), 0.05, sample_dt=1e-3)
-    assert r["t"].shape == (51,) and r["t"][0] == 0.0 and r["t"][-1] == pytest.approx(0.05)
+    assert r["t"].shape == (51,) and r["t"][0] == 0.0
+    assert r["t"][-1] == pytest.approx(0.05)
     for k in ("z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply"):
         assert r[k].shape == r["t"].shape
     assert rm.solve(P0, 0.01)["p_supply"] is None
