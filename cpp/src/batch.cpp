@@ -52,20 +52,23 @@ BatchResult prepare_batch(const BatchSpec& spec) {
 void run_batch(const BatchSpec& spec, BatchResult& res) {
     const long n = spec.n_runs;
     if (n == 0) return;
-    // flow tables and per-run constants, built once
+    // flow tables (one per distinct law) in one flat array, then per-run constants
     std::vector<FlowTable> tables;
     for (long i = 0; i < n; ++i) add_tables(tables, spec.params + i * kNumParams);
-    auto find_table = [&](const double* p) -> const FlowTable* {
-        const FlowLaw law = p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle;
-        const double b = critical_ratio(law, p[P_iso_b]);
-        for (const FlowTable& t : tables)
-            if (t.law == law && t.r_lin == p[P_r_lin] && t.b == b) return &t;
-        return nullptr;
-    };
+    std::vector<double> flat;
+    std::vector<int> offsets;
+    for (const FlowTable& t : tables) {
+        offsets.push_back(static_cast<int>(flat.size()));
+        flat.insert(flat.end(), t.y.begin(), t.y.end());
+    }
     std::vector<RunConst> consts(n);
     for (long i = 0; i < n; ++i) {
         const double* p = spec.params + i * kNumParams;
-        consts[i] = RunConst::make(p, find_table(p));
+        const FlowLaw law = p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle;
+        const double b = critical_ratio(law, p[P_iso_b]);
+        size_t k = 0;
+        while (!(tables[k].law == law && tables[k].r_lin == p[P_r_lin] && tables[k].b == b)) ++k;
+        consts[i] = RunConst::make(p, tables[k], offsets[k]);
         if (consts[i].delay != 0.0 && consts[i].tau < spec.dt)
             throw std::invalid_argument(
                 "run " + std::to_string(i) + ": tube_delay needs dt < tube_l/c = " +
@@ -101,7 +104,9 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
                     out[l] = nullptr;
                 }
             }
-            BlockIntegrator<kLanes>(runs, out, spec.dt, spec.sample_every, chan.data()).run();
+            BlockIntegrator<kLanes>(runs, out, spec.dt, spec.sample_every, chan.data(),
+                                    flat.data())
+                .run();
         }
     };
     int n_threads = spec.threads > 0 ? spec.threads
@@ -125,9 +130,10 @@ std::vector<double> rhs_single(const double* p, const double* y, double x, doubl
                                double gdu) {
     const FlowTable table = FlowTable::build(
         p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle, p[P_r_lin], p[P_iso_b]);
-    const RunConst rc = RunConst::make(p, &table);
+    const RunConst rc = RunConst::make(p, table, 0);
     BlockConst<1> c;
     c.set(0, rc);
+    c.tab.data = table.y.data();
     c.finalise();
     std::array<Vec<1>, kNumStates> ys;
     for (int s = 0; s < kNumStates; ++s) ys[s][0] = y[s];

@@ -2,20 +2,35 @@
 // supply state; leakage paths use cf = 1 (thesis A_leak1, A_leak0). The dead time lives
 // in the Spool (valve.hpp), Coulomb friction in piston.hpp, the tube delay in tube.hpp.
 #pragma once
+#include <array>
+
 #include "flow.hpp"
 #include "lanes.hpp"
 
 namespace jbr {
 
+// The ψ tables of a block's lanes: one flat array for the whole batch, an offset and
+// the grid constants per lane (FlowTable::table_lookup).
+template <int W>
+struct TableLanes {
+    const double* data = nullptr;
+    Vec<W> s_lo, inv_h, umax, b, r_lin, tail_k;
+    std::array<int, W> off{}, imax{};
+};
+
 // G(p1 → p2) of eq. 3-7 across a block of lanes, each lane with its own ψ table, kg/s.
 template <int W>
 inline Vec<W> mass_flow_block(const Vec<W>& p1, const Vec<W>& p2, const Vec<W>& cf_area,
-                              const Vec<W>& inv_sqrt_t, const FlowTable* const* tab) {
+                              const Vec<W>& inv_sqrt_t, const TableLanes<W>& t) {
     const Vec<W> pu = p1.max(p2), pd = p1.min(p2);
     const Vec<W> r = pd / pu;
+    const double c1 = kC1;
     Vec<W> g;
     for (int l = 0; l < W; ++l) {
-        const double m = cf_area[l] * tab[l]->eval(r[l]) * pu[l] * inv_sqrt_t[l];
+        const double psi = FlowTable::table_lookup(r[l], t.s_lo[l], t.inv_h[l], t.umax[l],
+                                                   t.imax[l], t.b[l], t.r_lin[l],
+                                                   t.tail_k[l], t.data + t.off[l], c1);
+        const double m = cf_area[l] * psi * pu[l] * inv_sqrt_t[l];
         g[l] = p1[l] >= p2[l] ? m : -m;
     }
     return g;
@@ -24,14 +39,14 @@ inline Vec<W> mass_flow_block(const Vec<W>& p1, const Vec<W>& p2, const Vec<W>& 
 // cross_leakage: flow from the lower to the upper chamber past the piston seal, kg/s.
 template <int W>
 inline Vec<W> cross_leakage(const Vec<W>& p_l, const Vec<W>& p_u, const Vec<W>& area,
-                            const Vec<W>& inv_sqrt_t, const FlowTable* const* tab) {
+                            const Vec<W>& inv_sqrt_t, const TableLanes<W>& tab) {
     return mass_flow_block<W>(p_l, p_u, area, inv_sqrt_t, tab);
 }
 
 // rod_leakage: flow from the upper chamber to atmosphere past the rod seals, kg/s.
 template <int W>
 inline Vec<W> rod_leakage(const Vec<W>& p_u, const Vec<W>& p_atm, const Vec<W>& area,
-                          const Vec<W>& inv_sqrt_t, const FlowTable* const* tab) {
+                          const Vec<W>& inv_sqrt_t, const TableLanes<W>& tab) {
     return mass_flow_block<W>(p_u, p_atm, area, inv_sqrt_t, tab);
 }
 
@@ -40,7 +55,7 @@ inline Vec<W> rod_leakage(const Vec<W>& p_u, const Vec<W>& p_atm, const Vec<W>& 
 template <int W>
 inline Vec<W> supply_dpdt(const Vec<W>& p_s, const Vec<W>& p_reg, const Vec<W>& area,
                           const Vec<W>& rt_over_vs, const Vec<W>& g_out,
-                          const Vec<W>& inv_sqrt_t, const FlowTable* const* tab) {
+                          const Vec<W>& inv_sqrt_t, const TableLanes<W>& tab) {
     return rt_over_vs * (mass_flow_block<W>(p_reg, p_s, area, inv_sqrt_t, tab) - g_out);
 }
 

@@ -33,14 +33,23 @@ struct FlowTable {
     static FlowTable build(FlowLaw law, double r_lin, double iso_b, int n = 4097);
 
     double eval(double r) const {
-        if (r <= b) return kC1;
-        if (r > r_lin) return tail_k * (1.0 - r);
+        return table_lookup(r, s_lo, inv_h, n - 1.0, n - 2, b, r_lin, tail_k, y.data(), kC1);
+    }
+
+    // ψ(r) from a table y[0..imax+1] on s = s_lo + i/inv_h: the one formula the kernel
+    // uses everywhere. Branch-free apart from selects, so a loop over lanes vectorises
+    // (a gather for the two table values).
+    static double table_lookup(double r, double s_lo, double inv_h, double umax, int imax,
+                               double b, double r_lin, double tail_k, const double* y,
+                               double c1) {
         const double s = std::sqrt(std::max(1.0 - r, 0.0));
-        double u = (s - s_lo) * inv_h;
-        u = std::max(u, 0.0);
-        int i = std::min(static_cast<int>(u), n - 2);
-        const double f = u - i;
-        return y[i] + f * (y[i + 1] - y[i]);
+        const double u = std::min(std::max((s - s_lo) * inv_h, 0.0), umax);
+        const int i = std::min(static_cast<int>(u), imax);
+        const double f = u - static_cast<double>(i);
+        // clamped to the node values: exactly monotone across nodes despite rounding
+        const double yt = std::min(std::max(y[i] + f * (y[i + 1] - y[i]), y[i]), y[i + 1]);
+        const double tail = tail_k * (1.0 - r);
+        return r <= b ? c1 : (r > r_lin ? tail : yt);
     }
 };
 

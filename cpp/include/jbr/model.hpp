@@ -28,9 +28,11 @@ struct RunConst {
     TubeConst tube;
     ValveGeometry valve;
     double period, duty, dead, travel, spool_time;
-    const FlowTable* table = nullptr;
+    // the run's ψ table, as an offset into the batch's flat table store (flow.hpp)
+    double tab_s_lo, tab_inv_h, tab_umax, tab_b, tab_r_lin, tab_tail_k;
+    int tab_off = 0, tab_imax = 0;
 
-    static RunConst make(const double* p, const FlowTable* table) {
+    static RunConst make(const double* p, const FlowTable& table, int table_offset) {
         RunConst c{};
         const double a_l = kPi * p[P_bore] * p[P_bore] / 4.0;
         const double a_r = p[P_n_rods] * kPi * p[P_rod_d] * p[P_rod_d] / 4.0;
@@ -72,7 +74,14 @@ struct RunConst {
         c.dead = p[P_valve_dead_time];
         c.travel = p[P_spool_travel];
         c.spool_time = p[P_spool_time];
-        c.table = table;
+        c.tab_s_lo = table.s_lo;
+        c.tab_inv_h = table.inv_h;
+        c.tab_umax = table.n - 1.0;
+        c.tab_b = table.b;
+        c.tab_r_lin = table.r_lin;
+        c.tab_tail_k = table.tail_k;
+        c.tab_off = table_offset;
+        c.tab_imax = table.n - 2;
         return c;
     }
 };
@@ -84,7 +93,7 @@ struct BlockConst {
     Vec<W> k_in, k_out, k_vol, beta, alpha, alpha_is_one, fc, inv_veps, stop_k, stop_c;
     Vec<W> leak_x, leak_r, rt_over_vs, sup_area, delay, tau;
     Vec<W> ka, lam, turb, re_k;
-    std::array<const FlowTable*, W> table{};
+    TableLanes<W> tab;
     bool any_pow = false, any_leak_x = false, any_leak_r = false, any_droop = false,
          any_delay = false;
 
@@ -101,7 +110,14 @@ struct BlockConst {
         lam[l] = c.tube.lam;
         turb[l] = c.tube.turb;
         re_k[l] = c.tube.re_k;
-        table[l] = c.table;
+        tab.s_lo[l] = c.tab_s_lo;
+        tab.inv_h[l] = c.tab_inv_h;
+        tab.umax[l] = c.tab_umax;
+        tab.b[l] = c.tab_b;
+        tab.r_lin[l] = c.tab_r_lin;
+        tab.tail_k[l] = c.tab_tail_k;
+        tab.off[l] = c.tab_off;
+        tab.imax[l] = c.tab_imax;
     }
     // Flags that skip whole terms for a block; skipping only ever drops exact zeros,
     // so a run's result does not depend on its block-mates.
@@ -152,8 +168,8 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     // §5 valve flow: inflow G(p_in → p_ch) = −G(p_ch → p_in), outflow −G(p_ch → p_atm)
     const Vec<W> far_l = vs.wl * ps + (1.0 - vs.wl) * c.p_atm;
     const Vec<W> far_u = vs.wu * ps + (1.0 - vs.wu) * c.p_atm;
-    out.gvl = -mass_flow_block<W>(pl, far_l, vs.cal, c.inv_sqrt_t, c.table.data());
-    out.gvu = -mass_flow_block<W>(pu, far_u, vs.cau, c.inv_sqrt_t, c.table.data());
+    out.gvl = -mass_flow_block<W>(pl, far_l, vs.cal, c.inv_sqrt_t, c.tab);
+    out.gvu = -mass_flow_block<W>(pu, far_u, vs.cau, c.inv_sqrt_t, c.tab);
 
     // §5 tube attenuation, §8 tube_delay: G_ch(t) = φ·G_v(t − τ)
     Vec<W> gl = out.gvl, gu = out.gvu;
@@ -170,11 +186,11 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
 
     // §8 leakage
     if (c.any_leak_x) {
-        const Vec<W> gx = cross_leakage<W>(pl, pu, c.leak_x, c.inv_sqrt_t, c.table.data());
+        const Vec<W> gx = cross_leakage<W>(pl, pu, c.leak_x, c.inv_sqrt_t, c.tab);
         g_l -= gx;
         g_u += gx;
     }
-    if (c.any_leak_r) g_u -= rod_leakage<W>(pu, c.p_atm, c.leak_r, c.inv_sqrt_t, c.table.data());
+    if (c.any_leak_r) g_u -= rod_leakage<W>(pu, c.p_atm, c.leak_r, c.inv_sqrt_t, c.tab);
 
     // §6 chambers
     const Vec<W> vol_l = c.vd_l + c.a_l * z, vol_u = c.vd_u - c.a_u * z;  // m³
@@ -186,7 +202,7 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     if (c.any_droop) {
         const Vec<W> g_out = vs.wl * out.gvl + vs.wu * out.gvu;
         out.dy[S_PS] = supply_dpdt<W>(ps, c.p_reg, c.sup_area, c.rt_over_vs, g_out,
-                                      c.inv_sqrt_t, c.table.data());
+                                      c.inv_sqrt_t, c.tab);
     } else {
         out.dy[S_PS].setZero();
     }

@@ -29,8 +29,9 @@ class BlockIntegrator {
    public:
     BlockIntegrator(const std::array<const RunConst*, W>& runs,
                     const std::array<RunSink*, W>& sinks, double dt, long sample_every,
-                    double* const* chan)
+                    double* const* chan, const double* tables)
         : runs_(runs), sinks_(sinks), dt_(dt), every_(sample_every), chan_(chan) {
+        c_.tab.data = tables;
         for (int l = 0; l < W; ++l) {
             c_.set(l, *runs[l]);
             const RunConst& r = *runs[l];
