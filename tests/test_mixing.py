@@ -335,9 +335,10 @@ def test_find_wrap_and_vessel() -> None:
     assert wrap.thickness == 5
     assert wrap.outer == VesselBox(50 - 8, 40 - 8, W + 16, H + 16)
     assert mixing.find_vessel(fr, margin=3) == VesselBox(50, 40, W, H)
-    # sand touching the inside of the band does not thicken it
-    fr2 = scene(np.ones((H, W), bool), gap=0)
+    # a bed touching the inside of the band (no wall gap) does not thicken it
+    fr2 = scene(_layered(12), gap=0)
     assert mixing.find_wrap(fr2).thickness == 5
+    assert mixing.find_vessel(fr2) == VesselBox(50, 40, W, H)
     near = mixing.find_wrap(fr, near=(50, 40, W, H))
     assert near == wrap
     with pytest.raises(ValueError, match="no white wrap"):
@@ -491,6 +492,8 @@ def test_bad_input_clear_errors(videos: dict, tmp_path: object) -> None:
         analyse(good, fps=10.0, marker="led")
     with pytest.raises(ValueError, match="video_or_frames="):
         analyse(42, fps=10.0)
+    with pytest.raises(ValueError, match="margin=3 applies only to vessel='auto'"):
+        analyse(good, fps=10.0, margin=3)
     with pytest.raises(ValueError, match="max_frames="):
         analyse(good, fps=10.0, max_frames=0)
     with pytest.raises(ValueError, match="frames array has shape"):
@@ -579,7 +582,8 @@ def test_cli_writes_outputs(videos: dict, tmp_path: object,
     assert f"CV vertical {ref.cv_vertical:.6g}" in out
     df = pd.read_csv(outs[0], index_col=0)
     np.testing.assert_allclose(df.cv_vertical, ref.series.cv_vertical, rtol=1e-12)
-    summary = json.loads(open(outs[1]).read())
+    with open(outs[1]) as fh:
+        summary = json.load(fh)
     assert summary["average_cv_lateral"] == pytest.approx(ref.cv_lateral, rel=1e-12)
     for p in (outs[2], os.path.join(d, "mix_series.png"), os.path.join(d, "mix_windows.csv"),
               outs[3]):

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .concentration import ConcentrationStats, _check_cell, cell_counts, \
+from .concentration import ConcentrationStats, _check_cell, cell_counts, histogram, \
     resolve_threshold, stats_from_sums
 from .vessel import Marker, VesselBox, VesselTracker, Wrap, find_wrap, resolve_marker
 from .video import open_frames
@@ -256,9 +256,9 @@ def _resolve_fps(fps: Any, file_fps: float | None, name: str, check_fps: bool) -
     if check_fps and file_fps is not None and abs(fps - file_fps) > 1e-3 * file_fps:
         raise ValueError(
             f"fps={fps:g} does not match the {file_fps:g} fps stored in {name}; allowed: "
-            f"fps={file_fps:g}, fps=None (use the file's rate), or check_fps=False when "
-            "the file's rate is a playback rate (high-speed cameras) and fps is the "
-            "recording rate"
+            f"fps={file_fps:g}, fps=None (use the file's rate), or check_fps=False "
+            "(command line: --ignore-file-fps) when the file's rate is a playback rate "
+            "(high-speed cameras) and fps is the recording rate"
         )
     return fps
 
@@ -376,9 +376,13 @@ def analyse(
                          "least one frame") from None
 
     wrap: Wrap | None = None
+    is_auto = isinstance(vessel, str) and vessel.strip().lower() == "auto"
+    if margin != 0 and not is_auto:
+        raise ValueError(f"margin={margin!r} applies only to vessel='auto'; allowed: "
+                         "margin=0 with a given box (shrink the box instead)")
     if vessel is None:
         box = VesselBox(0, 0, first.shape[1], first.shape[0])
-    elif isinstance(vessel, str) and vessel.strip().lower() == "auto":
+    elif is_auto:
         wrap = find_wrap(first, threshold=threshold)
         box = wrap.vessel(margin)
     else:
@@ -412,7 +416,7 @@ def analyse(
             if used == _CHUNK:
                 blocks.append(buf)
                 if want_hist:
-                    hist += np.bincount(buf.ravel(), minlength=256)
+                    hist += histogram(buf)
                 buf = np.empty_like(buf)
                 used = 0
             bar.update(1)
@@ -421,7 +425,7 @@ def analyse(
     if used:
         blocks.append(buf[:used])
         if want_hist:
-            hist += np.bincount(buf[:used].ravel(), minlength=256)
+            hist += histogram(buf[:used])
     n = len(offsets)
 
     # ---- threshold
@@ -456,21 +460,25 @@ def analyse(
     for blk in blocks:
         m = blk.shape[0]
         sl = slice(start, start + m)
-        cnt = cell_counts(blk > thr, cell)
+        binary = blk > thr
         if cell == 1:
-            s1[sl] = np.count_nonzero(cnt, axis=(1, 2))
+            u = binary.view(np.uint8)
+            row_b = u.sum(axis=2, dtype=np.uint16 if box.w < 65536 else np.int64)
+            col_b = u.sum(axis=1, dtype=np.uint16 if box.h < 65536 else np.int64)
+            rows[sl] = row_b
+            cols[sl] = col_b
+            s1[sl] = row_b.sum(axis=1, dtype=np.int64)
             s2[sl] = s1[sl]  # k**2 == k for 0/1 counts
-            rows[sl] = np.count_nonzero(cnt, axis=2)
-            cols[sl] = np.count_nonzero(cnt, axis=1)
+            cnt: np.ndarray = u
         else:
-            c64 = cnt.astype(np.int64)
-            s1[sl] = c64.sum(axis=(1, 2))
-            s2[sl] = np.einsum("tij,tij->t", c64, c64)
-            rows[sl] = c64.sum(axis=2)
-            cols[sl] = c64.sum(axis=1)
+            cnt = cell_counts(binary, cell).astype(np.int64)
+            s1[sl] = cnt.sum(axis=(1, 2))
+            s2[sl] = np.einsum("tij,tij->t", cnt, cnt)
+            rows[sl] = cnt.sum(axis=2)
+            cols[sl] = cnt.sum(axis=1)
         a, b = max(k0, start) - start, min(k1, start + m) - start
         if b > a:
-            acc += cnt[a:b].sum(axis=0, dtype=np.int64)
+            acc += cnt[a:b].sum(axis=0, dtype=np.uint16 if cell == 1 else np.int64)
         start += m
     if not s1.any():
         raise ValueError(_all_black(src.name, n, box, f"no pixel is brighter than the "

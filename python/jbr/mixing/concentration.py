@@ -17,6 +17,7 @@ Everything here is NumPy; OpenCV is not needed.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -24,6 +25,7 @@ import numpy as np
 
 __all__ = [
     "ConcentrationStats",
+    "histogram",
     "otsu_threshold",
     "resolve_threshold",
     "classify",
@@ -66,7 +68,7 @@ def otsu_threshold(gray: Any = None, *, hist: Any = None) -> int:
         g = np.asarray(gray)
         if g.dtype != np.uint8:
             raise ValueError(f"gray has dtype {g.dtype}; allowed: uint8")
-        h = np.bincount(g.ravel(), minlength=256).astype(np.float64)
+        h = histogram(g).astype(np.float64)
     else:
         h = np.asarray(hist, dtype=np.float64)
         if h.shape != (256,) or np.any(h < 0) or not np.all(np.isfinite(h)):
@@ -93,6 +95,33 @@ def otsu_threshold(gray: Any = None, *, hist: Any = None) -> int:
     while last + 1 < 256 and top[last + 1]:
         last += 1
     return (first + last) // 2
+
+
+def histogram(gray: np.ndarray) -> np.ndarray:
+    """Exact 256-bin histogram (int64 counts) of a ``uint8`` array of any shape.
+
+    Uses OpenCV's ``calcHist`` (in blocks of 2**24 pixels, where its float32 counts
+    are exact) when OpenCV is already imported, else a NumPy route that counts pixel
+    pairs; both are several times faster than ``np.bincount`` on large frames.
+    """
+    flat = np.ascontiguousarray(gray).reshape(-1)
+    if flat.dtype != np.uint8:
+        raise ValueError(f"gray has dtype {flat.dtype}; allowed: uint8")
+    h = np.zeros(256, np.int64)
+    cv2 = sys.modules.get("cv2")
+    if cv2 is not None:
+        step = 1 << 24
+        for i in range(0, flat.size, step):
+            part = flat[i: i + step].reshape(1, -1)
+            h += cv2.calcHist([part], [0], None, [256], [0, 256]).ravel().astype(np.int64)
+        return h
+    n2 = flat.size // 2
+    if n2:  # two pixels as one uint16: half the elements, then fold the 256 x 256 table
+        h2 = np.bincount(flat[: 2 * n2].view(np.uint16), minlength=65536).reshape(256, 256)
+        h += h2.sum(axis=0) + h2.sum(axis=1)
+    if flat.size % 2:
+        h[flat[-1]] += 1
+    return h
 
 
 def resolve_threshold(threshold: Any, hist: np.ndarray | None = None) -> int | float:
@@ -132,7 +161,7 @@ def classify(gray: Any, threshold: Any = "otsu") -> np.ndarray:
     g = np.asarray(gray)
     if g.dtype != np.uint8:
         raise ValueError(f"gray has dtype {g.dtype}; allowed: uint8 (see jbr.mixing.to_gray)")
-    hist = np.bincount(g.ravel(), minlength=256) if isinstance(threshold, str) else None
+    hist = histogram(g) if isinstance(threshold, str) else None
     t = resolve_threshold(threshold, hist)
     return g > t
 

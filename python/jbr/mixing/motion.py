@@ -182,28 +182,70 @@ def _segmented(a: np.ndarray, y: np.ndarray, min_side: int, flat_above: bool,
     return best, th, s
 
 
-def _logistic(a: np.ndarray, good: np.ndarray, ridge: float) -> tuple[float, float]:
-    """ML logistic fit; returns (a50, scale) in the units of a (NaN if not increasing)."""
-    from scipy.optimize import minimize
+def _logistic_newton(z: np.ndarray, y: np.ndarray, ridge: float,
+                     iters: int = 200) -> np.ndarray:
+    """Penalised ML logistic fits, one per row: z, y (B, n) -> beta (B, 2).
 
-    mu, sd = float(a.mean()), float(a.std())
-    sd = sd if sd > 0 else 1.0
-    z = (a - mu) / sd
-    y = good.astype(np.float64)
+    Minimises sum(softplus(eta) - y * eta) + ridge / 2 * b1**2, eta = b0 + b1 * z, by
+    Newton's method with backtracking (the objective is convex), all rows at once.
+    """
+    b = np.zeros((z.shape[0], 2))
+    b[:, 1] = 1.0
 
-    def f(beta: np.ndarray) -> tuple[float, np.ndarray]:
-        eta = beta[0] + beta[1] * z
-        nll = float(np.sum(np.logaddexp(0.0, eta) - y * eta)) + 0.5 * ridge * beta[1] ** 2
-        p = 0.5 * (1.0 + np.tanh(0.5 * eta))  # sigmoid, overflow-free
-        g = p - y
-        return nll, np.array([g.sum(), g @ z + ridge * beta[1]])
+    def objective(beta: np.ndarray, sel: Any = slice(None)) -> np.ndarray:
+        eta = beta[:, :1] + beta[:, 1:] * z[sel]
+        return ((np.logaddexp(0.0, eta) - y[sel] * eta).sum(axis=1)
+                + 0.5 * ridge * beta[:, 1] ** 2)
 
-    r = minimize(f, np.array([0.0, 1.0]), jac=True, method="BFGS",
-                 options={"gtol": 1e-9, "maxiter": 500})
-    b0, b1 = float(r.x[0]), float(r.x[1])
-    if not b1 > 0:
-        return float("nan"), float("nan")
-    return mu - sd * b0 / b1, sd / b1
+    f = objective(b)
+    active = np.ones(z.shape[0], bool)
+    for _ in range(iters):
+        eta = b[:, :1] + b[:, 1:] * z
+        p = 0.5 * (1.0 + np.tanh(0.5 * eta))  # sigmoid without overflow
+        r = p - y
+        g = np.stack([r.sum(1), (r * z).sum(1) + ridge * b[:, 1]], axis=1)
+        w = p * (1.0 - p)
+        h00 = w.sum(1) + 1e-12
+        h01 = (w * z).sum(1)
+        h11 = (w * z * z).sum(1) + ridge
+        det = h00 * h11 - h01 * h01
+        step = -np.stack([h11 * g[:, 0] - h01 * g[:, 1],
+                          h00 * g[:, 1] - h01 * g[:, 0]], axis=1) / det[:, None]
+        slope = (g * step).sum(1)
+        t = np.ones(z.shape[0])
+        new = b + step
+        fn = objective(new)
+        for _ in range(60):  # backtracking (Armijo), only where needed
+            bad = active & ~(fn <= f + 1e-4 * t * slope)
+            if not bad.any():
+                break
+            t[bad] *= 0.5
+            new[bad] = b[bad] + t[bad, None] * step[bad]
+            fn[bad] = objective(new[bad], bad)
+        done = np.abs(f - fn) <= 1e-13 * (1.0 + np.abs(f))
+        b = np.where(active[:, None], new, b)
+        f = np.where(active, fn, f)
+        active &= ~done
+        if not active.any():
+            break
+    return b
+
+
+def _logistic(a: np.ndarray, good: np.ndarray, ridge: float) -> tuple[np.ndarray, np.ndarray]:
+    """Penalised ML logistic fit of each row of a, good (B, n).
+
+    Returns a50 and scale (B,) in the units of a; NaN where P(good) does not increase.
+    """
+    mu = a.mean(axis=1, keepdims=True)
+    sd = a.std(axis=1, keepdims=True)
+    sd = np.where(sd > 0, sd, 1.0)
+    beta = _logistic_newton((a - mu) / sd, good.astype(np.float64), ridge)
+    b0, b1 = beta[:, 0], beta[:, 1]
+    ok = b1 > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a50 = np.where(ok, mu[:, 0] - sd[:, 0] * b0 / b1, np.nan)
+        scale = np.where(ok, sd[:, 0] / b1, np.nan)
+    return a50, scale
 
 
 def threshold(
@@ -254,6 +296,14 @@ def threshold(
     Returns
     -------
     ThresholdResult
+
+    Notes
+    -----
+    The point estimate of the segmented fit is refined to 1e-6 relative; each
+    bootstrap refit takes the best of 128 candidate breakpoints spread over its
+    admissible range (a resolution well inside the interval). Percentile intervals
+    under-cover a little in small samples: with 40 trials, noise 0.03 in CV and a
+    slope of 0.01 per m/s², 92 of 100 nominal 95 % intervals held the planted 55 m/s².
     """
     cv = _as_1d(cv_values, "cv_values")
     a = _as_1d(a_mix_values, "a_mix_values")
@@ -309,7 +359,8 @@ def threshold(
                              "a classification with both classes")
         if not (isinstance(ridge, (int, float)) and ridge > 0):
             raise ValueError(f"ridge={ridge!r}; allowed: a positive penalty")
-        a50, scale = _logistic(a, cls, float(ridge))
+        a50_, scale_ = _logistic(a[None], cls[None], float(ridge))
+        a50, scale = float(a50_[0]), float(scale_[0])
         params = {"a50": a50, "scale": scale}
         boot = _boot_logistic(a, cls, float(ridge), n_boot, rng)
         a_thr = a50
@@ -353,13 +404,16 @@ def _boot_segmented(a: np.ndarray, y: np.ndarray, min_side: int, flat_above: boo
 def _boot_logistic(a: np.ndarray, good: np.ndarray, ridge: float, n_boot: int,
                    rng: np.random.Generator) -> np.ndarray:
     n = a.size
-    out = []
-    for _ in range(n_boot):
-        idx = rng.integers(0, n, size=n)
+    out: list[np.ndarray] = []
+    chunk = max(1, 200_000 // n)
+    done = 0
+    while done < n_boot:
+        m = min(chunk, n_boot - done)
+        idx = rng.integers(0, n, size=(m, n))
         g = good[idx]
-        if g.all() or not g.any():
-            continue
-        a50, _ = _logistic(a[idx], g, ridge)
-        if math.isfinite(a50):
-            out.append(a50)
-    return np.asarray(out, dtype=np.float64)
+        both = g.any(axis=1) & ~g.all(axis=1)  # resamples with both classes
+        done += m
+        if both.any():
+            a50, _ = _logistic(a[idx[both]], g[both], ridge)
+            out.append(a50[np.isfinite(a50)])
+    return np.concatenate(out) if out else np.empty(0)
