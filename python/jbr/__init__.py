@@ -18,10 +18,13 @@ except ImportError as exc:  # pragma: no cover - only without a build
         f"({exc}). Did you build it with `pip install .`?"
     ) from exc
 
-from . import plot
+from . import measure, mixing, plot
+from .measure import Measurement, read_measurement, read_measurements
 from .metrics import A_MIX_GOOD, Metrics, metrics
+from .opmap import operating_map, operation_table
 from .params import EFFECTS, Params, psig, to_psig
 from .simulate import BatchResult, SimulationError, Trajectory, simulate, simulate_batch
+from .sweep import sweep
 
 __version__ = "0.1.0"
 
@@ -30,14 +33,22 @@ __all__ = [
     "A_MIX_GOOD",
     "BatchResult",
     "EFFECTS",
+    "Measurement",
     "Metrics",
     "Params",
     "SimulationError",
     "Trajectory",
+    "measure",
     "metrics",
+    "mixing",
+    "operating_map",
+    "operation_table",
     "plot",
     "psig",
+    "read_measurement",
+    "read_measurements",
     "simulate",
     "simulate_batch",
+    "sweep",
     "to_psig",
 ]

@@ -54,20 +54,22 @@ def parse_set(items: Sequence[str]) -> dict[str, object]:
 def add_params_options(p: argparse.ArgumentParser, *, operating_point: bool = True) -> None:
     """The lab-unit operating point and ``--set`` for any other field."""
     if operating_point:
-        p.add_argument("--p-feed", type=float, metavar="PSIG",
+        p.add_argument("--p-feed", type=float, metavar="PSIG", dest="op_p_feed",
                        help="feed pressure, psig (default 25)")
-        p.add_argument("--frequency", type=float, metavar="HZ", help="relay frequency, Hz")
-        p.add_argument("--load", type=float, metavar="KG", help="weight load m_load, kg")
-        p.add_argument("--duty", type=float, help="UP fraction of each period")
+        p.add_argument("--frequency", type=float, metavar="HZ", dest="op_frequency",
+                       help="relay frequency, Hz")
+        p.add_argument("--load", type=float, metavar="KG", dest="op_load",
+                       help="weight load m_load, kg")
+        p.add_argument("--duty", type=float, dest="op_duty", help="UP fraction of each period")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="any jbr.Params field in SI units, e.g. --set cf=0.75 (repeatable)")
 
 
 def params_from_args(args: argparse.Namespace, base: Params | None = None) -> Params:
     changes = parse_set(args.set)
-    if getattr(args, "p_feed", None) is not None:
-        changes["p_feed"] = psig(args.p_feed)
-    for opt, name in (("frequency", "frequency"), ("load", "m_load"), ("duty", "duty")):
+    if getattr(args, "op_p_feed", None) is not None:
+        changes["p_feed"] = psig(args.op_p_feed)
+    for opt, name in (("op_frequency", "frequency"), ("op_load", "m_load"), ("op_duty", "duty")):
         v = getattr(args, opt, None)
         if v is not None:
             changes[name] = v
@@ -124,7 +126,226 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_simulate)
 
 
-_BUILTIN: list[Callable[[argparse._SubParsersAction], None]] = [_add_simulate]
+# ------------------------------------------------------------------ axes and grids
+_UNIT = {"": 1.0, "psig": None, "psi": None, "kpa": 1e3, "pa": 1.0, "mm": 1e-3, "m": 1.0,
+         "ms": 1e-3, "s": 1.0, "kg": 1.0, "g": 1e-3, "hz": 1.0}
+
+
+def _split_unit(text: str) -> tuple[str, str]:
+    t = text.strip()
+    i = len(t)
+    while i > 0 and (t[i - 1].isalpha()):
+        i -= 1
+    return t[:i], t[i:].lower()
+
+
+def parse_values(spec: str, what: str, field: str | None = None) -> list[float]:
+    """``"3:8:11"`` (start:stop:count, inclusive) or ``"2,4,6"``, with an optional unit
+    suffix (``psig``, ``kPa``, ``mm``, ``ms``, ``g`` …) -> SI values."""
+    from .params import PSI
+
+    body, unit = _split_unit(spec)
+    if unit in ("nan", "inf", "infinity"):
+        raise ValueError(f"{what} {spec!r}: non-finite value")
+    if unit not in _UNIT:
+        raise ValueError(f"{what} {spec!r}: unknown unit {unit!r}; use one of "
+                         f"{', '.join(u for u in _UNIT if u)}")
+    factor = PSI if unit in ("psig", "psi") else _UNIT[unit]
+    try:
+        if ":" in body:
+            parts = body.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            a, b, n = float(parts[0]), float(parts[1]), float(parts[2])
+            if n != int(n) or n < 1:
+                raise ValueError(f"{what} {spec!r}: the count {parts[2]!r} must be a whole "
+                                 "number >= 1")
+            if not b > a and n > 1:
+                raise ValueError(f"{what} {spec!r}: range in the wrong order (start {a:g} "
+                                 f"must be below stop {b:g})")
+            import numpy as np
+
+            vals = list(np.linspace(a, b, int(n)))
+        else:
+            vals = [float(v) for v in body.split(",") if v.strip()]
+    except ValueError as exc:
+        if str(exc):
+            raise
+        raise ValueError(f"{what} {spec!r}: expected start:stop:count or v1,v2,... "
+                         "(e.g. 3:8:11 or 15,25,35psig)") from None
+    if not vals:
+        raise ValueError(f"{what} {spec!r}: no values")
+    import math
+
+    for v in vals:
+        if not math.isfinite(v):
+            raise ValueError(f"{what} {spec!r}: non-finite value {v!r}")
+    return [v * factor for v in vals]
+
+
+def _confirm_cost(seconds: float, args: argparse.Namespace, what: str) -> None:
+    limit = 1800.0
+    if seconds > limit and not args.yes:
+        h = seconds / 3600
+        raise ValueError(f"{what} would take about {h:.1f} h on this machine "
+                         f"({seconds / 60:.0f} min); pass --yes to run it anyway, or use a "
+                         "smaller grid / --scheduler for a Dask cluster")
+
+
+def _executor(args: argparse.Namespace):
+    if not getattr(args, "scheduler", None):
+        return None
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ValueError("--scheduler needs Dask: pip install 'jbr[dask]'") from None
+    return Client(args.scheduler)
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--threads", type=int, help="kernel threads (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask cluster, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--cycles", type=int, default=12, help="cycles per simulation (12)")
+    p.add_argument("--yes", action="store_true", help="run even if it would take hours")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+# ------------------------------------------------------------------------------ map
+def _cmd_map(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .opmap import operating_map, operation_table
+    from .params import PSI
+    from .sweep import estimate_seconds
+
+    base = params_from_args(args)
+    freqs = parse_values(args.frequency, "--frequency")
+    loads = parse_values(args.load, "--load")
+    spec = args.p_range if _split_unit(args.p_range)[1] else args.p_range + "psig"
+    pr = parse_values(spec, "--p-range")
+    if len(pr) != 2:
+        raise ValueError(f"--p-range {args.p_range!r}: expected low,high in psig, e.g. 5,100")
+    p_lo, p_hi = pr
+    if not p_lo < p_hi:
+        raise ValueError(f"--p-range {args.p_range!r}: range in the wrong order (low must be "
+                         "below high)")
+    if not args.tol > 0:
+        raise ValueError(f"--tol {args.tol!r}: must be a positive pressure in psig")
+    tol = args.tol * PSI
+    n_scan = args.scan or max(8, int(np.ceil((p_hi - p_lo) / (5 * PSI))) + 1)
+    n_bis = int(np.ceil(np.log2(max((p_hi - p_lo) / (n_scan - 1) / tol, 1.0))))
+    probe = [base.replace(frequency=f, m_load=m) for f in freqs for m in loads]
+    est = estimate_seconds(probe, args.cycles, 2e-5, args.threads) * (n_scan + n_bis)
+    if args.scheduler is None:
+        _confirm_cost(est, args, f"this map ({len(probe)} points x ~{n_scan + n_bis} runs)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"jbr map: {len(freqs)} frequencies x {len(loads)} loads, target a_mix >= "
+          f"{args.target:g} m/s^2, p_feed {p_lo / PSI:g}-{p_hi / PSI:g} psig "
+          f"(estimated {est:.0f} s)")
+    t0 = time.perf_counter()
+    ds = operating_map(base, frequency=freqs, m_load=loads, a_target=args.target,
+                       p_range=(p_lo, p_hi), tol=tol, n_scan=n_scan, threads=args.threads,
+                       executor=_executor(args), progress=False if args.no_progress else None,
+                       n_cycles=args.cycles)
+    elapsed = time.perf_counter() - t0
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from . import plot
+
+    png, csv, nc = out / "operating_map.png", out / "operating_map.csv", out / "operating_map.nc"
+    plot.operating_map(ds).savefig(png, dpi=130)
+    table = operation_table(ds)
+    table.to_csv(csv, index=False, float_format="%.4g")
+    ds.to_netcdf(nc)
+    n_no = int(ds["no_solution"].sum())
+    print(f"  {ds.attrs['n_simulations']} simulations in {elapsed:.1f} s "
+          f"({ds.attrs['n_scan']} scan + {ds.attrs['n_bisection_steps']} bisection steps)")
+    if n_no:
+        print(f"  {n_no} of {len(probe)} points reach no a_mix >= {args.target:g} in range")
+    print(f"  figure: {png}\n  table:  {csv}\n  data:   {nc}")
+    return 0
+
+
+def _add_map(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "map", help="the operating map: least feed pressure for good mixing (the main job)",
+        description="Compute the operating map of thesis Figure 5-18 / Table 5-2: for each "
+                    "(frequency, load) the least feed pressure at which a_mix reaches the "
+                    "target. Writes operating_map.png, .csv and .nc.")
+    p.add_argument("--frequency", default="3:8:11", metavar="START:STOP:N",
+                   help="frequencies, Hz (default 3:8:11)")
+    p.add_argument("--load", default="2:8:7", metavar="START:STOP:N",
+                   help="loads m_load, kg (default 2:8:7)")
+    p.add_argument("--target", type=float, default=55.0, help="a_mix target, m/s^2 (55)")
+    p.add_argument("--p-range", default="5,100", metavar="LOW,HIGH",
+                   help="feed pressures searched, psig (default 5,100)")
+    p.add_argument("--tol", type=float, default=0.1, help="pressure resolution, psig (0.1)")
+    p.add_argument("--scan", type=int, help="scan points per (frequency, load) before "
+                                            "bisection (default: one per 5 psig)")
+    p.add_argument("--out", default=".", help="output folder (default: here)")
+    add_params_options(p, operating_point=False)
+    _add_run_options(p)
+    p.set_defaults(func=_cmd_map)
+
+
+# ---------------------------------------------------------------------------- sweep
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import estimate_seconds, sweep
+
+    base = params_from_args(args)
+    if not args.axis:
+        raise ValueError("give at least one --axis, e.g. --axis p_feed=15:45:31psig")
+    axes: dict[str, list[float]] = {}
+    for item in args.axis:
+        if "=" not in item:
+            raise ValueError(f"--axis {item!r}: expected field=values")
+        name, spec = (x.strip() for x in item.split("=", 1))
+        if name not in FIELDS:
+            raise ValueError(f"--axis {item!r}: unknown Params field {name!r}; known: "
+                             f"{', '.join(FIELD_NAMES)}")
+        if name in axes:
+            raise ValueError(f"--axis {name} given twice")
+        axes[name] = parse_values(spec, f"--axis {name}")
+    import itertools
+
+    probe = [base.replace(**dict(zip(axes, v))) for v in itertools.product(*axes.values())]
+    est = estimate_seconds(probe, args.cycles, 2e-5, args.threads)
+    if args.scheduler is None:
+        _confirm_cost(est, args, f"this sweep ({len(probe)} runs)")
+    t0 = time.perf_counter()
+    ds = sweep(base, threads=args.threads, executor=_executor(args),
+               progress=False if args.no_progress else None, n_cycles=args.cycles, **axes)
+    elapsed = time.perf_counter() - t0
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(out)
+    print(f"jbr sweep: {len(probe)} runs in {elapsed:.1f} s "
+          f"({int((~ds['success']).sum())} failed) -> {out}")
+    if args.csv:
+        ds.to_dataframe().reset_index().to_csv(args.csv, index=False)
+        print(f"  table: {args.csv}")
+    return 0
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sweep", help="simulate the product of parameter axes, reduce to metrics",
+                       description="Sweep any Params fields: --axis field=start:stop:count"
+                                   "[unit] or field=v1,v2,...[unit] (units: psig, kPa, mm, ms,"
+                                   " g, ...; SI without one). Writes netCDF (and CSV).")
+    p.add_argument("--axis", action="append", default=[], metavar="FIELD=VALUES",
+                   help="e.g. p_feed=15:45:31psig, frequency=3:8:11, m_load=2,4,6")
+    p.add_argument("--out", default="sweep.nc", help="netCDF output (default sweep.nc)")
+    p.add_argument("--csv", metavar="PATH", help="also write a flat CSV table")
+    add_params_options(p, operating_point=False)
+    _add_run_options(p)
+    p.set_defaults(func=_cmd_sweep)
+
+
+_BUILTIN: list[Callable[[argparse._SubParsersAction], None]] = [_add_map, _add_sweep,
+                                                                 _add_simulate]
 
 
 def register(adder: Callable[[argparse._SubParsersAction], None]) -> None:

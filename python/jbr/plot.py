@@ -9,7 +9,7 @@ import numpy as np
 
 from .params import PSI
 
-__all__ = ["trajectory"]
+__all__ = ["trajectory", "operating_map", "sweep"]
 
 
 def _plt():
@@ -61,4 +61,87 @@ def trajectory(traj: Any, axes: Any = None, label: str | None = None) -> Any:
     p = traj.params
     axes[0].set_title(f"p_feed = {p.p_feed / PSI:.3g} psig, f = {p.frequency:g} Hz, "
                       f"m_load = {p.m_load:g} kg (UP command shaded)")
+    return fig
+
+
+def operating_map(ds: Any, ax: Any = None, levels: Any = None) -> Any:
+    """Figure 5-18: frequency (x) against load (y), filled contours of the least feed
+    pressure for good mixing (psig), labelled; the no-solution region hatched."""
+    plt = _plt()
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7.5, 5.5), constrained_layout=True)
+    else:
+        fig = ax.figure
+    f = ds["frequency"].values
+    m = ds["m_load"].values
+    p = ds["p_feed_min_psig"].values.T  # (load, frequency)
+    finite = np.isfinite(p)
+    if levels is None and finite.any():
+        lo, hi = np.nanmin(p), np.nanmax(p)
+        step = max(1.0, float(np.round((hi - lo) / 10))) if hi > lo else 1.0
+        levels = np.arange(np.floor(lo / step) * step, np.ceil(hi / step) * step + step, step)
+        if len(levels) < 2:
+            levels = [lo - 0.5, lo + 0.5]
+    if finite.sum() >= 1 and len(f) > 1 and len(m) > 1:
+        cs = ax.contourf(f, m, np.ma.masked_invalid(p), levels=levels, cmap="viridis")
+        lines = ax.contour(f, m, np.ma.masked_invalid(p), levels=levels, colors="k",
+                           linewidths=0.6)
+        ax.clabel(lines, fmt="%g", fontsize=8)
+        fig.colorbar(cs, ax=ax, label="least feed pressure for good mixing (psig)")
+    nos = ds["no_solution"].values.T.astype(float)
+    if nos.any() and len(f) > 1 and len(m) > 1:
+        ax.contourf(f, m, nos, levels=[0.5, 1.5], colors="none", hatches=["//"])
+        ax.contour(f, m, nos, levels=[0.5], colors="firebrick", linewidths=1.0)
+        ff, mm = np.meshgrid(f, m)
+        ax.scatter(ff[nos > 0.5], mm[nos > 0.5], marker="x", color="firebrick", s=14,
+                   label="no pressure in range reaches the target")
+        ax.legend(loc="upper right", fontsize="small")
+    target = ds.attrs.get("a_target", 55.0)
+    pr = ds.attrs.get("p_range_pa", [np.nan, np.nan])
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("load (kg)")
+    ax.set_title(f"Operating map: least p_feed for a_mix ≥ {target:g} m/s² "
+                 f"(searched {pr[0] / PSI:.0f}–{pr[1] / PSI:.0f} psig)")
+    return fig
+
+
+def sweep(ds: Any, x: str, hue: str | None = None, var: str = "a_mix", ax: Any = None,
+          **sel: Any) -> Any:
+    """Line plot of one metric of a sweep against axis ``x``, one line per ``hue``
+    value; other axes must be fixed by ``sel`` (nearest value) or have length 1."""
+    plt = _plt()
+    if var not in ds:
+        raise ValueError(f"var={var!r}: not in the dataset; have {list(ds.data_vars)}")
+    for name in [x] + ([hue] if hue else []):
+        if name not in ds.dims:
+            raise ValueError(f"{name!r} is not a sweep axis; axes are {list(ds.dims)}")
+    da = ds[var].sel(**sel, method="nearest") if sel else ds[var]
+    extra = [d for d in da.dims if d not in (x, hue)]
+    for d in extra:
+        if da.sizes[d] != 1:
+            raise ValueError(f"axis {d!r} has {da.sizes[d]} values: fix it with {d}=...")
+        da = da.isel({d: 0})
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    else:
+        fig = ax.figure
+    from .sweep import lab_units
+
+    xu, xf = lab_units(x)
+    hues = da[hue].values if hue else [None]
+    for h in hues:
+        line = da.sel({hue: h}) if hue else da
+        lab = None
+        if hue:
+            hu, hf = lab_units(hue)
+            lab = f"{hue} = {h / hf:g} {hu}"
+        ax.plot(da[x].values / xf, line.values * (1e3 if var in ("amplitude", "z_mean") else 1),
+                marker="o", ms=3, label=lab)
+    units = "mm" if var in ("amplitude", "z_mean") else ds[var].attrs.get("units", "")
+    ax.set_xlabel(f"{x} ({xu})")
+    ax.set_ylabel(f"{var} ({units})")
+    if var == "a_mix":
+        ax.axhline(55.0, color="grey", ls="--", lw=0.8, label="good mixing (55 m/s²)")
+    if hue or var == "a_mix":
+        ax.legend(fontsize="small")
     return fig

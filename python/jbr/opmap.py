@@ -1,0 +1,190 @@
+"""The operating map of the thesis (Figure 5-18, Table 5-2): for every (frequency,
+m_load), the least feed pressure at which a_mix reaches the target (MODEL.md §9)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from .metrics import A_MIX_GOOD, METRIC_NAMES, METRIC_UNITS
+from .params import PSI, Params, psig
+from .sweep import _check_axes, _coord, provenance, run_grid
+
+__all__ = ["operating_map", "operation_table"]
+
+
+def operating_map(
+    base: Params | None = None,
+    *,
+    frequency: Sequence[float],
+    m_load: Sequence[float],
+    a_target: float = A_MIX_GOOD,
+    p_range: tuple[float, float] = (psig(5), psig(100)),
+    tol: float = psig(0.1),
+    n_scan: int | None = None,
+    threads: int | None = None,
+    executor: Any = None,
+    progress: bool | None = None,
+    dt: float = 2e-5,
+    n_cycles: int = 12,
+    n_measure: int = 5,
+    fps: float = 1000.0,
+):
+    """Least feed pressure for good mixing over a (frequency, m_load) grid.
+
+    ``a_mix`` is not monotonic in ``p_feed`` everywhere, so no point is bisected
+    blindly: every (frequency, load) point is first scanned on a pressure grid of
+    ``n_scan`` values across ``p_range`` (all points in one batched call), then the
+    first scan interval where ``a_mix`` crosses ``a_target`` is refined by bisection,
+    all unresolved points together in one batched call per step, until the bracket is
+    narrower than ``tol``. A crossing that enters and leaves the good region between two
+    scan values is not seen; raise ``n_scan`` to look closer.
+
+    Parameters
+    ----------
+    base : Params, optional
+        The rig (default ``Params()``, the thesis JBR).
+    frequency, m_load : sequence of float
+        Grid values, Hz and kg.
+    a_target : float
+        Required a_mix, m/s² (default 55, thesis).
+    p_range : (float, float)
+        Feed pressures searched, Pa gauge (default 5–100 psig).
+    tol : float
+        Width of the final bracket, Pa (default 0.1 psig).
+    n_scan : int, optional
+        Scan points across ``p_range`` (default: one per 5 psig, at least 8).
+    threads, executor, progress, dt, n_cycles, n_measure, fps
+        As in :func:`jbr.sweep`.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dims (frequency, m_load): ``p_feed_min`` (Pa gauge: the upper end of the final
+        bracket, where a_mix ≥ a_target was simulated), ``p_feed_min_psig``, the metrics
+        ``a_mix, a_up, a_down, amplitude, z_mean`` at that pressure, ``no_solution``
+        (no pressure in range reaches the target; p_feed_min is NaN there) and
+        ``at_lower_bound`` (already good at the lowest pressure of the range). attrs
+        hold the search settings, the number of simulations and the wall time.
+    """
+    base = Params() if base is None else base
+    ax = _check_axes(base, {"frequency": frequency, "m_load": m_load})
+    p_lo, p_hi = (float(v) for v in p_range)
+    if not (np.isfinite(p_lo) and np.isfinite(p_hi) and 0 < p_lo < p_hi):
+        raise ValueError(f"p_range=({p_lo!r}, {p_hi!r}): needs 0 < low < high, Pa gauge "
+                         "(use jbr.psig)")
+    for v in (p_lo, p_hi):
+        base.replace(p_feed=v)  # in the valid range of the field
+    if not (np.isfinite(a_target) and a_target > 0):
+        raise ValueError(f"a_target={a_target!r}: must be a positive acceleration in m/s^2")
+    if not (np.isfinite(tol) and 0 < tol < p_hi - p_lo):
+        raise ValueError(f"tol={tol!r}: must be in (0, {p_hi - p_lo:g}) Pa")
+    if n_scan is None:
+        n_scan = max(8, int(np.ceil((p_hi - p_lo) / psig(5))) + 1)
+    if int(n_scan) != n_scan or n_scan < 2:
+        raise ValueError(f"n_scan={n_scan!r}: must be an integer >= 2")
+    freqs, loads = ax["frequency"], ax["m_load"]
+    points = [(f, m) for f in freqs for m in loads]
+    npts = len(points)
+    run = dict(dt=dt, n_cycles=n_cycles, n_measure=n_measure, fps=fps, threads=threads,
+               executor=executor, progress=progress)
+    t0 = time.perf_counter()
+    n_sims = 0
+
+    # 1. scan: every point at every scan pressure, one batched call
+    scan_p = np.linspace(p_lo, p_hi, int(n_scan))
+    plist = [base.replace(frequency=f, m_load=m, p_feed=p) for f, m in points for p in scan_p]
+    scan = run_grid(plist, desc="jbr map: scan", **run)
+    n_sims += len(plist)
+    a_scan = scan["a_mix"].reshape(npts, len(scan_p))
+    good = a_scan >= a_target  # NaN (failed run) counts as not good
+    has = good.any(axis=1)
+    first = np.where(has, good.argmax(axis=1), -1)
+
+    lo = np.full(npts, np.nan)
+    hi = np.full(npts, np.nan)
+    best = {k: np.full(npts, np.nan) for k in METRIC_NAMES}
+    for i in range(npts):
+        if first[i] >= 0:
+            k = first[i]
+            hi[i] = scan_p[k]
+            lo[i] = scan_p[k - 1] if k > 0 else scan_p[k]
+            for name in METRIC_NAMES:
+                best[name][i] = scan[name].reshape(npts, -1)[i, k]
+
+    # 2. bisection on the first crossing, all open brackets per batched call
+    n_iter = 0
+    while True:
+        open_ = np.flatnonzero(np.isfinite(lo) & (hi - lo > tol))
+        if open_.size == 0:
+            break
+        mid = 0.5 * (lo[open_] + hi[open_])
+        plist = [base.replace(frequency=points[i][0], m_load=points[i][1], p_feed=float(p))
+                 for i, p in zip(open_, mid)]
+        res = run_grid(plist, desc=f"jbr map: bisection {n_iter + 1}", **run)
+        n_sims += len(plist)
+        n_iter += 1
+        up = res["a_mix"] >= a_target
+        for j, i in enumerate(open_):
+            if up[j]:
+                hi[i] = mid[j]
+                for name in METRIC_NAMES:
+                    best[name][i] = res[name][j]
+            else:
+                lo[i] = mid[j]
+    elapsed = time.perf_counter() - t0
+
+    import xarray as xr
+
+    shape = (len(freqs), len(loads))
+    dims = ["frequency", "m_load"]
+    no_sol = ~has
+    at_lo = has & (first == 0)
+    data = {
+        "p_feed_min": (dims, hi.reshape(shape),
+                       {"units": "Pa (gauge)", "long_name": "least feed pressure with "
+                                                             f"a_mix >= {a_target:g} m/s^2"}),
+        "p_feed_min_psig": (dims, (hi / PSI).reshape(shape), {"units": "psig"}),
+        "no_solution": (dims, no_sol.reshape(shape),
+                        {"long_name": "no feed pressure in range reaches the target"}),
+        "at_lower_bound": (dims, at_lo.reshape(shape),
+                           {"long_name": "already good at the lowest pressure searched"}),
+    }
+    for name in METRIC_NAMES:
+        data[name] = (dims, best[name].reshape(shape),
+                      {"units": METRIC_UNITS[name], "long_name": f"{name} at p_feed_min"})
+    coords = {n: _coord(n, v) for n, v in ax.items()}
+    ds = xr.Dataset(data, coords=coords, attrs=provenance(base, dict(
+        a_target=a_target, p_range_pa=[p_lo, p_hi], tol_pa=tol, n_scan=int(n_scan),
+        n_bisection_steps=n_iter, n_simulations=n_sims, elapsed_s=elapsed, dt=dt,
+        n_cycles=n_cycles, n_measure=n_measure, fps=fps)))
+    return ds
+
+
+def operation_table(ds) -> "Any":
+    """Table 5-2 of the thesis from an operating map: one row per (frequency, load) with
+    the least feed pressure (psig) and the accelerations and amplitude reached there.
+
+    Returns a pandas DataFrame (``.to_csv(path)`` for the CSV export); points with no
+    solution in range keep NaN pressures and ``no_solution = True``.
+    """
+    import pandas as pd
+
+    for v in ("p_feed_min_psig", "a_up", "a_down", "a_mix", "amplitude", "no_solution"):
+        if v not in ds:
+            raise ValueError(f"not an operating map: variable {v!r} is missing (use "
+                             "jbr.operating_map)")
+    rows = []
+    for f in ds["frequency"].values:
+        for m in ds["m_load"].values:
+            pt = ds.sel(frequency=f, m_load=m)
+            rows.append({
+                "frequency_hz": float(f), "load_kg": float(m),
+                "p_feed_min_psig": float(pt["p_feed_min_psig"]),
+                "a_up_m_s2": float(pt["a_up"]), "a_down_m_s2": float(pt["a_down"]),
+                "a_mix_m_s2": float(pt["a_mix"]), "amplitude_mm": float(pt["amplitude"]) * 1e3,
+                "no_solution": bool(pt["no_solution"]),
+            })
+    return pd.DataFrame(rows)

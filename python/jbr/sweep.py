@@ -1,0 +1,265 @@
+"""Batch parameter sweeps: the cartesian product of any Params fields, simulated in
+chunks through the batch kernel (locally on all cores, or on any executor such as a
+Dask cluster) and reduced to the MODEL.md §9 metrics."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import itertools
+import math
+import os
+import sys
+import time
+from concurrent.futures import Executor, Future, as_completed
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .metrics import METRIC_NAMES, METRIC_UNITS, metrics_arrays
+from .params import FIELD_NAMES, FIELDS, PSI, Params
+from .simulate import simulate_batch
+
+__all__ = ["sweep", "run_grid", "lab_units", "estimate_seconds", "LANE_STEPS_PER_SECOND"]
+
+#: Rough kernel throughput (lane-steps per second per core) used only to estimate how
+#: long a grid will take before it runs; bench/RESULTS.md has the measured figure.
+LANE_STEPS_PER_SECOND = 8e6
+
+# lab units for coordinates: field -> (unit name, SI value per lab unit)
+_LAB = {"p_feed": ("psig", PSI), "p_atm": ("kPa", 1e3), "m_load": ("kg", 1.0),
+        "m_piston": ("kg", 1.0), "frequency": ("Hz", 1.0)}
+for _name in ("bore", "stroke", "rod_d", "z0_lower", "z0_upper", "tube_d", "port_d", "valve_rh",
+              "spool_travel"):
+    _LAB[_name] = ("mm", 1e-3)
+for _name in ("spool_time", "valve_dead_time"):
+    _LAB[_name] = ("ms", 1e-3)
+
+
+def lab_units(field: str) -> tuple[str, float]:
+    """(lab unit, SI per lab unit) of a Params field, e.g. ("psig", 6894.76)."""
+    if field in _LAB:
+        return _LAB[field]
+    return FIELDS[field].metadata.get("unit", "-"), 1.0
+
+
+def _check_axes(base: Params, axes: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    if not isinstance(base, Params):
+        raise TypeError(f"base must be jbr.Params, got {type(base).__name__}")
+    if not axes:
+        raise ValueError("give at least one axis, e.g. sweep(p_feed=[...], frequency=[...])")
+    out: dict[str, np.ndarray] = {}
+    for name, values in axes.items():
+        if name not in FIELDS:
+            raise ValueError(f"unknown Params field {name!r} as a sweep axis; known fields: "
+                             f"{', '.join(FIELD_NAMES)}")
+        kind = FIELDS[name].type
+        arr = np.asarray(list(values) if not np.isscalar(values) else [values])
+        if arr.ndim != 1 or arr.size == 0:
+            raise ValueError(f"axis {name}: needs a non-empty 1-D list of values, got "
+                             f"shape {arr.shape}")
+        if kind in ("float", "int", float, int):
+            try:
+                arr = arr.astype(float)
+            except (TypeError, ValueError):
+                raise ValueError(f"axis {name}: values must be numbers, got {arr!r}") from None
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                raise ValueError(f"axis {name}: non-finite value {arr[bad][0]!r} at index "
+                                 f"{int(np.flatnonzero(bad)[0])}")
+        if len(set(arr.tolist())) != arr.size:
+            raise ValueError(f"axis {name}: values repeat ({arr.tolist()})")
+        for v in arr.tolist():  # each value alone must be valid on the base rig
+            try:
+                base.replace(**{name: v})
+            except ValueError as exc:
+                raise ValueError(f"axis {name}: {exc}") from None
+        out[name] = arr
+    return out
+
+
+def estimate_seconds(params: Sequence[Params], n_cycles: float, dt: float,
+                     threads: int | None = None) -> float:
+    """Rough wall time (s) to simulate ``params`` locally."""
+    steps = sum(n_cycles / p.frequency / dt for p in params)
+    lanes = math.ceil(len(params) / 8) * 8 / max(len(params), 1)
+    cores = threads or os.cpu_count() or 1
+    return steps * lanes / (LANE_STEPS_PER_SECOND * cores)
+
+
+def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: int,
+                   n_measure: int, fps: float, threads: int | None) -> dict[str, np.ndarray]:
+    """Simulate one chunk and reduce it to §9 metrics (runs on a worker)."""
+    res = simulate_batch(params, dt=dt, sample_dt=sample_dt, n_cycles=n_cycles,
+                         threads=threads, throw=False)
+    n = len(params)
+    out = {k: np.full(n, np.nan) for k in METRIC_NAMES}
+    out["success"] = np.asarray(res.success, dtype=bool).copy()
+    groups: dict[tuple[float, float, int], list[int]] = {}
+    for i, (p, tr) in enumerate(zip(params, res.runs)):
+        if tr.success:
+            groups.setdefault((p.frequency, p.duty, len(tr.t)), []).append(i)
+    for (f, duty, _), idx in groups.items():
+        t = res.runs[idx[0]].t
+        z = np.stack([res.runs[i].z for i in idx])
+        m = metrics_arrays(t, z, f, duty, n_cycles=n_cycles, n_measure=n_measure, fps=fps)
+        for k in METRIC_NAMES:
+            out[k][idx] = m[k]
+    return out
+
+
+def _resolve_executor(executor: Any) -> Executor | None:
+    if executor is None:
+        return None
+    if hasattr(executor, "get_executor") and not isinstance(executor, Executor):
+        return executor.get_executor()  # a dask.distributed.Client
+    if isinstance(executor, Executor) or hasattr(executor, "submit"):
+        return executor
+    raise TypeError(f"executor must be a concurrent.futures.Executor or a dask Client, got "
+                    f"{type(executor).__name__}")
+
+
+def _want_progress(progress: bool | None, est: float) -> bool:
+    if progress is not None:
+        return bool(progress)
+    return est > 2.0 and sys.stderr.isatty()
+
+
+def run_grid(params: list[Params], *, dt: float = 2e-5, sample_dt: float = 1e-3,
+             n_cycles: int = 12, n_measure: int = 5, fps: float = 1000.0,
+             threads: int | None = None, executor: Any = None, progress: bool | None = None,
+             chunk_size: int | None = None, desc: str = "jbr") -> dict[str, np.ndarray]:
+    """Metrics of a flat list of parameter sets, in chunks (locally or on ``executor``).
+
+    Returns metric name -> array (NaN where the run failed) and ``success``.
+    """
+    if int(n_cycles) != n_cycles or n_cycles < 1:
+        raise ValueError(f"n_cycles={n_cycles!r}: sweeps need a whole number of cycles >= 1")
+    if not 1 <= n_measure <= n_cycles:
+        raise ValueError(f"n_measure={n_measure!r}: must be in [1, n_cycles={n_cycles}]")
+    n = len(params)
+    ex = _resolve_executor(executor)
+    if chunk_size is None:
+        chunk_size = 128 if ex is None else 64
+    if int(chunk_size) != chunk_size or chunk_size < 1:
+        raise ValueError(f"chunk_size={chunk_size!r}: must be a positive integer")
+    out = {k: np.full(n, np.nan) for k in METRIC_NAMES}
+    out["success"] = np.zeros(n, dtype=bool)
+    if n == 0:
+        return out
+    chunks = [(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
+    est = estimate_seconds(params, n_cycles, dt, threads)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=n, unit="run", desc=desc, disable=not _want_progress(progress, est),
+               leave=False)
+    args = (dt, sample_dt, int(n_cycles), n_measure, fps)
+    try:
+        if ex is None:
+            for a, b in chunks:
+                _store(out, a, _chunk_metrics(params[a:b], *args, threads))
+                bar.update(b - a)
+        else:
+            futs: dict[Future, tuple[int, int]] = {
+                ex.submit(_chunk_metrics, params[a:b], *args, None): (a, b) for a, b in chunks}
+            for fut in as_completed(futs):
+                a, b = futs[fut]
+                _store(out, a, fut.result())
+                bar.update(b - a)
+    finally:
+        bar.close()
+    return out
+
+
+def _store(out: dict[str, np.ndarray], a: int, part: dict[str, np.ndarray]) -> None:
+    for k, v in part.items():
+        out[k][a:a + len(v)] = v
+
+
+def sweep(base: Params | None = None, *, threads: int | None = None, executor: Any = None,
+          progress: bool | None = None, dt: float = 2e-5, sample_dt: float = 1e-3,
+          n_cycles: int = 12, n_measure: int = 5, fps: float = 1000.0,
+          chunk_size: int | None = None, **axes: Iterable[Any]):
+    """Simulate the cartesian product of parameter axes and reduce it to §9 metrics.
+
+    Parameters
+    ----------
+    base : Params, optional
+        The rig and the values of every field not swept (default ``Params()``).
+    threads : int, optional
+        Kernel threads per chunk (default: all cores). Results do not depend on it.
+    executor : concurrent.futures.Executor or dask.distributed.Client, optional
+        Run the chunks there (e.g. ``client`` or ``client.get_executor()``) instead of
+        in this process; results are identical to the local run.
+    progress : bool, optional
+        Show a tqdm bar; default: when on a terminal and the sweep takes more than a
+        moment.
+    dt, sample_dt, n_cycles, n_measure, fps
+        Integration step (s), output interval (s), simulated cycles, cycles averaged by
+        the metrics, and the camera frame rate of the acceleration estimator (Hz).
+    chunk_size : int, optional
+        Runs per kernel call / task (default 128 locally, 64 on an executor).
+    **axes
+        ``field=values`` for any Params field, SI units (``p_feed`` is gauge Pa; use
+        ``jbr.psig``), e.g. ``p_feed=jbr.psig(np.arange(15, 46)), frequency=[3, 5, 8]``.
+
+    Returns
+    -------
+    xarray.Dataset
+        One dimension per axis (in the order given), data variables ``a_up, a_down,
+        a_mix`` (m/s²), ``amplitude, z_mean`` (m) and ``success``; the metrics are NaN
+        exactly where ``success`` is False. The base Params, the package version and
+        the integration settings are in ``attrs``.
+    """
+    base = Params() if base is None else base
+    ax = _check_axes(base, axes)
+    names = list(ax)
+    shape = tuple(len(v) for v in ax.values())
+    combos = itertools.product(*(v.tolist() for v in ax.values()))
+    plist = []
+    for values in combos:
+        change = dict(zip(names, values))
+        try:
+            plist.append(base.replace(**change))
+        except ValueError as exc:
+            raise ValueError(f"sweep point {change}: {exc}") from None
+    t0 = time.perf_counter()
+    res = run_grid(plist, dt=dt, sample_dt=sample_dt, n_cycles=n_cycles, n_measure=n_measure,
+                   fps=fps, threads=threads, executor=executor, progress=progress,
+                   chunk_size=chunk_size, desc="jbr sweep")
+    elapsed = time.perf_counter() - t0
+    return _dataset(base, ax, shape, res, dict(dt=dt, sample_dt=sample_dt, n_cycles=n_cycles,
+                                                n_measure=n_measure, fps=fps,
+                                                elapsed_s=elapsed, n_simulations=len(plist)))
+
+
+def _coord(name: str, values: np.ndarray) -> tuple[str, np.ndarray, dict[str, Any]]:
+    unit, factor = lab_units(name)
+    attrs = {"units": FIELDS[name].metadata.get("unit", "-"), "lab_units": unit,
+             "si_per_lab_unit": factor, "long_name": FIELDS[name].metadata.get("doc", name)}
+    return (name, values, attrs)
+
+
+def provenance(base: Params, settings: Mapping[str, Any]) -> dict[str, Any]:
+    from . import __version__
+
+    attrs = {"jbr_version": __version__, "base_params": base.to_json(),
+             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+             "model": "MODEL.md v1 (Cai 2018 / Richer & Hurmuzlu 2000)"}
+    attrs.update({k: v for k, v in settings.items()})
+    return attrs
+
+
+def _dataset(base: Params, ax: Mapping[str, np.ndarray], shape: tuple[int, ...],
+             res: Mapping[str, np.ndarray], settings: Mapping[str, Any]):
+    import xarray as xr
+
+    dims = list(ax)
+    data = {}
+    for k in METRIC_NAMES:
+        data[k] = (dims, res[k].reshape(shape), {"units": METRIC_UNITS[k]})
+    data["success"] = (dims, res["success"].reshape(shape),
+                       {"long_name": "run integrated without numerical failure"})
+    coords = {n: _coord(n, v) for n, v in ax.items()}
+    ds = xr.Dataset(data, coords=coords, attrs=provenance(base, settings))
+    ds["a_mix"].attrs["long_name"] = "min(a_up, a_down): the mixing indicator (good >= 55)"
+    return ds
