@@ -65,8 +65,10 @@ def operating_map(
         Dims (frequency, m_load): ``p_feed_min`` (Pa gauge: the upper end of the final
         bracket, where a_mix ≥ a_target was simulated), ``p_feed_min_psig``, the metrics
         ``a_mix, a_up, a_down, amplitude, z_mean`` at that pressure, ``no_solution``
-        (no pressure in range reaches the target; p_feed_min is NaN there) and
-        ``at_lower_bound`` (already good at the lowest pressure of the range). attrs
+        (no pressure in range reaches the target; p_feed_min is NaN there),
+        ``at_lower_bound`` (already good at the lowest pressure of the range) and
+        ``n_crossings`` (how often a_mix rises through the target along the scan; more
+        than one marks a point where it is not monotonic in pressure). attrs
         hold the search settings, the number of simulations and the wall time.
     """
     base = Params() if base is None else base
@@ -102,6 +104,8 @@ def operating_map(
     good = a_scan >= a_target  # NaN (failed run) counts as not good
     has = good.any(axis=1)
     first = np.where(has, good.argmax(axis=1), -1)
+    # upward crossings seen on the scan: more than one means a_mix is not monotonic
+    n_cross = good[:, 0].astype(int) + np.sum(good[:, 1:] & ~good[:, :-1], axis=1)
 
     lo = np.full(npts, np.nan)
     hi = np.full(npts, np.nan)
@@ -151,6 +155,9 @@ def operating_map(
                         {"long_name": "no feed pressure in range reaches the target"}),
         "at_lower_bound": (dims, at_lo.reshape(shape),
                            {"long_name": "already good at the lowest pressure searched"}),
+        "n_crossings": (dims, n_cross.reshape(shape),
+                        {"long_name": "times a_mix rises through the target on the scan "
+                                      "(> 1: not monotonic in p_feed)"}),
     }
     for name in METRIC_NAMES:
         data[name] = (dims, best[name].reshape(shape),

@@ -43,8 +43,13 @@ EFFECTS: dict[str, tuple[str, ...]] = {
 }
 
 
-def psig(x: float) -> float:
-    """Gauge pressure in psi -> Pa (gauge). ``jbr.psig(25)`` is the default feed."""
+def psig(x: Any) -> Any:
+    """Gauge pressure in psi -> Pa (gauge); floats and NumPy arrays.
+    ``jbr.psig(25)`` is the default feed."""
+    if hasattr(x, "__len__") or hasattr(x, "shape"):
+        import numpy as np
+
+        return np.asarray(x, dtype=float) * PSI
     return float(x) * PSI
 
 

@@ -64,7 +64,7 @@ def _check_axes(base: Params, axes: Mapping[str, Any]) -> dict[str, np.ndarray]:
                 raise ValueError(f"axis {name}: values must be numbers, got {arr!r}") from None
             bad = ~np.isfinite(arr)
             if bad.any():
-                raise ValueError(f"axis {name}: non-finite value {arr[bad][0]!r} at index "
+                raise ValueError(f"axis {name}: non-finite value {float(arr[bad][0])!r} at index "
                                  f"{int(np.flatnonzero(bad)[0])}")
         if len(set(arr.tolist())) != arr.size:
             raise ValueError(f"axis {name}: values repeat ({arr.tolist()})")
@@ -88,22 +88,36 @@ def estimate_seconds(params: Sequence[Params], n_cycles: float, dt: float,
 
 def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: int,
                    n_measure: int, fps: float, threads: int | None) -> dict[str, np.ndarray]:
-    """Simulate one chunk and reduce it to §9 metrics (runs on a worker)."""
-    res = simulate_batch(params, dt=dt, sample_dt=sample_dt, n_cycles=n_cycles,
-                         threads=threads, throw=False)
+    """Simulate one chunk and reduce it to §9 metrics (runs on a worker). Runs that
+    cannot be integrated at this dt, or blow up, get success=False and a message."""
+    from .simulate import _check_run_args
+
     n = len(params)
-    out = {k: np.full(n, np.nan) for k in METRIC_NAMES}
-    out["success"] = np.asarray(res.success, dtype=bool).copy()
+    out: dict[str, np.ndarray] = {k: np.full(n, np.nan) for k in METRIC_NAMES}
+    out["success"] = np.zeros(n, dtype=bool)
+    out["message"] = np.full(n, "", dtype=object)
+    ok_idx = []
+    for i, p in enumerate(params):
+        try:
+            _check_run_args(p, n_cycles / p.frequency, dt, sample_dt)
+            ok_idx.append(i)
+        except ValueError as exc:
+            out["message"][i] = str(exc)
+    res = simulate_batch([params[i] for i in ok_idx], dt=dt, sample_dt=sample_dt,
+                         n_cycles=n_cycles, threads=threads, throw=False)
     groups: dict[tuple[float, float, int], list[int]] = {}
-    for i, (p, tr) in enumerate(zip(params, res.runs)):
+    for k, (i, tr) in enumerate(zip(ok_idx, res.runs)):
+        out["success"][i] = tr.success
+        out["message"][i] = tr.message.split(": ", 1)[-1] if not tr.success else ""
         if tr.success:
-            groups.setdefault((p.frequency, p.duty, len(tr.t)), []).append(i)
-    for (f, duty, _), idx in groups.items():
-        t = res.runs[idx[0]].t
-        z = np.stack([res.runs[i].z for i in idx])
-        m = metrics_arrays(t, z, f, duty, n_cycles=n_cycles, n_measure=n_measure, fps=fps)
-        for k in METRIC_NAMES:
-            out[k][idx] = m[k]
+            groups.setdefault((params[i].frequency, params[i].duty, len(tr.t)), []).append(k)
+    for (f, duty, _), ks in groups.items():
+        z = np.stack([res.runs[k].z for k in ks])
+        m = metrics_arrays(res.runs[ks[0]].t, z, f, duty, n_cycles=n_cycles,
+                           n_measure=n_measure, fps=fps)
+        idx = [ok_idx[k] for k in ks]
+        for name in METRIC_NAMES:
+            out[name][idx] = m[name]
     return out
 
 
@@ -130,7 +144,8 @@ def run_grid(params: list[Params], *, dt: float = 2e-5, sample_dt: float = 1e-3,
              chunk_size: int | None = None, desc: str = "jbr") -> dict[str, np.ndarray]:
     """Metrics of a flat list of parameter sets, in chunks (locally or on ``executor``).
 
-    Returns metric name -> array (NaN where the run failed) and ``success``.
+    Returns metric name -> array (NaN where the run failed), ``success`` and
+    ``message`` (why a run failed; empty where it succeeded).
     """
     if int(n_cycles) != n_cycles or n_cycles < 1:
         raise ValueError(f"n_cycles={n_cycles!r}: sweeps need a whole number of cycles >= 1")
@@ -144,6 +159,7 @@ def run_grid(params: list[Params], *, dt: float = 2e-5, sample_dt: float = 1e-3,
         raise ValueError(f"chunk_size={chunk_size!r}: must be a positive integer")
     out = {k: np.full(n, np.nan) for k in METRIC_NAMES}
     out["success"] = np.zeros(n, dtype=bool)
+    out["message"] = np.full(n, "", dtype=object)
     if n == 0:
         return out
     chunks = [(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
@@ -206,8 +222,9 @@ def sweep(base: Params | None = None, *, threads: int | None = None, executor: A
     -------
     xarray.Dataset
         One dimension per axis (in the order given), data variables ``a_up, a_down,
-        a_mix`` (m/s²), ``amplitude, z_mean`` (m) and ``success``; the metrics are NaN
-        exactly where ``success`` is False. The base Params, the package version and
+        a_mix`` (m/s²), ``amplitude, z_mean`` (m), ``success`` and ``message``; the
+        metrics are NaN exactly where ``success`` is False, and ``message`` says why
+        (a dt that cannot be stable there, or a blow-up and when). The base Params, the package version and
         the integration settings are in ``attrs``.
     """
     base = Params() if base is None else base
@@ -259,6 +276,8 @@ def _dataset(base: Params, ax: Mapping[str, np.ndarray], shape: tuple[int, ...],
         data[k] = (dims, res[k].reshape(shape), {"units": METRIC_UNITS[k]})
     data["success"] = (dims, res["success"].reshape(shape),
                        {"long_name": "run integrated without numerical failure"})
+    data["message"] = (dims, res["message"].astype(str).reshape(shape),
+                       {"long_name": "why the run failed (empty where it succeeded)"})
     coords = {n: _coord(n, v) for n, v in ax.items()}
     ds = xr.Dataset(data, coords=coords, attrs=provenance(base, settings))
     ds["a_mix"].attrs["long_name"] = "min(a_up, a_down): the mixing indicator (good >= 55)"
