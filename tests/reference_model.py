@@ -711,7 +711,9 @@ def rk4_solve(p: Mapping[str, Any], t_end: float, dt: float = 2e-5,
     It shows the size of the discretisation error that the kernel's scheme (RK4 at dt,
     MODEL.md §7) must have on this model, which is what the agreement tolerances of
     ``test_independent.py`` are derived from. Tube delay uses G_v stored at each step
-    start and linearly interpolated (the kernel's documented convention). Slow: about
+    start and linearly interpolated (the kernel's documented convention). Like the
+    kernel, a step in which z enters an end stop is split at the crossing (linear
+    interpolation of z), free before and in contact after it. Slow: about
     4·t_end/dt pure-Python RHS calls.
     """
     m = _Model(p, t_end)
@@ -747,11 +749,29 @@ def rk4_solve(p: Mapping[str, Any], t_end: float, dt: float = 2e-5,
             gd = delayed(tt - m.tau) if m.delay else None
             return np.array(m.f(tt, yy, gd))
 
-        k1 = f(t, y)
-        k2 = f(t + dt / 2, y + dt / 2 * k1)
-        k3 = f(t + dt / 2, y + dt / 2 * k2)
-        k4 = f(t + dt, y + dt * k3)
-        y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        def step(t0: float, h: float, yy: np.ndarray, t_end: float) -> np.ndarray:
+            k1 = f(t0, yy)
+            k2 = f(t0 + h / 2, yy + h / 2 * k1)
+            k3 = f(t0 + h / 2, yy + h / 2 * k2)
+            k4 = f(t_end, yy + h * k3)
+            return yy + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+        m.contact = (None, None)
+        y_new = step(t, dt, y, (i + 1) * dt)
+        # the kernel's scheme at an end-stop entry (where the stop force jumps): split
+        # the step at the crossing, located by linear interpolation of z; free before
+        # it, in contact after it
+        bottom = y[0] >= 0.0 and y_new[0] < 0.0
+        top = y[0] <= m.stroke and y_new[0] > m.stroke
+        if bottom or top:
+            theta = y[0] / (y[0] - y_new[0]) if bottom else (m.stroke - y[0]) / (y_new[0] - y[0])
+            h1 = min(max(theta, 0.0), 1.0) * dt
+            m.contact = (False, False)
+            y_mid = step(t, h1, y, t + h1)
+            m.contact = (True, False) if bottom else (False, True)
+            y_new = step(t + h1, dt - h1, y_mid, (i + 1) * dt)
+            m.contact = (None, None)
+        y = y_new
         if (i + 1) % stride == 0:
             out[:, (i + 1) // stride] = y
     return _pack(m, np.arange(out.shape[1]) * sample_dt, out)

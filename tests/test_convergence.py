@@ -36,15 +36,15 @@ def test_default_dt_within_0p1_mm_of_dt_over_8_over_12_cycles():
     assert np.max(np.abs(tr.z - ref.z)) < 1e-4
 
 
-def test_error_still_falls_on_the_full_model():
-    """On the full default rig the RHS has kinks and jumps (end-stop damping at
-    contact, Re = 2300 in the tube law, the r_lin tail, Table 3-2 breakpoints), so
-    fixed-step RK4 is not fourth order there. The error must still fall with dt; the
-    observed ratio per halving is recorded in the assertion message."""
+def test_error_falls_at_least_second_order_on_the_full_model():
+    """On the full default rig the RHS keeps kinks and jumps (Re = 2300 in the tube law,
+    the r_lin tail, the G+/G- split, Table 3-2 breakpoints; end-stop entries are split
+    exactly by the kernel), so fixed-step RK4 is not fourth order there. Measured: the
+    RMS error of z over 12 cycles falls by a least-squares order of at least 1.8."""
     p = jbr.Params()
-    ref = jbr.simulate(p, dt=2.5e-6, n_cycles=4)
-    errs = [np.max(np.abs(jbr.simulate(p, dt=dt, n_cycles=4).z - ref.z))
-            for dt in (1e-4, 5e-5, 2.5e-5)]
-    assert errs[0] > errs[1] > errs[2], errs
-    order = math.log2(errs[1] / errs[2])
-    assert order > 0.5, f"observed order {order:.2f}; errors {errs}"
+    ref = jbr.simulate(p, dt=1e-4 / 128)
+    dts = np.array([2e-4, 1e-4, 5e-5, 2.5e-5, 1.25e-5])
+    errs = np.array([np.sqrt(np.mean((jbr.simulate(p, dt=dt).z - ref.z) ** 2)) for dt in dts])
+    order = np.polyfit(np.log(dts), np.log(errs), 1)[0]
+    assert order >= 1.8, f"observed order {order:.2f}; RMS errors {errs}"
+    assert errs[0] / errs[-1] > 100, errs

@@ -144,7 +144,7 @@ std::vector<double> rhs_single(const double* p, const double* y, double x, doubl
     a[0] = gdl;
     b[0] = gdu;
     Deriv<1> d;
-    rhs<1>(c, ys, vs, a, b, d);
+    rhs<1>(c, ys, vs, a, b, Vec<1>::Zero(), d);
     std::vector<double> out(kNumStates + 2);
     for (int s = 0; s < kNumStates; ++s) out[s] = d.dy[s][0];
     out[kNumStates] = d.gvl[0];

@@ -154,11 +154,12 @@ struct Deriv {
 };
 
 // RHS of the model. gdl/gdu: the delayed valve flows G_v(t − τ) (used by lanes with the
-// tube_delay effect on; ignored elsewhere).
+// tube_delay effect on; ignored elsewhere). contact: the end-stop branch per lane
+// (ContactMode, piston.hpp; 0 = decided by z).
 template <int W>
 inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
                 const ValveLanes<W>& vs, const Vec<W>& gdl, const Vec<W>& gdu,
-                Deriv<W>& out) {
+                const Vec<W>& contact, Deriv<W>& out) {
     const Vec<W>& z = y[S_Z];
     const Vec<W>& v = y[S_V];
     const Vec<W>& pl = y[S_PL];
@@ -210,7 +211,7 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     // §7 piston
     const Vec<W> ff = friction<W>(v, c.beta, c.alpha, c.alpha_is_one, c.fc, c.inv_veps,
                                   c.any_pow);
-    const Vec<W> fs = stop_force<W>(z, v, c.stop_k, c.stop_c, c.stroke);
+    const Vec<W> fs = stop_force<W>(z, v, c.stop_k, c.stop_c, c.stroke, contact);
     out.dy[S_Z] = v;
     out.dy[S_V] = (pl * c.a_l - pu * c.a_u - c.p_atm * c.a_r - ff + fs) * c.inv_m - kG;
 }

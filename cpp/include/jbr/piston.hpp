@@ -25,14 +25,21 @@ inline Vec<W> friction(const Vec<W>& v, const Vec<W>& beta, const Vec<W>& alpha,
 }
 
 // End stops: F_stop = max(0, −k z − c v) below 0, min(0, −k (z − stroke) − c v) above.
+// The damping term makes F_stop jump where z enters a stop; the integrator splits the
+// step there and forces the branch on each side: mode 0 = by z, 1 = free, 2 = bottom
+// contact, 3 = top contact (rk4.hpp).
+enum ContactMode : int { kContactAuto = 0, kContactFree = 1, kContactBottom = 2, kContactTop = 3 };
+
 template <int W>
 inline Vec<W> stop_force(const Vec<W>& z, const Vec<W>& v, const Vec<W>& k,
-                         const Vec<W>& c, const Vec<W>& stroke) {
+                         const Vec<W>& c, const Vec<W>& stroke, const Vec<W>& mode) {
     Vec<W> f;
     for (int l = 0; l < W; ++l) {
         const double lo = std::max(0.0, -k[l] * z[l] - c[l] * v[l]);
         const double hi = std::min(0.0, -k[l] * (z[l] - stroke[l]) - c[l] * v[l]);
-        f[l] = z[l] < 0.0 ? lo : (z[l] > stroke[l] ? hi : 0.0);
+        const double by_z = z[l] < 0.0 ? lo : (z[l] > stroke[l] ? hi : 0.0);
+        const double m = mode[l];
+        f[l] = m == 0.0 ? by_z : (m == 1.0 ? 0.0 : (m == 2.0 ? lo : hi));
     }
     return f;
 }

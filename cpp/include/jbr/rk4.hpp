@@ -64,10 +64,11 @@ class BlockIntegrator {
         valve_at(0.0, v0);
         Deriv<W> k1, k2, k3, k4;
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
+        const Vec<W> auto_mode = Vec<W>::Zero();
         for (long n = 0;; ++n) {
             const double t = static_cast<double>(n) * dt_;
             delayed(t, gdl, gdu);
-            rhs<W>(c_, y, v0, gdl, gdu, k1);
+            rhs<W>(c_, y, v0, gdl, gdu, auto_mode, k1);
             if (c_.any_delay) {
                 for (int l = 0; l < W; ++l) {
                     hl_.store(n, l, k1.gvl[l]);
@@ -78,19 +79,21 @@ class BlockIntegrator {
             if (n >= n_max) break;
             const double th = t + 0.5 * dt_;
             const double tn = static_cast<double>(n + 1) * dt_;
+            const std::array<Spool, W> spool_at_t = spool_;
             valve_at(th, vh);
             valve_at(tn, vn);
             for (int s = 0; s < kNumStates; ++s) yt[s] = y[s] + (0.5 * dt_) * k1.dy[s];
             delayed(th, gdl, gdu);
-            rhs<W>(c_, yt, vh, gdl, gdu, k2);
+            rhs<W>(c_, yt, vh, gdl, gdu, auto_mode, k2);
             for (int s = 0; s < kNumStates; ++s) yt[s] = y[s] + (0.5 * dt_) * k2.dy[s];
-            rhs<W>(c_, yt, vh, gdl, gdu, k3);
+            rhs<W>(c_, yt, vh, gdl, gdu, auto_mode, k3);
             for (int s = 0; s < kNumStates; ++s) yt[s] = y[s] + dt_ * k3.dy[s];
             delayed(tn, gdl, gdu);
-            rhs<W>(c_, yt, vn, gdl, gdu, k4);
+            rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, k4);
             for (int s = 0; s < kNumStates; ++s)
                 yt[s] = y[s] + (dt_ / 6.0) * (k1.dy[s] + 2.0 * k2.dy[s] + 2.0 * k3.dy[s] +
                                               k4.dy[s]);
+            split_contacts(t, tn, y, yt, spool_at_t, alive);
             bool any_alive = false;
             for (int l = 0; l < W; ++l) {
                 if (alive[l] && !healthy(yt, l)) {
@@ -108,6 +111,77 @@ class BlockIntegrator {
     }
 
    private:
+    // Where a lane's piston enters an end stop during the step (the damping term makes
+    // the stop force jump there), redo that lane's step as two RK4 sub-steps split at
+    // the crossing (located by linear interpolation of z): free up to it, in contact
+    // after it. The result is then continuous in the parameters, and the integrator
+    // keeps its accuracy across impacts. Other lanes keep their step untouched.
+    void split_contacts(double t, double tn, const std::array<Vec<W>, kNumStates>& y,
+                        std::array<Vec<W>, kNumStates>& yt,
+                        const std::array<Spool, W>& spool_at_t, const std::array<bool, W>& alive) {
+        Vec<W> h1 = Vec<W>::Constant(dt_), mode1 = Vec<W>::Zero(), mode2 = Vec<W>::Zero();
+        bool any = false;
+        std::array<bool, W> split{};
+        for (int l = 0; l < W; ++l) {
+            const double z0 = y[S_Z][l], z1 = yt[S_Z][l], top = c_.stroke[l];
+            const bool bottom = z0 >= 0.0 && z1 < 0.0;
+            const bool upper = z0 <= top && z1 > top;
+            if (!alive[l] || !(bottom || upper) || !std::isfinite(z1)) continue;
+            const double theta = bottom ? z0 / (z0 - z1) : (top - z0) / (z1 - z0);
+            h1[l] = std::clamp(theta, 0.0, 1.0) * dt_;
+            mode1[l] = kContactFree;
+            mode2[l] = bottom ? kContactBottom : kContactTop;
+            split[l] = any = true;
+        }
+        if (!any) return;
+        spool_ = spool_at_t;  // the spool law is replayed from t, lane by lane
+        const Vec<W> t0 = Vec<W>::Constant(t);
+        const Vec<W> t1 = t0 + h1;
+        std::array<Vec<W>, kNumStates> ya, yb;
+        substep(y, t0, h1, t1, mode1, ya);
+        substep(ya, t1, Vec<W>::Constant(dt_) - h1, Vec<W>::Constant(tn), mode2, yb);
+        for (int l = 0; l < W; ++l)
+            if (split[l])
+                for (int s = 0; s < kNumStates; ++s) yt[s][l] = yb[s][l];
+    }
+
+    // One RK4 step per lane from t0 with step h (per lane), ending at t_end (per lane).
+    void substep(const std::array<Vec<W>, kNumStates>& y, const Vec<W>& t0, const Vec<W>& h,
+                 const Vec<W>& t_end, const Vec<W>& mode, std::array<Vec<W>, kNumStates>& out) {
+        ValveLanes<W> va, vb, vc;
+        Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
+        const Vec<W> tb = t0 + 0.5 * h;
+        Deriv<W> k1, k2, k3, k4;
+        std::array<Vec<W>, kNumStates> ys;
+        valve_at_lanes(t0, va);
+        valve_at_lanes(tb, vb);
+        valve_at_lanes(t_end, vc);
+        delayed_lanes(t0, gdl, gdu);
+        rhs<W>(c_, y, va, gdl, gdu, mode, k1);
+        for (int s = 0; s < kNumStates; ++s) ys[s] = y[s] + (0.5 * h) * k1.dy[s];
+        delayed_lanes(tb, gdl, gdu);
+        rhs<W>(c_, ys, vb, gdl, gdu, mode, k2);
+        for (int s = 0; s < kNumStates; ++s) ys[s] = y[s] + (0.5 * h) * k2.dy[s];
+        rhs<W>(c_, ys, vb, gdl, gdu, mode, k3);
+        for (int s = 0; s < kNumStates; ++s) ys[s] = y[s] + h * k3.dy[s];
+        delayed_lanes(t_end, gdl, gdu);
+        rhs<W>(c_, ys, vc, gdl, gdu, mode, k4);
+        for (int s = 0; s < kNumStates; ++s)
+            out[s] = y[s] + (h / 6.0) * (k1.dy[s] + 2.0 * k2.dy[s] + 2.0 * k3.dy[s] + k4.dy[s]);
+    }
+
+    void valve_at_lanes(const Vec<W>& t, ValveLanes<W>& out) {
+        for (int l = 0; l < W; ++l) valve_lane(l, t[l], out);
+    }
+
+    void delayed_lanes(const Vec<W>& t, Vec<W>& gdl, Vec<W>& gdu) const {
+        if (!c_.any_delay) return;
+        for (int l = 0; l < W; ++l) {
+            gdl[l] = hl_.at(l, t[l], c_.tau[l], dt_);
+            gdu[l] = hu_.at(l, t[l], c_.tau[l], dt_);
+        }
+    }
+
     static bool healthy(const std::array<Vec<W>, kNumStates>& y, int l) {
         for (int s = 0; s < kNumStates; ++s)
             if (!std::isfinite(y[s][l])) return false;
@@ -131,15 +205,17 @@ class BlockIntegrator {
     }
 
     void valve_at(double t, ValveLanes<W>& out) {
-        for (int l = 0; l < W; ++l) {
-            const double x = spool_[l].at(t);
-            if (!(x == last_x_[l]) || !cached_[l]) {
-                last_state_[l] = valve_state(x, runs_[l]->valve);
-                last_x_[l] = x;
-                cached_[l] = true;
-            }
-            set_valve_lane(out, l, x, last_state_[l]);
+        for (int l = 0; l < W; ++l) valve_lane(l, t, out);
+    }
+
+    void valve_lane(int l, double t, ValveLanes<W>& out) {
+        const double x = spool_[l].at(t);
+        if (!(x == last_x_[l]) || !cached_[l]) {
+            last_state_[l] = valve_state(x, runs_[l]->valve);
+            last_x_[l] = x;
+            cached_[l] = true;
         }
+        set_valve_lane(out, l, x, last_state_[l]);
     }
 
     void delayed(double t, Vec<W>& gdl, Vec<W>& gdu) const {
