@@ -20,7 +20,9 @@ except ImportError as exc:  # pragma: no cover - only without a build
 
 from . import measure, mixing, plot
 from .measure import Measurement, read_measurement, read_measurements
+from .fit import FitResult, fit
 from .metrics import A_MIX_GOOD, Metrics, metrics
+from .observe import Observation
 from .opmap import operating_map, operation_table
 from .params import EFFECTS, Params, psig, to_psig
 from .simulate import BatchResult, SimulationError, Trajectory, simulate, simulate_batch
@@ -33,11 +35,14 @@ __all__ = [
     "A_MIX_GOOD",
     "BatchResult",
     "EFFECTS",
+    "FitResult",
+    "Observation",
     "Measurement",
     "Metrics",
     "Params",
     "SimulationError",
     "Trajectory",
+    "fit",
     "measure",
     "metrics",
     "mixing",

@@ -344,8 +344,83 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_sweep)
 
 
+# ------------------------------------------------------------------------------ fit
+def _expand(paths: Sequence[str]) -> list[str]:
+    import glob
+
+    out: list[str] = []
+    for p in paths:
+        hits = sorted(glob.glob(p)) if any(ch in p for ch in "*?[") else [p]
+        if not hits:
+            raise ValueError(f"no files match {p!r}")
+        out.extend(hits)
+    return out
+
+
+def _seconds(text: str, what: str) -> float:
+    body, unit = _split_unit(text)
+    factor = {"": 1.0, "s": 1.0, "ms": 1e-3}.get(unit)
+    if factor is None:
+        raise ValueError(f"{what} {text!r}: use s or ms, e.g. 2ms")
+    try:
+        return float(body) * factor
+    except ValueError:
+        raise ValueError(f"{what} {text!r}: not a time") from None
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    import json
+
+    from .fit import fit
+    from .measure import read_measurement
+    from .observe import Observation
+
+    files = _expand(args.data)
+    runs = [read_measurement(f) for f in files]
+    base = params_from_args(args)
+    free = tuple(x.strip() for x in args.free.split(",") if x.strip())
+    obs = Observation(lag=_seconds(args.lag, "--lag"))
+    print(f"jbr fit: {len(runs)} runs, free {', '.join(free)}, transducer lag {obs.lag * 1e3:g} ms")
+    t0 = time.perf_counter()
+    res = fit(runs, free=free, base=base, observation=obs, n_starts=args.starts,
+              threads=args.threads, progress=False if args.no_progress else None)
+    print(res)
+    print(f"  ({time.perf_counter() - t0:.1f} s)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    res.plot().savefig(out / "fit.png", dpi=110)
+    (out / "fit_params.json").write_text(json.dumps(
+        {"params": res.params.to_dict(), "observation": res.observation.to_dict(),
+         "values": res.values, "stderr": res.stderr, "files": files}, indent=2))
+    res.rmse_table().to_csv(out / "fit_rmse.csv", index=False)
+    print(f"  plots: {out / 'fit.png'}\n  fitted parameters: {out / 'fit_params.json'}")
+    return 0
+
+
+def _add_fit(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fit", help="fit model parameters to measured runs",
+                       description="Fit the empirical parameters (or any Params fields) to "
+                                   "measured runs (CSV + JSON sidecar each, see README) by "
+                                   "output-error least squares; writes plots and the fitted "
+                                   "parameters.")
+    p.add_argument("data", nargs="+", help="measurement CSV files or globs (data/*.csv)")
+    p.add_argument("--free", default="cf,lv,fric_beta,fric_alpha",
+                   help="comma-separated names to fit (default the four empirical ones; "
+                        "also lag, time_offset, p_offset)")
+    p.add_argument("--lag", default="0", help="known pressure-transducer lag, e.g. 2ms")
+    p.add_argument("--starts", type=int, default=3, help="optimiser starts (3)")
+    p.add_argument("--threads", type=int, help="kernel threads (default: all cores)")
+    p.add_argument("--out", default="fit_out", help="output folder (default fit_out)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_params_options(p, operating_point=False)
+    p.set_defaults(func=_cmd_fit)
+
+
 _BUILTIN: list[Callable[[argparse._SubParsersAction], None]] = [_add_map, _add_sweep,
-                                                                 _add_simulate]
+                                                                 _add_simulate, _add_fit]
 
 
 def register(adder: Callable[[argparse._SubParsersAction], None]) -> None:

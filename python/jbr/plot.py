@@ -9,7 +9,7 @@ import numpy as np
 
 from .params import PSI
 
-__all__ = ["trajectory", "operating_map", "sweep"]
+__all__ = ["trajectory", "operating_map", "sweep", "fit_overlay"]
 
 
 def _plt():
@@ -144,4 +144,53 @@ def sweep(ds: Any, x: str, hue: str | None = None, var: str = "a_mix", ax: Any =
         ax.axhline(55.0, color="grey", ls="--", lw=0.8, label="good mixing (55 m/s²)")
     if hue or var == "a_mix":
         ax.legend(fontsize="small")
+    return fig
+
+
+def fit_overlay(result: Any, runs: Any = None) -> Any:
+    """Measured (dots), initial (dashed) and fitted (line) traces of a fit, one row per
+    run: z (mm) and, where measured, the chamber pressures (psig)."""
+    plt = _plt()
+    from .observe import observe
+    from .simulate import simulate_batch
+
+    ms = result.measurements
+    idx = list(range(len(ms))) if runs is None else list(runs)
+    has_p = any(getattr(ms[i], "p_lower", None) is not None for i in idx)
+    ncol = 2 if has_p else 1
+    fig, axes = plt.subplots(len(idx), ncol, figsize=(6.5 * ncol, 2.6 * len(idx)),
+                             squeeze=False, constrained_layout=True)
+    starts = [result.base.replace(**ms[i].operating_point) for i in idx]
+    fitted = [result.params.replace(**ms[i].operating_point) for i in idx]
+    t_end = [float(ms[i].t[-1]) + 0.01 for i in idx]
+    sims = simulate_batch(starts + fitted, t_end=t_end * 2, sample_dt=2e-4, throw=False)
+    from .observe import Observation
+
+    for row, i in enumerate(idx):
+        m = ms[i]
+        pre = observe(sims[row], m.t, Observation()) if sims[row].success else None
+        post = observe(sims[len(idx) + row], m.t, result.observation)
+        ax = axes[row][0]
+        ax.plot(m.t, m.z * 1e3, ".", ms=1.5, color="k", label="measured")
+        if pre is not None:
+            ax.plot(m.t, pre["z"] * 1e3, "--", lw=0.8, color="tab:grey", label="start")
+        ax.plot(m.t, post["z"] * 1e3, lw=1.0, color="tab:red", label="fitted")
+        ax.set_ylabel("z (mm)")
+        ax.set_title(m.name or f"run {i}", fontsize="small")
+        if row == 0:
+            ax.legend(fontsize="x-small", loc="upper right")
+        if ncol == 2:
+            ax = axes[row][1]
+            for c, col in (("p_lower", "tab:blue"), ("p_upper", "tab:orange")):
+                y = getattr(m, c, None)
+                if y is None:
+                    continue
+                pa = m.params.p_atm
+                ax.plot(m.t, (y - pa) / PSI, ".", ms=1.0, color=col, alpha=0.5)
+                ax.plot(m.t, (post[c] - pa) / PSI, lw=1.0, color=col, label=f"{c} fitted")
+            ax.set_ylabel("p (psig)")
+            if row == 0:
+                ax.legend(fontsize="x-small", loc="upper right")
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
     return fig

@@ -1,0 +1,408 @@
+"""Output-error least-squares fitting of model parameters to measured runs (thesis 3.6.2,
+5.1): the four empirical parameters by default, any Params field or observation nuisance
+on request. All runs are fitted jointly with one parameter vector."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .observe import CHANNELS, OBSERVATION_BOUNDS, OBSERVATION_FIELDS, Observation, noise_level, observe
+from .params import FIELD_NAMES, FIELDS, Params
+from .simulate import simulate_batch
+
+__all__ = ["fit", "FitResult", "Problem", "DEFAULT_FREE", "DEFAULT_BOUNDS"]
+
+DEFAULT_FREE = ("cf", "lv", "fric_beta", "fric_alpha")
+#: physical bounds of the empirical parameters (and a few others) used by default
+DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
+    "cf": (0.05, 1.5), "lv": (0.0, 10.0), "fric_beta": (0.0, 2000.0), "fric_alpha": (0.2, 3.0),
+    "leak_cross_area": (0.0, 2e-5), "leak_rod_area": (0.0, 2e-5),
+    "valve_dead_time": (0.0, 0.05), "coulomb_force": (0.0, 500.0),
+    "supply_volume": (1e-6, 5e-3), "supply_area": (1e-8, 1e-4),
+    "k_in": (1.0, 1.6), "k_out": (1.0, 1.6), "k_vol": (1.0, 1.6),
+    **OBSERVATION_BOUNDS,
+}
+# typical magnitudes: parameters are scaled by these inside the optimiser
+_SCALE = {"cf": 0.8, "lv": 0.5, "fric_beta": 30.0, "fric_alpha": 1.0, "leak_cross_area": 1e-6,
+          "leak_rod_area": 1e-6, "valve_dead_time": 5e-3, "coulomb_force": 10.0,
+          "supply_volume": 2e-4, "supply_area": 5e-6, "lag": 2e-3, "time_offset": 1e-3,
+          "p_offset": 500.0, "k_in": 1.0, "k_out": 1.0, "k_vol": 1.0}
+FINE_DT = 2e-4  # s, simulated output grid (the lag filter needs it finer than 1 ms)
+HAC_LAG = 20  # samples, Newey–West bandwidth of the standard errors
+
+
+def _as_list(measurements: Any) -> list:
+    from .measure import Measurement
+
+    ms = [measurements] if isinstance(measurements, Measurement) else list(measurements)
+    if not ms:
+        raise ValueError("measurements is empty: give at least one jbr.Measurement")
+    for i, m in enumerate(ms):
+        if not isinstance(m, Measurement):
+            raise TypeError(f"measurements[{i}] is a {type(m).__name__}, expected jbr.Measurement")
+    return ms
+
+
+class Problem:
+    """The joint least-squares problem: runs, free parameters, weights, observation.
+
+    ``residuals(theta)`` and ``jacobian(theta)`` simulate every run (and every
+    finite-difference column) in one batched kernel call.
+    """
+
+    def __init__(self, measurements: Any, free: Sequence[str], base: Params,
+                 bounds: Mapping[str, tuple[float, float]] | None = None,
+                 weights: Mapping[str, float] | None = None,
+                 observation: Observation | None = None, dt: float = 2e-5,
+                 threads: int | None = None, channels: Sequence[str] = CHANNELS):
+        self.ms = _as_list(measurements)
+        if not isinstance(base, Params):
+            raise TypeError(f"base must be jbr.Params, got {type(base).__name__}")
+        free = tuple(free)
+        if not free:
+            raise ValueError("free is empty: name at least one parameter to fit")
+        for name in free:
+            if name not in FIELDS and name not in OBSERVATION_FIELDS:
+                raise ValueError(f"free parameter {name!r} is neither a Params field nor an "
+                                 f"observation nuisance ({', '.join(OBSERVATION_FIELDS)})")
+            if name in ("flow_law", "tube_delay", "n_rods"):
+                raise ValueError(f"free parameter {name!r} is not continuous; set it in base")
+            if name in ("p_feed", "frequency", "m_load", "duty"):
+                raise ValueError(f"free parameter {name!r} is part of each run's operating "
+                                 "point, not of the rig")
+        if len(set(free)) != len(free):
+            raise ValueError(f"free repeats a name: {free}")
+        self.free = free
+        self.base = base
+        self.obs0 = observation or Observation()
+        self.dt = dt
+        self.threads = threads
+        self.channels = tuple(channels)
+        self.lo, self.hi = self._bounds(bounds or {})
+        self.scale = np.array([_SCALE.get(n, max(abs(self.value0(n)), 1e-12)) for n in free])
+        # per run, per channel: sample mask and noise level
+        self.blocks: list[tuple[int, str, np.ndarray, float]] = []
+        w = dict(weights or {})
+        for k in w:
+            if k not in ("z", "p", "p_lower", "p_upper"):
+                raise ValueError(f"weights key {k!r}: use 'z' (m) and 'p' (Pa) or the channel "
+                                 "names")
+            if not (np.isfinite(w[k]) and w[k] > 0):
+                raise ValueError(f"weights[{k!r}]={w[k]!r}: must be a positive noise level")
+        for i, m in enumerate(self.ms):
+            for c in self.channels:
+                y = getattr(m, c, None)
+                if y is None:
+                    continue
+                mask = np.isfinite(y)
+                sigma = w.get(c, w.get("p") if c != "z" else None)
+                if sigma is None:
+                    sigma = max(noise_level(m.t, y), 1e-5 if c == "z" else 10.0)
+                self.blocks.append((i, c, mask, float(sigma)))
+        self.n_res = sum(int(b[2].sum()) for b in self.blocks)
+        if self.n_res <= len(free):
+            raise ValueError(f"{self.n_res} residuals cannot determine {len(free)} parameters")
+        self.n_sims = 0
+
+    # ---------------------------------------------------------------- parameters
+    def value0(self, name: str) -> float:
+        if name in OBSERVATION_FIELDS:
+            return float(getattr(self.obs0, name))
+        return float(getattr(self.base, name))
+
+    def _bounds(self, user: Mapping[str, tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = [], []
+        for k in user:
+            if k not in self.free:
+                raise ValueError(f"bounds given for {k!r}, which is not free ({self.free})")
+        for n in self.free:
+            if n in user:
+                a, b = (float(v) for v in user[n])
+            elif n in DEFAULT_BOUNDS:
+                a, b = DEFAULT_BOUNDS[n]
+            else:
+                md = FIELDS[n].metadata
+                a, b = md["lo"], md["hi"]
+            if n in FIELDS:  # stay inside the field's valid range
+                md = FIELDS[n].metadata
+                eps = 1e-9 * max(abs(md["hi"] - md["lo"]), 1e-300)
+                a = max(a, md["lo"] + (eps if md["lo_open"] else 0.0))
+                b = min(b, md["hi"] - (eps if md["hi_open"] else 0.0))
+            if not (np.isfinite(a) and np.isfinite(b) and a < b):
+                raise ValueError(f"bounds[{n!r}]=({a!r}, {b!r}): need finite low < high")
+            lo.append(a)
+            hi.append(b)
+        return np.array(lo), np.array(hi)
+
+    def split(self, theta: Sequence[float]) -> tuple[Params, Observation]:
+        pk = {n: float(v) for n, v in zip(self.free, theta) if n in FIELDS}
+        ok = {n: float(v) for n, v in zip(self.free, theta) if n in OBSERVATION_FIELDS}
+        return self.base.replace(**pk), self.obs0.replace(**ok)
+
+    def run_params(self, rig: Params) -> list[Params]:
+        return [rig.replace(**m.operating_point) for m in self.ms]
+
+    # ------------------------------------------------------------------ simulate
+    def _simulate(self, thetas: Sequence[np.ndarray]) -> list[tuple[list[Any], Observation]]:
+        plist, obs = [], []
+        for th in thetas:
+            rig, o = self.split(th)
+            plist.extend(self.run_params(rig))
+            obs.append(o)
+        t_end = [max(float(m.t[-1]) + 0.01, 10 * FINE_DT) for m in self.ms] * len(thetas)
+        res = simulate_batch(plist, t_end=t_end, dt=self.dt, sample_dt=FINE_DT,
+                             threads=self.threads, throw=False)
+        self.n_sims += len(plist)
+        k = len(self.ms)
+        return [(list(res.runs[j * k:(j + 1) * k]), obs[j]) for j in range(len(thetas))]
+
+    def _residual_of(self, runs: list[Any], obs: Observation) -> np.ndarray:
+        out = []
+        preds: dict[int, dict[str, np.ndarray]] = {}
+        for i, c, mask, sigma in self.blocks:
+            tr = runs[i]
+            if not tr.success:
+                raise FloatingPointError(tr.message)
+            if i not in preds:
+                preds[i] = observe(tr, self.ms[i].t, obs)
+            y = getattr(self.ms[i], c)
+            out.append((preds[i][c][mask] - y[mask]) / sigma)
+        return np.concatenate(out)
+
+    def residuals(self, theta: np.ndarray) -> np.ndarray:
+        (runs, obs), = self._simulate([np.asarray(theta, float)])
+        return self._residual_of(runs, obs)
+
+    def residuals_and_jacobian(self, theta: np.ndarray, rel_step: float = 1e-3
+                               ) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals and a forward-difference Jacobian from one batched call."""
+        theta = np.asarray(theta, float)
+        h = rel_step * self.scale
+        cols = []
+        for j in range(len(theta)):
+            th = theta.copy()
+            step = h[j] if theta[j] + h[j] <= self.hi[j] else -h[j]
+            th[j] += step
+            cols.append((th, step))
+        sims = self._simulate([theta] + [c[0] for c in cols])
+        r0 = self._residual_of(*sims[0])
+        jac = np.empty((r0.size, len(theta)))
+        for j, (sim, (_, step)) in enumerate(zip(sims[1:], cols)):
+            jac[:, j] = (self._residual_of(*sim) - r0) / step
+        return r0, jac
+
+    def rmse(self, theta: np.ndarray) -> dict[tuple[int, str], float]:
+        """RMSE per (run, channel) in SI units (m, Pa)."""
+        (runs, obs), = self._simulate([np.asarray(theta, float)])
+        r = self._residual_of(runs, obs)
+        out, k = {}, 0
+        for i, c, mask, sigma in self.blocks:
+            n = int(mask.sum())
+            out[(i, c)] = float(np.sqrt(np.mean(r[k:k + n] ** 2)) * sigma)
+            k += n
+        return out
+
+
+@dataclass(frozen=True, repr=False)
+class FitResult:
+    """A fitted model: parameters, uncertainties, errors before and after.
+
+    ``params`` is the rig with the fitted values; ``values``/``stderr`` map each free
+    name to its estimate and standard error (Newey–West HAC from the Jacobian, honest
+    under autocorrelated residuals); ``corr`` is their correlation matrix;
+    ``rmse_before``/``rmse_after`` are per (run, channel) in SI units.
+    """
+
+    params: Params
+    observation: Observation
+    free: tuple[str, ...]
+    values: dict[str, float]
+    stderr: dict[str, float]
+    corr: np.ndarray
+    cost: float
+    rmse_before: dict[tuple[int, str], float]
+    rmse_after: dict[tuple[int, str], float]
+    n_simulations: int
+    n_starts: int
+    success: bool
+    message: str
+    measurements: tuple = field(default=())
+    base: Params = field(default_factory=Params)
+    start_costs: tuple[float, ...] = ()
+
+    def __repr__(self) -> str:
+        lines = [f"FitResult({'converged' if self.success else 'NOT converged'}: "
+                 f"{self.message}; {len(self.measurements)} runs, {self.n_starts} starts, "
+                 f"{self.n_simulations} simulations)",
+                 f"  {'parameter':16s} {'start':>12s} {'fitted':>12s} {'std err':>12s}"]
+        for n in self.free:
+            start = (getattr(self.base, n) if n in FIELDS else 0.0)
+            lines.append(f"  {n:16s} {start:12.5g} {self.values[n]:12.5g} {self.stderr[n]:12.3g}")
+        lines.append("  RMSE per run and channel (before -> after):")
+        for (i, c), b in self.rmse_before.items():
+            a = self.rmse_after[(i, c)]
+            unit, f = ("mm", 1e3) if c == "z" else ("kPa", 1e-3)
+            name = getattr(self.measurements[i], "name", "") or f"run {i}"
+            lines.append(f"    {name:14s} {c:8s} {b * f:9.3f} -> {a * f:9.3f} {unit}")
+        return "\n".join(lines)
+
+    def table(self):
+        """Fitted values, standard errors and relative errors as a DataFrame."""
+        import pandas as pd
+
+        return pd.DataFrame({"fitted": self.values, "stderr": self.stderr,
+                             "rel_stderr": {n: self.stderr[n] / abs(self.values[n])
+                                            if self.values[n] else np.inf for n in self.free}})
+
+    def rmse_table(self):
+        import pandas as pd
+
+        rows = [{"run": i, "name": getattr(self.measurements[i], "name", "") or f"run {i}",
+                 "channel": c, "before": b, "after": self.rmse_after[(i, c)]}
+                for (i, c), b in self.rmse_before.items()]
+        return pd.DataFrame(rows)
+
+    def plot(self, runs: Sequence[int] | None = None) -> Any:
+        """Measured, initial and fitted traces per run (z and both pressures)."""
+        from .plot import fit_overlay
+
+        return fit_overlay(self, runs=runs)
+
+
+def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int = HAC_LAG) -> np.ndarray:
+    """Newey–West covariance of the least-squares estimate: (JᵀJ)⁻¹ S (JᵀJ)⁻¹ with S the
+    Bartlett-weighted autocovariance of the scores J_t r_t within each run/channel."""
+    jtj_inv = np.linalg.pinv(jac.T @ jac)
+    s = np.zeros((jac.shape[1], jac.shape[1]))
+    k = 0
+    for _, _, mask, _ in blocks:
+        n = int(mask.sum())
+        g = jac[k:k + n] * r[k:k + n, None]
+        s += g.T @ g
+        for l in range(1, min(lag, n - 1) + 1):
+            w = 1.0 - l / (lag + 1.0)
+            gl = g[l:].T @ g[:-l]
+            s += w * (gl + gl.T)
+        k += n
+    dof = max(jac.shape[0] - jac.shape[1], 1)
+    return jtj_inv @ s @ jtj_inv * (jac.shape[0] / dof)
+
+
+def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params | None = None,
+        bounds: Mapping[str, tuple[float, float]] | None = None,
+        weights: Mapping[str, float] | None = None, observation: Observation | None = None,
+        n_starts: int = 3, seed: int = 0, dt: float = 2e-5, threads: int | None = None,
+        max_nfev: int = 60, starts: Iterable[Mapping[str, float]] | None = None,
+        progress: bool | None = None) -> FitResult:
+    """Fit parameters of the model to measured runs by output-error least squares.
+
+    Simulated z and, where measured, both pressures are compared with the
+    measurements at their sample times, each channel divided by its noise level; all
+    runs share one parameter vector. ``scipy.optimize.least_squares`` (trust-region
+    reflective, physical bounds) is started from the base values and from
+    ``n_starts − 1`` random points inside the bounds; the best result is kept.
+
+    Parameters
+    ----------
+    measurements : Measurement or sequence of Measurement
+        Runs, each with its operating point (p_feed, frequency, m_load, duty); t = 0 is
+        the first UP command, the piston at rest at the bottom.
+    free : sequence of str
+        Names to fit: Params fields (default the four empirical parameters ``cf, lv,
+        fric_beta, fric_alpha``) and/or observation nuisances ``lag, time_offset,
+        p_offset``.
+    base : Params, optional
+        The rig: every other field, and the start values (default ``Params()``).
+    bounds : mapping, optional
+        ``name -> (low, high)``; defaults are physical ranges (:data:`DEFAULT_BOUNDS`).
+    weights : mapping, optional
+        Noise levels ``{"z": m, "p": Pa}`` (or per channel); default: estimated from each
+        record (robust high-pass MAD).
+    observation : Observation, optional
+        Known instrument nuisances (e.g. ``Observation(lag=2e-3)``), fixed unless named
+        in ``free``.
+    n_starts, seed, starts
+        Number of starts, the random seed of the extra starts, or explicit start points.
+    dt, threads, max_nfev
+        RK4 step (s), kernel threads, evaluations per start.
+
+    Returns
+    -------
+    FitResult
+    """
+    from scipy.optimize import least_squares
+
+    base = Params() if base is None else base
+    prob = Problem(measurements, free, base, bounds, weights, observation, dt, threads)
+    if int(n_starts) != n_starts or n_starts < 1:
+        raise ValueError(f"n_starts={n_starts!r}: must be a positive integer")
+    x0 = np.array([prob.value0(n) for n in prob.free])
+    x0 = np.clip(x0, prob.lo, prob.hi)
+    start_list = [x0]
+    if starts is not None:
+        start_list = [np.array([float(s.get(n, prob.value0(n))) for n in prob.free])
+                      for s in starts]
+    else:
+        rng = np.random.default_rng(seed)
+        for _ in range(int(n_starts) - 1):
+            u = rng.uniform(0.25, 0.75, size=len(x0))  # away from the bounds
+            start_list.append(prob.lo + u * (prob.hi - prob.lo))
+    sc = prob.scale
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def both(xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = np.asarray(xs).tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = prob.residuals_and_jacobian(xs * sc)
+        return cache[key]
+
+    def fun(xs: np.ndarray) -> np.ndarray:
+        key = np.asarray(xs).tobytes()
+        if key in cache:
+            return cache[key][0]
+        try:
+            return prob.residuals(xs * sc)
+        except FloatingPointError:
+            return np.full(prob.n_res, 1e6)
+
+    def jac(xs: np.ndarray) -> np.ndarray:
+        return both(xs)[1] * sc
+
+    r_start = prob.residuals(x0)
+    best = None
+    costs = []
+    from tqdm.auto import tqdm
+
+    import sys
+
+    show = progress if progress is not None else (len(start_list) > 1 and sys.stderr.isatty())
+    for s in tqdm(start_list, desc="jbr fit: starts", disable=not show, leave=False):
+        sol = least_squares(fun, s / sc, jac=jac, bounds=(prob.lo / sc, prob.hi / sc),
+                            method="trf", x_scale=1.0, max_nfev=max_nfev, xtol=1e-8, ftol=1e-10)
+        costs.append(float(sol.cost))
+        if best is None or sol.cost < best.cost:
+            best = sol
+    assert best is not None
+    theta = best.x * sc
+    r, jmat = prob.residuals_and_jacobian(theta)
+    cov = _hac_cov(jmat, r, prob.blocks)
+    se = np.sqrt(np.clip(np.diag(cov), 0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    rig, obs = prob.split(theta)
+    before = prob.rmse(x0)
+    after = prob.rmse(theta)
+    del r_start
+    return FitResult(
+        params=rig, observation=obs, free=prob.free,
+        values={n: float(v) for n, v in zip(prob.free, theta)},
+        stderr={n: float(v) for n, v in zip(prob.free, se)}, corr=corr,
+        cost=float(best.cost), rmse_before=before, rmse_after=after,
+        n_simulations=prob.n_sims, n_starts=len(start_list), success=bool(best.success),
+        message=str(best.message), measurements=tuple(prob.ms), base=base,
+        start_costs=tuple(costs))
