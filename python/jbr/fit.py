@@ -292,6 +292,58 @@ def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int = HAC_LAG) -
     return jtj_inv @ s @ jtj_inv * (jac.shape[0] / dof)
 
 
+def optimise(prob: Problem, starts: Iterable[np.ndarray], max_nfev: int = 60
+             ) -> tuple[np.ndarray, float, bool, str, tuple[float, ...]]:
+    """Bounded trust-region least squares of ``prob`` from each start; the best wins.
+    Residuals and the forward-difference Jacobian of a point share one batched call."""
+    from scipy.optimize import least_squares
+
+    sc = prob.scale
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def both(xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = np.asarray(xs).tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = prob.residuals_and_jacobian(xs * sc)
+        return cache[key]
+
+    def fun(xs: np.ndarray) -> np.ndarray:
+        key = np.asarray(xs).tobytes()
+        if key in cache:
+            return cache[key][0]
+        try:
+            return prob.residuals(xs * sc)
+        except FloatingPointError:  # a blown-up trial point: a wall, not a crash
+            return np.full(prob.n_res, 1e6)
+
+    def jac(xs: np.ndarray) -> np.ndarray:
+        return both(xs)[1] * sc
+
+    best, costs = None, []
+    for s in starts:
+        x0 = np.clip(np.asarray(s, float), prob.lo, prob.hi) / sc
+        sol = least_squares(fun, x0, jac=jac, bounds=(prob.lo / sc, prob.hi / sc),
+                            method="trf", x_scale=1.0, max_nfev=max_nfev, xtol=1e-8,
+                            ftol=1e-10)
+        costs.append(float(sol.cost))
+        if best is None or sol.cost < best.cost:
+            best = sol
+    if best is None:
+        raise ValueError("no start points")
+    return best.x * sc, float(best.cost), bool(best.success), str(best.message), tuple(costs)
+
+
+def uncertainty(prob: Problem, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Standard errors and correlation matrix at ``theta`` (Newey–West HAC)."""
+    r, jmat = prob.residuals_and_jacobian(theta)
+    cov = _hac_cov(jmat, r, prob.blocks)
+    se = np.sqrt(np.clip(np.diag(cov), 0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    return se, corr
+
+
 def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params | None = None,
         bounds: Mapping[str, tuple[float, float]] | None = None,
         weights: Mapping[str, float] | None = None, observation: Observation | None = None,
@@ -334,8 +386,6 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
     -------
     FitResult
     """
-    from scipy.optimize import least_squares
-
     base = Params() if base is None else base
     prob = Problem(measurements, free, base, bounds, weights, observation, dt, threads)
     if int(n_starts) != n_starts or n_starts < 1:
@@ -351,58 +401,22 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
         for _ in range(int(n_starts) - 1):
             u = rng.uniform(0.25, 0.75, size=len(x0))  # away from the bounds
             start_list.append(prob.lo + u * (prob.hi - prob.lo))
-    sc = prob.scale
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-
-    def both(xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = np.asarray(xs).tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = prob.residuals_and_jacobian(xs * sc)
-        return cache[key]
-
-    def fun(xs: np.ndarray) -> np.ndarray:
-        key = np.asarray(xs).tobytes()
-        if key in cache:
-            return cache[key][0]
-        try:
-            return prob.residuals(xs * sc)
-        except FloatingPointError:
-            return np.full(prob.n_res, 1e6)
-
-    def jac(xs: np.ndarray) -> np.ndarray:
-        return both(xs)[1] * sc
-
-    r_start = prob.residuals(x0)
-    best = None
-    costs = []
     from tqdm.auto import tqdm
 
     import sys
 
     show = progress if progress is not None else (len(start_list) > 1 and sys.stderr.isatty())
-    for s in tqdm(start_list, desc="jbr fit: starts", disable=not show, leave=False):
-        sol = least_squares(fun, s / sc, jac=jac, bounds=(prob.lo / sc, prob.hi / sc),
-                            method="trf", x_scale=1.0, max_nfev=max_nfev, xtol=1e-8, ftol=1e-10)
-        costs.append(float(sol.cost))
-        if best is None or sol.cost < best.cost:
-            best = sol
-    assert best is not None
-    theta = best.x * sc
-    r, jmat = prob.residuals_and_jacobian(theta)
-    cov = _hac_cov(jmat, r, prob.blocks)
-    se = np.sqrt(np.clip(np.diag(cov), 0, None))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(se, se)
+    theta, cost, ok, msg, costs = optimise(
+        prob, tqdm(start_list, desc="jbr fit: starts", disable=not show, leave=False), max_nfev)
+    se, corr = uncertainty(prob, theta)
     rig, obs = prob.split(theta)
     before = prob.rmse(x0)
     after = prob.rmse(theta)
-    del r_start
     return FitResult(
         params=rig, observation=obs, free=prob.free,
         values={n: float(v) for n, v in zip(prob.free, theta)},
         stderr={n: float(v) for n, v in zip(prob.free, se)}, corr=corr,
-        cost=float(best.cost), rmse_before=before, rmse_after=after,
-        n_simulations=prob.n_sims, n_starts=len(start_list), success=bool(best.success),
-        message=str(best.message), measurements=tuple(prob.ms), base=base,
+        cost=cost, rmse_before=before, rmse_after=after,
+        n_simulations=prob.n_sims, n_starts=len(start_list), success=ok,
+        message=msg, measurements=tuple(prob.ms), base=base,
         start_costs=tuple(costs))
