@@ -43,3 +43,33 @@ def make_runs(rig: jbr.Params = TRUE_RIG, points=OPERATING_POINTS[:4], *, n_cycl
         op = {k2: getattr(p, k2) for k2 in ("p_feed", "frequency", "m_load", "duty")}
         runs.append(jbr.Measurement(t, z, params=jbr.Params(**op), name=f"run{k}", **kw))
     return runs
+
+
+# --- hidden-effect cases for the discrepancy workflow (issue 5) -----------------------
+#: One §8 effect per case at a magnitude that matters: the leaks, Coulomb friction and
+#: supply droop change a_mix or the amplitude by >= 10 % at these operating points; the
+#: delay pair shifts every response by several frames (a pure delay leaves the steady
+#: a_mix and amplitude unchanged, so the 10 % rule cannot apply to it).
+HIDDEN = {
+    "cross_leakage": dict(leak_cross_area=1.5e-6),
+    "rod_leakage": dict(leak_rod_area=1.5e-6),
+    "valve_dead_time": dict(valve_dead_time=8e-3),
+    "coulomb_friction": dict(coulomb_force=12.0),
+    "supply_droop": dict(supply_volume=1.5e-4, supply_area=3e-6),
+    "tube_delay": dict(tube_delay=True),
+}
+#: the rig of the tube_delay case has 3 m tubes (transit 8.7 ms); the others the default
+LONG_TUBE = dict(tube_l=3.0)
+
+
+def hidden_case(effect: str | None, *, seed: int = 0, n_points: int = 4, n_cycles: int = 4,
+                rig: jbr.Params = TRUE_RIG, extra: dict | None = None):
+    """(measurements, base) for the workflow: the truth has ``effect`` (None: nuisances
+    only) and non-default empirical parameters; ``base`` is the rig as the user knows it
+    (geometry right, empirical parameters at their defaults, no effect)."""
+    geometry = LONG_TUBE if effect == "tube_delay" else {}
+    truth = rig.replace(**geometry, **(HIDDEN[effect] if effect else {}), **(extra or {}))
+    runs = make_runs(truth, OPERATING_POINTS[:n_points], n_cycles=n_cycles, seed=seed,
+                     time_offset=None)
+    base = jbr.Params(**geometry)
+    return runs, base

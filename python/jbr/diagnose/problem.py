@@ -1,0 +1,90 @@
+"""The fitting problem of the discrepancy workflow: jbr.fit's joint output-error least
+squares with the rig's nuisances in the observation model (MODEL.md has none of them):
+
+* a first-order transducer lag (fixed, default 2 ms, or fitted as an outer parameter);
+* a camera–DAQ time offset per run and a pressure offset per transducer, both
+  eliminated inside each residual evaluation (variable projection: the time offset by
+  Gauss–Newton on the model's velocity, the offsets in closed form), so they never
+  compete with the physics for the residual;
+* z quantisation (0.8 mm video) enters through the channel weights, not as signal.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..fit import Problem
+from ..observe import Observation, observe
+
+__all__ = ["NuisanceProblem", "MAX_TIME_OFFSET"]
+
+MAX_TIME_OFFSET = 3e-3  # s, per-run camera offset searched (a few frames)
+
+
+class NuisanceProblem(Problem):
+    """:class:`jbr.fit.Problem` with per-run time offsets and per-transducer pressure
+    offsets projected out of every residual evaluation.
+
+    ``p_offsets`` fixed (e.g. estimated on training runs and applied to a held-out run)
+    switches the closed-form offset estimate off.
+    """
+
+    def __init__(self, *args: Any, p_offsets: dict[str, float] | None = None, **kw: Any):
+        super().__init__(*args, **kw)
+        self.fixed_p_offsets = p_offsets
+        self.last_time_offsets = np.zeros(len(self.ms))
+        self.last_p_offsets: dict[str, float] = {}
+
+    def predictions(self, runs: list[Any], obs: Observation) -> list[dict[str, np.ndarray]]:
+        """Per run: the observed channels as the instruments would show them, with the
+        run's time offset and the pressure offsets fitted."""
+        preds = []
+        for i, (m, tr) in enumerate(zip(self.ms, runs)):
+            if not tr.success:
+                raise FloatingPointError(tr.message)
+            pred = observe(tr, m.t, obs.replace(time_offset=0.0, p_offset=0.0))
+            # time offset: Gauss-Newton on z(t - d) ~ z_meas, d in [-MAX, MAX]
+            ok = np.isfinite(m.z)
+            d = 0.0
+            for _ in range(3):
+                zs = np.interp(m.t[ok] - d, tr.t, tr.z)
+                vs = np.interp(m.t[ok] - d, tr.t, tr.v)
+                den = float(vs @ vs)
+                if den <= 0:
+                    break
+                d = float(np.clip(d + ((zs - m.z[ok]) @ vs) / den, -MAX_TIME_OFFSET,
+                                  MAX_TIME_OFFSET))
+            pred["z"] = np.interp(m.t - d, tr.t, tr.z)
+            pred["v"] = np.interp(m.t - d, tr.t, tr.v)
+            self.last_time_offsets[i] = d
+            preds.append(pred)
+        offs = self.fixed_p_offsets
+        if offs is None:
+            offs = {}
+            for c in ("p_lower", "p_upper"):
+                num, den = 0.0, 0
+                for m, pred in zip(self.ms, preds):
+                    y = getattr(m, c, None)
+                    if y is not None:
+                        num += float(np.sum(y - pred[c]))
+                        den += y.size
+                offs[c] = num / den if den else 0.0
+        for pred in preds:
+            for c in ("p_lower", "p_upper"):
+                pred[c] = pred[c] + offs.get(c, 0.0)
+        self.last_p_offsets = dict(offs)
+        return preds
+
+    def _residual_of(self, runs: list[Any], obs: Observation) -> np.ndarray:
+        preds = self.predictions(runs, obs)
+        out = []
+        for i, c, mask, sigma in self.blocks:
+            y = getattr(self.ms[i], c)
+            out.append((preds[i][c][mask] - y[mask]) / sigma)
+        return np.concatenate(out)
+
+    def simulate_at(self, theta: Sequence[float]) -> tuple[list[Any], Observation]:
+        (runs, obs), = self._simulate([np.asarray(theta, float)])
+        return runs, obs

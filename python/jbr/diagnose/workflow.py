@@ -1,0 +1,426 @@
+"""The discrepancy workflow: observation model, baseline fit, localisation, candidate
+ranking, nested refits, leave-one-operating-point-out cross-validation, honest decision,
+adoption and repetition (issue 5)."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..fit import DEFAULT_FREE, _as_list, optimise, uncertainty
+from ..observe import Observation
+from ..params import Params
+from .candidates import CANDIDATES, FAMILIES, Candidate
+from .localise import RES_CHANNELS, Localisation, localise
+from .problem import NuisanceProblem
+
+__all__ = ["diagnose", "Diagnosis", "Step", "ModelSpec"]
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A model under test: the rig (switches of adopted effects included), the fitted
+    names, their values and the effects it contains."""
+
+    rig: Params
+    free: tuple[str, ...]
+    theta: np.ndarray
+    effects: tuple[str, ...] = ()
+
+    def with_theta(self, theta: np.ndarray) -> "ModelSpec":
+        return ModelSpec(self.rig, self.free, np.asarray(theta, float), self.effects)
+
+    @property
+    def params(self) -> Params:
+        phys = {n: float(v) for n, v in zip(self.free, self.theta) if n in Params.__dataclass_fields__}
+        return self.rig.replace(**phys)
+
+
+@dataclass(frozen=True)
+class CVResult:
+    """Leave-one-operating-point-out errors: ``fold_error`` (mean over channels of the
+    held-out MSE in noise units, per fold), ``channel_mse[(run, channel)]`` and the fold
+    estimates of the fitted names."""
+
+    fold_error: np.ndarray
+    channel_mse: dict[tuple[int, str], float]
+    fold_theta: np.ndarray
+    boot: dict[tuple[int, str], tuple[float, float]]
+
+    @property
+    def error(self) -> float:
+        return float(np.mean(self.fold_error))
+
+
+@dataclass(frozen=True)
+class Step:
+    """One round of the workflow: the ranking, the refits and the decision."""
+
+    model: ModelSpec
+    localisation: Localisation
+    ranking: Any  # DataFrame
+    accepted: str | None
+    family: tuple[str, ...] | None
+    reasons: dict[str, str]
+
+
+@dataclass(frozen=True, repr=False)
+class Diagnosis:
+    """What the workflow found.
+
+    effect : the first named effect id (``"a|b"`` for a family), or None
+    effects : all named, in order
+    family : the members of a family that these data cannot tell apart, or None
+    params : the repaired Params (baseline fit plus the adopted effects)
+    ranking : the ranking table of the first round
+    before, after : held-out (leave-one-operating-point-out) RMSE per (run, channel)
+        in SI units with bootstrap intervals, for the baseline and the repaired model
+    unexplained : plain-language places of significant structure that remains
+    """
+
+    effect: str | None
+    effects: tuple[str, ...]
+    family: tuple[str, ...] | None
+    params: Params
+    baseline: Params
+    ranking: Any
+    steps: tuple[Step, ...]
+    before: Any
+    after: Any
+    gap_before: float
+    gap_after: float
+    unexplained: tuple[str, ...]
+    observation: Observation
+    measurements: tuple
+    final_localisation: Localisation
+    baseline_localisation: Localisation
+    elapsed_s: float
+    n_simulations: int
+    time_offsets: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def gap_ratio(self) -> float:
+        """Held-out excess error after / before (≤ 0.5: the gap shrank by half)."""
+        return self.gap_after / self.gap_before if self.gap_before > 0 else float("nan")
+
+    def __repr__(self) -> str:
+        name = self.effect or "no library effect"
+        lines = [f"Diagnosis: {name}" + (f" (family {' / '.join(self.family)}: these data "
+                                          "cannot tell them apart)" if self.family else ""),
+                 f"  held-out excess error (noise units): {self.gap_before:.3f} -> "
+                 f"{self.gap_after:.3f}"]
+        for st in self.steps:
+            lines.append(f"  round: accepted={st.accepted}")
+            for cid, why in st.reasons.items():
+                lines.append(f"    {cid:18s} {why}")
+        if self.unexplained:
+            lines.append("  unexplained discrepancy remains:")
+            lines += [f"    {w}" for w in self.unexplained]
+        lines.append(f"  ({self.n_simulations} simulations, {self.elapsed_s:.1f} s)")
+        return "\n".join(lines)
+
+    def report(self, path: Any) -> Any:
+        """Write a self-contained HTML report (figures embedded) into the folder
+        ``path`` (created); returns the path of ``report.html``."""
+        from .report import write_report
+
+        return write_report(self, path)
+
+
+class _Workflow:
+    def __init__(self, ms: list, base: Params, obs: Observation, free: tuple[str, ...],
+                 dt: float, threads: int | None, max_nfev: int, n_boot: int, seed: int,
+                 show: bool):
+        self.ms, self.base, self.obs, self.free0 = ms, base, obs, free
+        self.dt, self.threads, self.max_nfev, self.n_boot, self.seed = dt, threads, max_nfev, n_boot, seed
+        self.show = show
+        self.n_sims = 0
+        # folds: runs grouped by operating point
+        keys: dict[tuple, list[int]] = {}
+        for i, m in enumerate(ms):
+            op = tuple(round(v, 9) for v in m.operating_point.values())
+            keys.setdefault(op, []).append(i)
+        self.folds = list(keys.values())
+        if len(self.folds) < 3:
+            raise ValueError(f"the workflow cross-validates over operating points: need at "
+                             f"least 3 distinct ones, got {len(self.folds)}")
+        # noise level per channel, estimated once on all runs and used by every fit
+        prob0 = NuisanceProblem(ms, free, base, observation=obs, dt=dt, threads=threads)
+        self.w: dict[str, float] = {}
+        for c in RES_CHANNELS:
+            vals = [s for _, cc, _, s in prob0.blocks if cc == c]
+            if vals:
+                self.w[c] = float(np.median(vals))
+
+    def log(self, msg: str) -> None:
+        if self.show:
+            print(f"jbr diagnose: {msg}", file=sys.stderr)
+
+    def problem(self, ms: list, rig: Params, free: Sequence[str], **kw: Any) -> NuisanceProblem:
+        return NuisanceProblem(ms, free, rig, observation=self.obs, dt=self.dt,
+                               threads=self.threads, weights=self.w, **kw)
+
+    def refit(self, spec: ModelSpec, ms: list | None = None, max_nfev: int | None = None
+              ) -> tuple[ModelSpec, NuisanceProblem, float]:
+        ms = self.ms if ms is None else ms
+        prob = self.problem(ms, spec.rig, spec.free)
+        theta, cost, *_ = optimise(prob, [spec.theta], max_nfev or self.max_nfev)
+        self.n_sims += prob.n_sims
+        return spec.with_theta(theta), prob, cost
+
+    def cross_validate(self, spec: ModelSpec) -> CVResult:
+        """Refit on all but one operating point (warm start), predict the held-out runs
+        (their own time offsets fitted, pressure offsets from the training runs)."""
+        fold_err, fold_theta = [], []
+        mse: dict[tuple[int, str], float] = {}
+        boot: dict[tuple[int, str], tuple[float, float]] = {}
+        rng = np.random.default_rng(self.seed)
+        for held in self.folds:
+            train = [m for i, m in enumerate(self.ms) if i not in held]
+            fitted, tprob, _ = self.refit(spec, train, max_nfev=max(6, self.max_nfev // 3))
+            fold_theta.append(fitted.theta)
+            hprob = self.problem([self.ms[i] for i in held], spec.rig, spec.free,
+                                 p_offsets=dict(tprob.last_p_offsets))
+            r = hprob.residuals(fitted.theta)
+            self.n_sims += hprob.n_sims
+            k, errs = 0, []
+            for j, c, mask, sigma in hprob.blocks:
+                n = int(mask.sum())
+                rr = r[k:k + n] ** 2
+                k += n
+                run = held[j]
+                mse[(run, c)] = float(np.mean(rr))
+                errs.append(float(np.mean(rr)))
+                # bootstrap over cycles of the held-out run for an interval of its RMSE
+                m = self.ms[run]
+                cyc = np.floor(m.t[mask] * m.params.frequency + 1e-9).astype(int)
+                u, inv = np.unique(cyc, return_inverse=True)
+                s = np.bincount(inv, weights=rr)
+                cnt = np.bincount(inv).astype(float)
+                wts = rng.poisson(1.0, size=(200, u.size))
+                reps = np.sqrt((wts @ s) / np.maximum(wts @ cnt, 1)) * sigma
+                boot[(run, c)] = (float(np.quantile(reps, 0.025)), float(np.quantile(reps, 0.975)))
+            fold_err.append(float(np.mean(errs)))
+        return CVResult(np.array(fold_err), mse, np.array(fold_theta), boot)
+
+    def rank(self, spec: ModelSpec, prob: NuisanceProblem, pool: Sequence[str]) -> Any:
+        """Score test of each candidate: the part of its signature (the change it makes
+        to the predictions, with the baseline parameters' directions projected out) that
+        lines up with the residuals, and the binned correlation of the two."""
+        import pandas as pd
+
+        r0, jac = prob.residuals_and_jacobian(spec.theta)
+        self.n_sims += prob.n_sims
+        q, _ = np.linalg.qr(jac)
+        rows = []
+        for cid in pool:
+            cand = CANDIDATES[cid]
+            cprob = self.problem(self.ms, spec.rig.replace(**cand.switch), spec.free)
+            try:
+                rc = cprob.residuals(spec.theta)
+            except FloatingPointError:
+                rows.append({"candidate": cid, "score": 0.0, "step": 0.0, "signature": cand.signature})
+                continue
+            self.n_sims += cprob.n_sims
+            d = rc - r0
+            d_perp = d - q @ (q.T @ d)
+            dd = float(d_perp @ d_perp)
+            alpha = -float(d_perp @ r0) / dd if dd > 0 else 0.0
+            explained = (float(d_perp @ r0) ** 2 / dd) if dd > 0 else 0.0
+            frac = explained / float(r0 @ r0)
+            rows.append({"candidate": cid, "score": frac if alpha > 0 else 0.0,
+                         "step": alpha, "chi2_gain": 2 * explained if alpha > 0 else 0.0,
+                         "signature": cand.signature})
+        return pd.DataFrame(rows).sort_values("score", ascending=False).reset_index(drop=True)
+
+    def candidate_spec(self, spec: ModelSpec, cid: str) -> ModelSpec:
+        cand = CANDIDATES[cid]
+        free = spec.free + tuple(n for n in cand.free if n not in spec.free)
+        theta = np.concatenate([spec.theta, [float(cand.switch[n]) for n in cand.free
+                                             if n not in spec.free]])
+        return ModelSpec(spec.rig.replace(**cand.switch), free, theta, spec.effects + (cid,))
+
+
+def _identifiable(prob: NuisanceProblem, spec: ModelSpec, new: Sequence[str],
+                  cv: CVResult) -> tuple[bool, str]:
+    """Conditioning and collinearity of the Jacobian, and stability of the new
+    parameters across folds."""
+    if not new:
+        return True, "no new parameter"
+    se, corr = uncertainty(prob, spec.theta)
+    idx = [spec.free.index(n) for n in new]
+    worst = 0.0
+    for i in idx:
+        others = [j for j in range(len(spec.free)) if j not in idx]
+        if others:
+            worst = max(worst, float(np.nanmax(np.abs(corr[i, others]))))
+    if worst > 0.995:
+        return False, f"collinear with the baseline parameters (|corr| = {worst:.3f})"
+    for i in idx:
+        vals = cv.fold_theta[:, i]
+        val = spec.theta[i]
+        if se[i] > 0 and abs(val) < 2 * se[i]:
+            return False, f"{spec.free[i]} = {val:.3g} is not distinguishable from 0 (se {se[i]:.2g})"
+        spread = float(np.std(vals) / abs(np.mean(vals))) if np.mean(vals) else np.inf
+        if spread > 0.5:
+            return False, f"{spec.free[i]} unstable across operating points (CV {spread:.2f})"
+    return True, f"max |corr| {worst:.2f}"
+
+
+def _aic_bic(cost: float, k: int, n_cycles: int, n_res: int) -> tuple[float, float]:
+    """AIC/BIC with cycles (not samples) as N: the chi-square per cycle."""
+    chi2_per_cycle = 2 * cost / n_res * n_cycles
+    return (chi2_per_cycle + 2 * k, chi2_per_cycle + k * math.log(n_cycles))
+
+
+def diagnose(measurements: Any, *, base: Params | None = None,
+             candidates: Sequence[str] | None = None, observation: Observation | None = None,
+             fit_lag: bool = False, free: Sequence[str] = DEFAULT_FREE, margin: float = 0.05,
+             max_effects: int = 2, top: int = 2, n_boot: int = 200, seed: int = 0,
+             dt: float = 2e-5, threads: int | None = None, max_nfev: int = 30,
+             progress: bool | None = None) -> Diagnosis:
+    """Find where the model and the measurements disagree, name the missing effect, add
+    it, and show the held-out gap shrink.
+
+    1. Observation model: a transducer lag (``observation.lag``, default 2 ms; fitted
+       with ``fit_lag=True``), a camera time offset per run and a pressure offset per
+       transducer (projected out of every fit), z quantisation in the weights.
+    2. Baseline: the empirical parameters ``free`` fitted jointly on all runs.
+    3. Localise: residuals binned by phase per direction, position, velocity, pressure
+       difference, time since the command edge, dwell/motion; block-bootstrap
+       significance over cycles; channel lags at the edges.
+    4. Name: candidates (MODEL.md §8; all by default) ranked by a score test of their
+       signature against the residuals; the ``top`` ones refitted (nested).
+    5. Decide: accept only if the leave-one-operating-point-out error (normalised per
+       channel) improves by ``margin`` overall and in most folds, the structure of the
+       localised residuals weakens, and the new parameters are identifiable; the delay
+       pair is reported as a family when both pass alike. AIC/BIC (cycles as N) are
+       reported as supporting evidence.
+    6. Adopt and repeat up to ``max_effects``; remaining significant structure is
+       reported as an unexplained discrepancy.
+    7. Before/after held-out errors with intervals; ``Diagnosis.report(folder)``.
+    """
+    t0 = time.perf_counter()
+    ms = _as_list(measurements)
+    base = Params() if base is None else base
+    obs = observation or Observation(lag=2e-3)
+    pool = list(CANDIDATES) if candidates is None else list(candidates)
+    for c in pool:
+        if c not in CANDIDATES:
+            raise ValueError(f"unknown candidate {c!r}; the library is {', '.join(CANDIDATES)}")
+    already = set(base.effects)
+    pool = [c for c in pool if c not in already]
+    if not 0 < margin < 1:
+        raise ValueError(f"margin={margin!r}: must be in (0, 1)")
+    free = tuple(free) + (("lag",) if fit_lag else ())
+    show = progress if progress is not None else sys.stderr.isatty()
+    wf = _Workflow(ms, base, obs, free, dt, threads, max_nfev, n_boot, seed, show)
+    n_cycles = int(sum(math.floor(m.t[-1] * m.params.frequency + 1e-9) for m in ms))
+
+    theta0 = np.array([getattr(base, n) if n != "lag" else obs.lag for n in free], float)
+    wf.log("baseline fit")
+    spec, prob, cost = wf.refit(ModelSpec(base, free, theta0), max_nfev=max(max_nfev, 40))
+    baseline = spec
+    loc = localise(prob, spec.theta, n_boot=n_boot, seed=seed)
+    base_loc = loc
+    wf.log("cross-validating the baseline")
+    cv = wf.cross_validate(spec)
+    base_cv = cv
+    steps: list[Step] = []
+    named: list[str] = []
+    family: tuple[str, ...] | None = None
+    first_ranking = None
+    while pool and len(named) < max_effects:
+        if steps and loc.n_significant == 0:
+            break  # nothing significant left to explain: no candidate could pass
+        ranking = wf.rank(spec, prob, pool)
+        if first_ranking is None:
+            first_ranking = ranking
+        reasons: dict[str, str] = {}
+        trials = []
+        for cid in ranking["candidate"].head(top):
+            if float(ranking.loc[ranking["candidate"] == cid, "score"].iloc[0]) <= 0:
+                reasons[cid] = "signature does not match the residuals"
+                continue
+            wf.log(f"nested refit + cross-validation: {cid}")
+            cspec = wf.candidate_spec(spec, cid)
+            try:
+                cspec, cprob, ccost = wf.refit(cspec)
+                ccv = wf.cross_validate(cspec)
+            except FloatingPointError as exc:
+                reasons[cid] = f"refit failed: {exc}"
+                continue
+            cloc = localise(cprob, cspec.theta, n_boot=n_boot, seed=seed)
+            new = tuple(n for n in cspec.free if n not in spec.free)
+            ident, why_id = _identifiable(cprob, cspec, new, ccv)
+            improve = (cv.error - ccv.error) / cv.error
+            folds_better = int(np.sum(ccv.fold_error < cv.fold_error))
+            weakens = cloc.structure < 0.75 * loc.structure or cloc.structure < 0.1 * max(loc.structure, 1.0)
+            aic_b, bic_b = _aic_bic(cost, len(spec.free), n_cycles, prob.n_res)
+            aic_c, bic_c = _aic_bic(ccost, len(cspec.free), n_cycles, cprob.n_res)
+            ok = (improve >= margin and folds_better > len(wf.folds) / 2 and weakens and ident)
+            reasons[cid] = (f"{'PASS' if ok else 'fail'}: held-out error {cv.error:.3f} -> "
+                            f"{ccv.error:.3f} ({improve:+.1%}, better in {folds_better}/"
+                            f"{len(wf.folds)} folds), structure {loc.structure:.0f} -> "
+                            f"{cloc.structure:.0f}, ΔBIC(cycles) {bic_c - bic_b:+.1f}, "
+                            f"ΔAIC {aic_c - aic_b:+.1f}; {why_id}")
+            trials.append((ok, improve, cid, cspec, cprob, ccost, ccv, cloc))
+        passing = sorted([t for t in trials if t[0]], key=lambda t: -t[1])
+        accepted = None
+        fam = None
+        if passing:
+            best = passing[0]
+            accepted = best[2]
+            for fname, members in FAMILIES.items():
+                if accepted in members:
+                    others = [t for t in trials if t[2] in members and t[2] != accepted]
+                    if others and others[0][1] >= margin and (best[1] - others[0][1]) < 0.5 * best[1]:
+                        fam = members
+            _, _, cid, spec, prob, cost, cv, loc = best
+            named.append("|".join(fam) if fam else cid)
+            family = family or fam
+            for m in (fam or (cid,)):
+                if m in pool:
+                    pool.remove(m)
+        steps.append(Step(spec, loc, ranking, accepted, fam, reasons))
+        if accepted is None:
+            break
+    # remaining structure nobody explains
+    unexplained: tuple[str, ...] = ()
+    if loc.n_significant and loc.structure > 3.0 * math.sqrt(2.0 * max(len(loc.table[loc.table["feature"] == "phase"]), 1)):
+        unexplained = tuple(loc.where(5))
+    before = _error_table(wf, base_cv)
+    after = _error_table(wf, cv)
+    gap_b = float(np.mean([max(v - 1.0, 0.0) for v in base_cv.channel_mse.values()]))
+    gap_a = float(np.mean([max(v - 1.0, 0.0) for v in cv.channel_mse.values()]))
+    return Diagnosis(
+        effect=named[0] if named else None, effects=tuple(named), family=family,
+        params=spec.params, baseline=baseline.params,
+        ranking=first_ranking, steps=tuple(steps), before=before, after=after,
+        gap_before=gap_b, gap_after=gap_a, unexplained=unexplained,
+        observation=obs.replace(lag=float(spec.theta[spec.free.index("lag")]))
+        if "lag" in spec.free else obs,
+        measurements=tuple(ms), final_localisation=loc, baseline_localisation=base_loc,
+        elapsed_s=time.perf_counter() - t0, n_simulations=wf.n_sims,
+        time_offsets=prob.last_time_offsets.copy())
+
+
+def _error_table(wf: _Workflow, cv: CVResult) -> Any:
+    import pandas as pd
+
+    rows = []
+    for (i, c), v in sorted(cv.channel_mse.items()):
+        s = wf.w[c]
+        lo, hi = cv.boot[(i, c)]
+        rows.append({"run": i, "name": wf.ms[i].name or f"run {i}", "channel": c,
+                     "heldout_rmse": math.sqrt(v) * s, "ci_low": lo, "ci_high": hi,
+                     "noise": s, "unit": "m" if c == "z" else "Pa"})
+    return pd.DataFrame(rows)
+
+
+_ = RES_CHANNELS, Candidate
