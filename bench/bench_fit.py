@@ -1,0 +1,52 @@
+"""Benchmark of issue 4: fit the four empirical parameters to 6 runs of 12 cycles each
+(target: under 60 s on this machine). Checks its answer: the truth is recovered."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+sys.path.insert(0, str(HERE))
+
+import jbr  # noqa: E402
+from _results import write_section  # noqa: E402
+from synthetic import OPERATING_POINTS, TRUE_RIG, make_runs  # noqa: E402
+
+FREE = ("cf", "lv", "fric_beta", "fric_alpha")
+
+
+def main() -> None:
+    runs = make_runs(points=OPERATING_POINTS[:6], n_cycles=12, seed=0)
+    load0 = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    res = jbr.fit(runs, observation=jbr.Observation(lag=2e-3), n_starts=3, progress=False)
+    elapsed = time.perf_counter() - t0
+    rows = []
+    for n in FREE:
+        true = getattr(TRUE_RIG, n)
+        err = res.values[n] - true
+        rows.append(f"| {n} | {true:g} | {res.values[n]:.5g} | {res.stderr[n]:.2g} | "
+                    f"{err / res.stderr[n]:+.2f} |")
+        assert abs(err) <= 0.05 * abs(true), (n, res.values[n], true)
+    body = "\n".join([
+        "## Fitting (issue 4)",
+        "",
+        f"Four empirical parameters fitted jointly to 6 synthetic runs of 12 cycles each "
+        f"(0.8 mm position rounding, 0.5 kPa pressure noise, 2 ms transducer lag), 3 starts: "
+        f"**{elapsed:.1f} s** (target < 60 s), {res.n_simulations} simulations, "
+        f"load average at start {load0:.2f}.",
+        "",
+        "| parameter | truth | fitted | std err | (fitted − truth)/se |",
+        "|---|---|---|---|---|",
+        *rows,
+    ])
+    write_section("fit", body)
+    print(body)
+
+
+if __name__ == "__main__":
+    main()
