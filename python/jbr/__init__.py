@@ -19,6 +19,7 @@ except ImportError as exc:  # pragma: no cover - only without a build
     ) from exc
 
 from . import measure, mixing, plot
+from .diagnose import Diagnosis, diagnose
 from .measure import Measurement, read_measurement, read_measurements
 from .fit import FitResult, fit
 from .metrics import A_MIX_GOOD, Metrics, metrics
@@ -34,6 +35,7 @@ __all__ = [
     "__version__",
     "A_MIX_GOOD",
     "BatchResult",
+    "Diagnosis",
     "EFFECTS",
     "FitResult",
     "Observation",
@@ -42,6 +44,7 @@ __all__ = [
     "Params",
     "SimulationError",
     "Trajectory",
+    "diagnose",
     "fit",
     "measure",
     "metrics",

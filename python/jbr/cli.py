@@ -419,8 +419,51 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_fit)
 
 
-_BUILTIN: list[Callable[[argparse._SubParsersAction], None]] = [_add_map, _add_sweep,
-                                                                 _add_simulate, _add_fit]
+# ------------------------------------------------------------------------- diagnose
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    from .diagnose import diagnose
+    from .measure import read_measurement
+    from .observe import Observation
+
+    files = _expand(args.data)
+    runs = [read_measurement(f) for f in files]
+    base = params_from_args(args)
+    cands = None
+    if args.candidates:
+        cands = [c.strip() for c in args.candidates.split(",") if c.strip()]
+    t0 = time.perf_counter()
+    print(f"jbr diagnose: {len(runs)} runs, candidates: {', '.join(cands) if cands else 'all of §8'}")
+    d = diagnose(runs, base=base, candidates=cands,
+                 observation=Observation(lag=_seconds(args.lag, "--lag")), fit_lag=args.fit_lag,
+                 max_effects=args.max_effects, threads=args.threads,
+                 progress=False if args.no_progress else None)
+    print(d)
+    path = d.report(args.report)
+    print(f"  report: {path} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def _add_diagnose(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("diagnose", help="find and name what the model is missing",
+                       description="The discrepancy workflow: fit the baseline, localise "
+                                   "where model and measurements disagree, rank and refit "
+                                   "the MODEL.md §8 candidate effects, accept one only if "
+                                   "it improves leave-one-operating-point-out error, and "
+                                   "write an HTML report.")
+    p.add_argument("data", nargs="+", help="measurement CSV files or globs (data/*.csv)")
+    p.add_argument("--report", default="diagnosis", help="report folder (default diagnosis)")
+    p.add_argument("--candidates", help="comma-separated effect ids (default all)")
+    p.add_argument("--lag", default="2ms", help="pressure-transducer lag (default 2ms)")
+    p.add_argument("--fit-lag", action="store_true", help="fit the lag instead of fixing it")
+    p.add_argument("--max-effects", type=int, default=2, help="effects to add at most (2)")
+    p.add_argument("--threads", type=int, help="kernel threads (default: all cores)")
+    p.add_argument("--no-progress", action="store_true", help="no progress messages")
+    add_params_options(p, operating_point=False)
+    p.set_defaults(func=_cmd_diagnose)
+
+
+_BUILTIN: list[Callable[[argparse._SubParsersAction], None]] = [
+    _add_map, _add_sweep, _add_simulate, _add_fit, _add_diagnose]
 
 
 def register(adder: Callable[[argparse._SubParsersAction], None]) -> None:

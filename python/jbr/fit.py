@@ -22,7 +22,7 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "cf": (0.05, 1.5), "lv": (0.0, 10.0), "fric_beta": (0.0, 2000.0), "fric_alpha": (0.2, 3.0),
     "leak_cross_area": (0.0, 2e-5), "leak_rod_area": (0.0, 2e-5),
     "valve_dead_time": (0.0, 0.05), "coulomb_force": (0.0, 500.0),
-    "supply_volume": (1e-6, 5e-3), "supply_area": (1e-8, 1e-4),
+    "supply_volume": (5e-6, 5e-3), "supply_area": (1e-8, 1e-4),
     "k_in": (1.0, 1.6), "k_out": (1.0, 1.6), "k_vol": (1.0, 1.6),
     **OBSERVATION_BOUNDS,
 }
@@ -154,8 +154,11 @@ class Problem:
             plist.extend(self.run_params(rig))
             obs.append(o)
         t_end = [max(float(m.t[-1]) + 0.01, 10 * FINE_DT) for m in self.ms] * len(thetas)
-        res = simulate_batch(plist, t_end=t_end, dt=self.dt, sample_dt=FINE_DT,
-                             threads=self.threads, throw=False)
+        try:
+            res = simulate_batch(plist, t_end=t_end, dt=self.dt, sample_dt=FINE_DT,
+                                 threads=self.threads, throw=False)
+        except ValueError as exc:  # a trial point the kernel cannot integrate at this dt
+            raise FloatingPointError(str(exc)) from None
         self.n_sims += len(plist)
         k = len(self.ms)
         return [(list(res.runs[j * k:(j + 1) * k]), obs[j]) for j in range(len(thetas))]
@@ -188,11 +191,30 @@ class Problem:
             step = h[j] if theta[j] + h[j] <= self.hi[j] else -h[j]
             th[j] += step
             cols.append((th, step))
-        sims = self._simulate([theta] + [c[0] for c in cols])
+        try:
+            sims = self._simulate([theta] + [c[0] for c in cols])
+        except FloatingPointError:  # one column cannot run: evaluate them one by one
+            sims = None
+        if sims is None:
+            r0 = self.residuals(theta)
+            jac = np.zeros((r0.size, len(theta)))
+            for j, (th, step) in enumerate(cols):
+                for s_ in (step, -step):
+                    th2 = theta.copy()
+                    th2[j] += s_
+                    try:
+                        jac[:, j] = (self.residuals(th2) - r0) / s_
+                        break
+                    except FloatingPointError:
+                        continue
+            return r0, jac
         r0 = self._residual_of(*sims[0])
         jac = np.empty((r0.size, len(theta)))
         for j, (sim, (_, step)) in enumerate(zip(sims[1:], cols)):
-            jac[:, j] = (self._residual_of(*sim) - r0) / step
+            try:
+                jac[:, j] = (self._residual_of(*sim) - r0) / step
+            except FloatingPointError:
+                jac[:, j] = 0.0
         return r0, jac
 
     def rmse(self, theta: np.ndarray) -> dict[tuple[int, str], float]:

@@ -62,12 +62,12 @@ class BlockIntegrator {
         }
         ValveLanes<W> v0, vh, vn;
         valve_at(0.0, v0);
-        Deriv<W> k1, k2, k3, k4;
+        Deriv<W> k1;
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
         const Vec<W> auto_mode = Vec<W>::Zero();
         for (long n = 0;; ++n) {
             const double t = static_cast<double>(n) * dt_;
-            delayed(t, gdl, gdu);
+            delayed_lanes(Vec<W>::Constant(t), gdl, gdu);
             rhs<W>(c_, y, v0, gdl, gdu, auto_mode, k1);
             if (c_.any_delay) {
                 for (int l = 0; l < W; ++l) {
@@ -82,17 +82,8 @@ class BlockIntegrator {
             const std::array<Spool, W> spool_at_t = spool_;
             valve_at(th, vh);
             valve_at(tn, vn);
-            for (int s = 0; s < kNumStates; ++s) yt[s] = y[s] + (0.5 * dt_) * k1.dy[s];
-            delayed(th, gdl, gdu);
-            rhs<W>(c_, yt, vh, gdl, gdu, auto_mode, k2);
-            for (int s = 0; s < kNumStates; ++s) yt[s] = y[s] + (0.5 * dt_) * k2.dy[s];
-            rhs<W>(c_, yt, vh, gdl, gdu, auto_mode, k3);
-            for (int s = 0; s < kNumStates; ++s) yt[s] = y[s] + dt_ * k3.dy[s];
-            delayed(tn, gdl, gdu);
-            rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, k4);
-            for (int s = 0; s < kNumStates; ++s)
-                yt[s] = y[s] + (dt_ / 6.0) * (k1.dy[s] + 2.0 * k2.dy[s] + 2.0 * k3.dy[s] +
-                                              k4.dy[s]);
+            stages(y, k1, Vec<W>::Constant(dt_), Vec<W>::Constant(th), Vec<W>::Constant(tn),
+                   vh, vn, auto_mode, yt);
             split_contacts(t, tn, y, yt, spool_at_t, alive);
             bool any_alive = false;
             for (int l = 0; l < W; ++l) {
@@ -145,29 +136,39 @@ class BlockIntegrator {
                 for (int s = 0; s < kNumStates; ++s) yt[s][l] = yb[s][l];
     }
 
-    // One RK4 step per lane from t0 with step h (per lane), ending at t_end (per lane).
-    void substep(const std::array<Vec<W>, kNumStates>& y, const Vec<W>& t0, const Vec<W>& h,
-                 const Vec<W>& t_end, const Vec<W>& mode, std::array<Vec<W>, kNumStates>& out) {
-        ValveLanes<W> va, vb, vc;
+    // Stages 2-4 of classical RK4 from y with stage 1 given (k1), step h, mid-step time
+    // tb and end time tc per lane, and the valve at tb and tc.
+    void stages(const std::array<Vec<W>, kNumStates>& y, const Deriv<W>& k1, const Vec<W>& h,
+                const Vec<W>& tb, const Vec<W>& tc, const ValveLanes<W>& vb,
+                const ValveLanes<W>& vc, const Vec<W>& mode, std::array<Vec<W>, kNumStates>& out) {
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
-        const Vec<W> tb = t0 + 0.5 * h;
-        Deriv<W> k1, k2, k3, k4;
+        Deriv<W> k2, k3, k4;
         std::array<Vec<W>, kNumStates> ys;
-        valve_at_lanes(t0, va);
-        valve_at_lanes(tb, vb);
-        valve_at_lanes(t_end, vc);
-        delayed_lanes(t0, gdl, gdu);
-        rhs<W>(c_, y, va, gdl, gdu, mode, k1);
         for (int s = 0; s < kNumStates; ++s) ys[s] = y[s] + (0.5 * h) * k1.dy[s];
         delayed_lanes(tb, gdl, gdu);
         rhs<W>(c_, ys, vb, gdl, gdu, mode, k2);
         for (int s = 0; s < kNumStates; ++s) ys[s] = y[s] + (0.5 * h) * k2.dy[s];
         rhs<W>(c_, ys, vb, gdl, gdu, mode, k3);
         for (int s = 0; s < kNumStates; ++s) ys[s] = y[s] + h * k3.dy[s];
-        delayed_lanes(t_end, gdl, gdu);
+        delayed_lanes(tc, gdl, gdu);
         rhs<W>(c_, ys, vc, gdl, gdu, mode, k4);
         for (int s = 0; s < kNumStates; ++s)
             out[s] = y[s] + (h / 6.0) * (k1.dy[s] + 2.0 * k2.dy[s] + 2.0 * k3.dy[s] + k4.dy[s]);
+    }
+
+    // One RK4 step per lane from t0 with step h (per lane), ending at t_end (per lane).
+    void substep(const std::array<Vec<W>, kNumStates>& y, const Vec<W>& t0, const Vec<W>& h,
+                 const Vec<W>& t_end, const Vec<W>& mode, std::array<Vec<W>, kNumStates>& out) {
+        ValveLanes<W> va, vb, vc;
+        Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
+        const Vec<W> tb = t0 + 0.5 * h;
+        Deriv<W> k1;
+        valve_at_lanes(t0, va);
+        valve_at_lanes(tb, vb);
+        valve_at_lanes(t_end, vc);
+        delayed_lanes(t0, gdl, gdu);
+        rhs<W>(c_, y, va, gdl, gdu, mode, k1);
+        stages(y, k1, h, tb, t_end, vb, vc, mode, out);
     }
 
     void valve_at_lanes(const Vec<W>& t, ValveLanes<W>& out) {
@@ -216,14 +217,6 @@ class BlockIntegrator {
             cached_[l] = true;
         }
         set_valve_lane(out, l, x, last_state_[l]);
-    }
-
-    void delayed(double t, Vec<W>& gdl, Vec<W>& gdu) const {
-        if (!c_.any_delay) return;
-        for (int l = 0; l < W; ++l) {
-            gdl[l] = hl_.at(l, t, c_.tau[l], dt_);
-            gdu[l] = hu_.at(l, t, c_.tau[l], dt_);
-        }
     }
 
     void record(long k, double t, const std::array<Vec<W>, kNumStates>& y, const Deriv<W>& d,

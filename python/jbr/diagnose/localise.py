@@ -17,6 +17,7 @@ __all__ = ["Localisation", "localise", "sample_table", "RES_CHANNELS"]
 RES_CHANNELS = ("z", "p_lower", "p_upper")
 DWELL_SPEED = 0.02  # m/s: below this the piston is "dwelling"
 N_PHASE = 12  # bins per half cycle
+MIN_EFFECT = 0.3  # noise units: smaller bin means are not called a discrepancy
 
 
 def sample_table(prob: NuisanceProblem, theta: np.ndarray) -> "Any":
@@ -127,10 +128,25 @@ class Localisation:
         return out
 
 
+def quantum(z: np.ndarray) -> float:
+    """The step of a quantised position record (e.g. 0.8 mm video pixels), or 0."""
+    u = np.unique(np.round(z[np.isfinite(z)], 12))
+    d = np.diff(u)
+    d = d[d > 1e-12]
+    if d.size < 10:
+        return 0.0
+    q = float(np.min(d))
+    k = d / q
+    return q if np.all(np.abs(k - np.round(k)) < 1e-3) else 0.0
+
+
 def localise(prob: NuisanceProblem, theta: np.ndarray, *, n_boot: int = 200, seed: int = 0,
              alpha: float = 0.01) -> Localisation:
     """Bin the residuals of ``prob`` at ``theta`` and test each bin's mean against zero
-    with a block bootstrap over (run, cycle) blocks; Bonferroni across bins."""
+    with a block bootstrap over (run, cycle) blocks; Bonferroni across bins. A position
+    bin whose mean residual is within half the record's quantisation step is never
+    significant: where the piston rests, rounding leaves a steady offset of up to q/2
+    that repeats every cycle and is measurement, not physics."""
     import pandas as pd
     from scipy.stats import norm
 
@@ -165,7 +181,13 @@ def localise(prob: NuisanceProblem, theta: np.ndarray, *, n_boot: int = 200, see
                              "se": float(se[k]), "z": float(mean[k] / se[k])})
     table = pd.DataFrame(rows)
     z_crit = float(norm.isf(alpha / 2 / max(len(table), 1)))
-    table["significant"] = table["z"].abs() > z_crit
+    # significant: beyond the Bonferroni bootstrap bound, and large enough to matter
+    table["significant"] = (table["z"].abs() > z_crit) & (table["mean"].abs() >= MIN_EFFECT)
+    q = max((quantum(m.z) for m in prob.ms), default=0.0)
+    sig_z = next((s for _, c, _, s in prob.blocks if c == "z"), None)
+    if q > 0 and sig_z:
+        is_z = table["channel"] == "z"
+        table.loc[is_z, "significant"] &= table.loc[is_z, "mean"].abs() * sig_z > q / 2
     # phase bins alone give the structure statistic (the other features re-bin the same
     # samples); chi-square excess over its expectation under pure noise
     ph = table[table["feature"] == "phase"]

@@ -165,11 +165,11 @@ class _Workflow:
         return NuisanceProblem(ms, free, rig, observation=self.obs, dt=self.dt,
                                threads=self.threads, weights=self.w, **kw)
 
-    def refit(self, spec: ModelSpec, ms: list | None = None, max_nfev: int | None = None
-              ) -> tuple[ModelSpec, NuisanceProblem, float]:
+    def refit(self, spec: ModelSpec, ms: list | None = None, max_nfev: int | None = None,
+              extra_starts: Sequence[np.ndarray] = ()) -> tuple[ModelSpec, NuisanceProblem, float]:
         ms = self.ms if ms is None else ms
         prob = self.problem(ms, spec.rig, spec.free)
-        theta, cost, *_ = optimise(prob, [spec.theta], max_nfev or self.max_nfev)
+        theta, cost, *_ = optimise(prob, [spec.theta, *extra_starts], max_nfev or self.max_nfev)
         self.n_sims += prob.n_sims
         return spec.with_theta(theta), prob, cost
 
@@ -182,7 +182,7 @@ class _Workflow:
         rng = np.random.default_rng(self.seed)
         for held in self.folds:
             train = [m for i, m in enumerate(self.ms) if i not in held]
-            fitted, tprob, _ = self.refit(spec, train, max_nfev=max(6, self.max_nfev // 3))
+            fitted, tprob, _ = self.refit(spec, train, max_nfev=max(8, self.max_nfev // 2))
             fold_theta.append(fitted.theta)
             hprob = self.problem([self.ms[i] for i in held], spec.rig, spec.free,
                                  p_offsets=dict(tprob.last_p_offsets))
@@ -224,7 +224,8 @@ class _Workflow:
             try:
                 rc = cprob.residuals(spec.theta)
             except FloatingPointError:
-                rows.append({"candidate": cid, "score": 0.0, "step": 0.0, "signature": cand.signature})
+                rows.append({"candidate": cid, "score": 0.0, "step": 0.0, "chi2_gain": 0.0,
+                             "signature": cand.signature})
                 continue
             self.n_sims += cprob.n_sims
             d = rc - r0
@@ -238,12 +239,20 @@ class _Workflow:
                          "signature": cand.signature})
         return pd.DataFrame(rows).sort_values("score", ascending=False).reset_index(drop=True)
 
-    def candidate_spec(self, spec: ModelSpec, cid: str) -> ModelSpec:
+    def candidate_spec(self, spec: ModelSpec, cid: str, step: float = 1.0) -> ModelSpec:
+        """The model with candidate ``cid`` added, its new parameters starting at the
+        typical magnitude scaled by the score test's optimal step (clipped)."""
         cand = CANDIDATES[cid]
+        scale = float(np.clip(step, 0.3, 10.0)) if np.isfinite(step) else 1.0
         free = spec.free + tuple(n for n in cand.free if n not in spec.free)
-        theta = np.concatenate([spec.theta, [float(cand.switch[n]) for n in cand.free
-                                             if n not in spec.free]])
-        return ModelSpec(spec.rig.replace(**cand.switch), free, theta, spec.effects + (cid,))
+        start = {n: float(cand.switch[n]) for n in cand.free}
+        if "supply_volume" in start:  # droop grows as the volume shrinks
+            start["supply_volume"] /= scale
+        else:
+            start = {n: v * scale for n, v in start.items()}
+        theta = np.concatenate([spec.theta, [start[n] for n in cand.free if n not in spec.free]])
+        rig = spec.rig.replace(**cand.switch)
+        return ModelSpec(rig, free, theta, spec.effects + (cid,))
 
 
 def _identifiable(prob: NuisanceProblem, spec: ModelSpec, new: Sequence[str],
@@ -281,7 +290,8 @@ def _aic_bic(cost: float, k: int, n_cycles: int, n_res: int) -> tuple[float, flo
 def diagnose(measurements: Any, *, base: Params | None = None,
              candidates: Sequence[str] | None = None, observation: Observation | None = None,
              fit_lag: bool = False, free: Sequence[str] = DEFAULT_FREE, margin: float = 0.05,
-             max_effects: int = 2, top: int = 2, n_boot: int = 200, seed: int = 0,
+             max_effects: int = 2, top: int = 2, screen: float = 9.0, n_boot: int = 200,
+             seed: int = 0,
              dt: float = 2e-5, threads: int | None = None, max_nfev: int = 30,
              progress: bool | None = None) -> Diagnosis:
     """Find where the model and the measurements disagree, name the missing effect, add
@@ -295,7 +305,8 @@ def diagnose(measurements: Any, *, base: Params | None = None,
        difference, time since the command edge, dwell/motion; block-bootstrap
        significance over cycles; channel lags at the edges.
     4. Name: candidates (MODEL.md §8; all by default) ranked by a score test of their
-       signature against the residuals; the ``top`` ones refitted (nested).
+       signature against the residuals; the ``top`` ones whose score-test chi-square
+       reaches ``screen`` are refitted (nested).
     5. Decide: accept only if the leave-one-operating-point-out error (normalised per
        channel) improves by ``margin`` overall and in most folds, the structure of the
        localised residuals weakens, and the new parameters are identifiable; the delay
@@ -344,13 +355,20 @@ def diagnose(measurements: Any, *, base: Params | None = None,
         reasons: dict[str, str] = {}
         trials = []
         for cid in ranking["candidate"].head(top):
-            if float(ranking.loc[ranking["candidate"] == cid, "score"].iloc[0]) <= 0:
-                reasons[cid] = "signature does not match the residuals"
+            row = ranking.loc[ranking["candidate"] == cid].iloc[0]
+            if float(row["score"]) <= 0 or float(row["chi2_gain"]) < screen:
+                reasons[cid] = (f"signature does not match the residuals (score-test "
+                                f"chi-square {float(row['chi2_gain']):.1f} < {screen:g})")
                 continue
             wf.log(f"nested refit + cross-validation: {cid}")
-            cspec = wf.candidate_spec(spec, cid)
+            cspec = wf.candidate_spec(spec, cid, float(row["step"]))
+            # a second start from the user's base values: the baseline fit may have bent
+            # the empirical parameters to mimic the missing effect
+            fresh = cspec.theta.copy()
+            for j, n in enumerate(spec.free):
+                fresh[j] = theta0[free.index(n)] if n in free else fresh[j]
             try:
-                cspec, cprob, ccost = wf.refit(cspec)
+                cspec, cprob, ccost = wf.refit(cspec, max_nfev=2 * max_nfev, extra_starts=[fresh])
                 ccv = wf.cross_validate(cspec)
             except FloatingPointError as exc:
                 reasons[cid] = f"refit failed: {exc}"
@@ -378,9 +396,13 @@ def diagnose(measurements: Any, *, base: Params | None = None,
             accepted = best[2]
             for fname, members in FAMILIES.items():
                 if accepted in members:
-                    others = [t for t in trials if t[2] in members and t[2] != accepted]
-                    if others and others[0][1] >= margin and (best[1] - others[0][1]) < 0.5 * best[1]:
-                        fam = members
+                    # a family when the other member passes too and explains all but a
+                    # margin of the gap the best one explains
+                    others = [t for t in passing if t[2] in members and t[2] != accepted]
+                    if others:
+                        e_best, e_other = best[6].error, others[0][6].error
+                        if e_other - e_best <= margin * (cv.error - e_best):
+                            fam = members
             _, _, cid, spec, prob, cost, cv, loc = best
             named.append("|".join(fam) if fam else cid)
             family = family or fam
@@ -392,7 +414,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
             break
     # remaining structure nobody explains
     unexplained: tuple[str, ...] = ()
-    if loc.n_significant and loc.structure > 3.0 * math.sqrt(2.0 * max(len(loc.table[loc.table["feature"] == "phase"]), 1)):
+    if loc.n_significant:
         unexplained = tuple(loc.where(5))
     before = _error_table(wf, base_cv)
     after = _error_table(wf, cv)
