@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Sequence
 import numpy as np
 
 from . import _core
-from .params import FIELD_NAMES, GAMMA, R_AIR, Params
+from .params import FIELD_NAMES, GAMMA, PSI, R_AIR, Params
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -76,7 +76,7 @@ class Trajectory:
         span = f"t=0..{self.t[-1]:.4g} s" if n else "empty"
         status = "ok" if self.success else f"FAILED: {self.message}"
         zr = f", z in [{np.nanmin(self.z) * 1e3:.1f}, {np.nanmax(self.z) * 1e3:.1f}] mm" if n else ""
-        return (f"Trajectory({n} samples, {span}{zr}, p_feed={self.params.p_feed / 6894.757:.3g} psig, "
+        return (f"Trajectory({n} samples, {span}{zr}, p_feed={self.params.p_feed / PSI:.3g} psig, "
                 f"f={self.params.frequency:g} Hz, m_load={self.params.m_load:g} kg, {status})")
 
     @property
