@@ -41,7 +41,7 @@ def test_first_crossing_of_a_non_monotonic_curve(monkeypatch):
     assert 20.0 <= got <= 20.05
     assert not bool(ds["no_solution"].squeeze())
     assert calls[0] == ds.attrs["n_scan"]  # one batched scan call
-    assert len(calls) == 1 + ds.attrs["n_bisection_steps"]
+    assert len(calls) == 1 + ds.attrs["n_closer_look_calls"] + ds.attrs["n_bisection_steps"]
     assert ds.attrs["n_simulations"] == sum(calls)
 
 
@@ -201,3 +201,21 @@ def test_cli_sweep_units(tmp_path, capsys):
     with xr.open_dataset(out) as ds:
         np.testing.assert_allclose(ds["p_feed"].values, [jbr.psig(20), jbr.psig(30)])
         np.testing.assert_allclose(ds["z0_lower"].values, [0.005, 0.006])
+
+
+def test_closer_look_finds_a_window_narrower_than_the_scan(monkeypatch):
+    # good only in [16, 18] psig below 40: no scan pressure lands in it, but a_mix comes
+    # within 5 % of the target around it, so the map looks closer there
+    def a(p, f, m):
+        return 60.0 if 16.0 <= p <= 18.0 or p >= 40.0 else 53.0
+
+    rg, calls = fake_grid(a)
+    monkeypatch.setattr(jbr.opmap, "run_grid", rg)
+    ds = jbr.operating_map(frequency=[5.0], m_load=[3.0], tol=jbr.psig(0.05))
+    assert 16.0 <= float(ds["p_feed_min_psig"].squeeze()) <= 16.05
+    assert int(ds["n_crossings"].squeeze()) >= 2
+    # without the warning (a_mix far below the target) the window stays unseen, as documented
+    rg2, _ = fake_grid(lambda p, f, m: 60.0 if 16.0 <= p <= 18.0 or p >= 40.0 else 20.0)
+    monkeypatch.setattr(jbr.opmap, "run_grid", rg2)
+    ds2 = jbr.operating_map(frequency=[5.0], m_load=[3.0], tol=jbr.psig(0.05))
+    assert 35.0 <= float(ds2["p_feed_min_psig"].squeeze()) <= 40.05

@@ -262,7 +262,8 @@ def _cmd_map(args: argparse.Namespace) -> int:
     ds.to_netcdf(nc)
     n_no = int(ds["no_solution"].sum())
     print(f"  {ds.attrs['n_simulations']} simulations in {elapsed:.1f} s "
-          f"({ds.attrs['n_scan']} scan + {ds.attrs['n_bisection_steps']} bisection steps)")
+          f"({ds.attrs['n_scan']} scan pressures, {ds.attrs['n_closer_look_calls']} closer look, "
+          f"{ds.attrs['n_bisection_steps']} bisection steps)")
     if n_no:
         print(f"  {n_no} of {len(probe)} points reach no a_mix >= {args.target:g} in range")
     print(f"  figure: {png}\n  table:  {csv}\n  data:   {nc}")

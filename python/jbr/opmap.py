@@ -24,6 +24,8 @@ def operating_map(
     p_range: tuple[float, float] = (psig(5), psig(100)),
     tol: float = psig(0.1),
     n_scan: int | None = None,
+    near: float = 0.05,
+    n_fine: int = 4,
     threads: int | None = None,
     executor: Any = None,
     progress: bool | None = None,
@@ -39,8 +41,11 @@ def operating_map(
     ``n_scan`` values across ``p_range`` (all points in one batched call), then the
     first scan interval where ``a_mix`` crosses ``a_target`` is refined by bisection,
     all unresolved points together in one batched call per step, until the bracket is
-    narrower than ``tol``. A crossing that enters and leaves the good region between two
-    scan values is not seen; raise ``n_scan`` to look closer.
+    narrower than ``tol``. Where a_mix comes within ``near`` (a fraction) of the target
+    below the first crossing, the scan intervals there are looked at again with
+    ``n_fine`` extra pressures each (one batched call), so a good window narrower than
+    the scan step is not missed there; a window that appears with no warning on the
+    scan can still be; raise ``n_scan`` to look closer everywhere.
 
     Parameters
     ----------
@@ -87,6 +92,10 @@ def operating_map(
         n_scan = max(8, int(np.ceil((p_hi - p_lo) / psig(5))) + 1)
     if int(n_scan) != n_scan or n_scan < 2:
         raise ValueError(f"n_scan={n_scan!r}: must be an integer >= 2")
+    if not 0 <= near < 1:
+        raise ValueError(f"near={near!r}: must be a fraction in [0, 1)")
+    if int(n_fine) != n_fine or n_fine < 0:
+        raise ValueError(f"n_fine={n_fine!r}: must be a whole number >= 0")
     freqs, loads = ax["frequency"], ax["m_load"]
     points = [(f, m) for f in freqs for m in loads]
     npts = len(points)
@@ -94,6 +103,7 @@ def operating_map(
                executor=executor, progress=progress)
     t0 = time.perf_counter()
     n_sims = 0
+    refined: dict[int, tuple[float, float, dict[str, float]]] = {}
 
     # 1. scan: every point at every scan pressure, one batched call
     scan_p = np.linspace(p_lo, p_hi, int(n_scan))
@@ -101,22 +111,55 @@ def operating_map(
     scan = run_grid(plist, desc="jbr map: scan", **run)
     n_sims += len(plist)
     a_scan = scan["a_mix"].reshape(npts, len(scan_p))
+    scan_m = {k: scan[k].reshape(npts, -1) for k in METRIC_NAMES}
     good = a_scan >= a_target  # NaN (failed run) counts as not good
-    has = good.any(axis=1)
-    first = np.where(has, good.argmax(axis=1), -1)
     # upward crossings seen on the scan: more than one means a_mix is not monotonic
     n_cross = good[:, 0].astype(int) + np.sum(good[:, 1:] & ~good[:, :-1], axis=1)
+
+    # 1b. a good window narrower than the scan step hides where a_mix comes near the
+    # target without reaching it: look closer (one batched call) in the intervals below
+    # each point's first crossing where either end is within `near` of the target
+    first = np.where(good.any(axis=1), good.argmax(axis=1), len(scan_p))
+    close = np.nan_to_num(a_scan, nan=0.0) >= (1.0 - near) * a_target
+    fine = np.linspace(0, 1, n_fine + 2)[1:-1]
+    todo = [(i, j) for i in range(npts) for j in range(min(first[i], len(scan_p) - 1))
+            if close[i, j] or (close[i, j + 1] and j + 1 < first[i])]
+    n_closer = 0
+    if todo:
+        n_closer = 1
+        plist = [base.replace(frequency=points[i][0], m_load=points[i][1],
+                              p_feed=float(scan_p[j] + u * (scan_p[j + 1] - scan_p[j])))
+                 for i, j in todo for u in fine]
+        res = run_grid(plist, desc="jbr map: closer look", **run)
+        n_sims += len(plist)
+        a_f = res["a_mix"].reshape(len(todo), len(fine))
+        for k, (i, j) in enumerate(todo):
+            hit = np.flatnonzero(a_f[k] >= a_target)
+            if hit.size and j < first[i]:
+                # the first crossing now lies in [fine point before, first good fine point]
+                h = hit[0]
+                p_hi = scan_p[j] + fine[h] * (scan_p[j + 1] - scan_p[j])
+                p_lo = scan_p[j] + (fine[h - 1] if h else 0.0) * (scan_p[j + 1] - scan_p[j])
+                first[i] = j  # marks "found below the old crossing"
+                refined[i] = (p_lo, p_hi, {m: res[m].reshape(len(todo), -1)[k, h]
+                                           for m in METRIC_NAMES})
+                n_cross[i] += 1
+    has = good.any(axis=1) | np.array([i in refined for i in range(npts)])
 
     lo = np.full(npts, np.nan)
     hi = np.full(npts, np.nan)
     best = {k: np.full(npts, np.nan) for k in METRIC_NAMES}
     for i in range(npts):
-        if first[i] >= 0:
+        if i in refined:
+            lo[i], hi[i], vals = refined[i]
+            for name in METRIC_NAMES:
+                best[name][i] = vals[name]
+        elif has[i]:
             k = first[i]
             hi[i] = scan_p[k]
             lo[i] = scan_p[k - 1] if k > 0 else scan_p[k]
             for name in METRIC_NAMES:
-                best[name][i] = scan[name].reshape(npts, -1)[i, k]
+                best[name][i] = scan_m[name][i, k]
 
     # 2. bisection on the first crossing, all open brackets per batched call
     n_iter = 0
@@ -145,7 +188,7 @@ def operating_map(
     shape = (len(freqs), len(loads))
     dims = ["frequency", "m_load"]
     no_sol = ~has
-    at_lo = has & (first == 0)
+    at_lo = has & (hi == scan_p[0])
     data = {
         "p_feed_min": (dims, hi.reshape(shape),
                        {"units": "Pa (gauge)", "long_name": "least feed pressure with "
@@ -165,6 +208,7 @@ def operating_map(
     coords = {n: _coord(n, v) for n, v in ax.items()}
     ds = xr.Dataset(data, coords=coords, attrs=provenance(base, dict(
         a_target=a_target, p_range_pa=[p_lo, p_hi], tol_pa=tol, n_scan=int(n_scan),
+        n_closer_look_calls=n_closer, near=near, n_fine=int(n_fine),
         n_bisection_steps=n_iter, n_simulations=n_sims, elapsed_s=elapsed, dt=dt,
         n_cycles=n_cycles, n_measure=n_measure, fps=fps)))
     return ds

@@ -19,11 +19,8 @@ from .metrics import METRIC_NAMES, METRIC_UNITS, metrics_arrays
 from .params import FIELD_NAMES, FIELDS, PSI, Params
 from .simulate import simulate_batch
 
-__all__ = ["sweep", "run_grid", "lab_units", "estimate_seconds", "LANE_STEPS_PER_SECOND"]
+__all__ = ["sweep", "run_grid", "lab_units", "estimate_seconds", "lane_steps_per_second"]
 
-#: Rough kernel throughput (lane-steps per second per core) used only to estimate how
-#: long a grid will take before it runs; bench/RESULTS.md has the measured figure.
-LANE_STEPS_PER_SECOND = 8e6
 
 # lab units for coordinates: field -> (unit name, SI value per lab unit)
 _LAB = {"p_feed": ("psig", PSI), "p_atm": ("kPa", 1e3), "m_load": ("kg", 1.0),
@@ -77,13 +74,31 @@ def _check_axes(base: Params, axes: Mapping[str, Any]) -> dict[str, np.ndarray]:
     return out
 
 
+_measured_rate: list[float] = []
+
+
+def lane_steps_per_second() -> float:
+    """This machine's kernel throughput (lane-steps per second per thread), measured
+    once per process on one block of the default rig (a few milliseconds)."""
+    if not _measured_rate:
+        from . import _core
+
+        block = [Params()] * _core.N_LANES
+        simulate_batch(block, t_end=0.01, threads=1)  # warm up
+        t0 = time.perf_counter()
+        simulate_batch(block, t_end=0.1, threads=1)
+        el = time.perf_counter() - t0
+        _measured_rate.append(max(_core.N_LANES * 0.1 / 2e-5 / el, 1e5))
+    return _measured_rate[0]
+
+
 def estimate_seconds(params: Sequence[Params], n_cycles: float, dt: float,
                      threads: int | None = None) -> float:
-    """Rough wall time (s) to simulate ``params`` locally."""
+    """Wall time (s) to simulate ``params`` locally, from the measured throughput."""
     steps = sum(n_cycles / p.frequency / dt for p in params)
     lanes = math.ceil(len(params) / 8) * 8 / max(len(params), 1)
     cores = threads or os.cpu_count() or 1
-    return steps * lanes / (LANE_STEPS_PER_SECOND * cores)
+    return steps * lanes / (lane_steps_per_second() * cores)
 
 
 def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: int,
