@@ -178,7 +178,11 @@ def map_steps(ds) -> tuple[int, int]:
             n = n_scan + (n_bis if bracket else 0)
             sims += n
             steps += n * steps_per_run(float(f))
-    return sims, steps
+    # the closer look below first crossings adds a few runs the formula cannot know:
+    # count them at the mean steps per run
+    total = int(ds.attrs["n_simulations"])
+    steps += (total - sims) * steps / max(sims, 1)
+    return total, int(steps)
 
 
 def check_map(ds) -> list[dict]:
@@ -427,9 +431,9 @@ def render(M: dict, N: dict, S: dict, map_chk: list[dict], quick: bool, t_total:
         f"RK4 steps/s. CPU {d['cpu']:.1f} s (CPU/wall {d['cpu'] / d['wall']:.2f}); load "
         f"{d['load_before']:.2f} → {d['load_after']:.2f}.")
     add(f"- The command's own estimate before it started: {d['estimate']:g} s "
-        f"(`jbr.sweep.LANE_STEPS_PER_SECOND` = {SWEEP_MOD.LANE_STEPS_PER_SECOND:.0e} per "
-        f"core), {float(ds.attrs['elapsed_s']) / d['estimate']:.1f}× short of the "
-        f"computation's real time here.")
+        f"(from a throughput measured at start, {SWEEP_MOD.lane_steps_per_second():.2e} "
+        f"lane-steps/s per core); real time / estimate = "
+        f"{float(ds.attrs['elapsed_s']) / d['estimate']:.2f}.")
     verdict = "met" if d["wall"] < MAP_TARGET_S else "missed"
     add(f"- Target < {MAP_TARGET_S:g} s: **{verdict}**.")
     add(f"- Result: {npts - n_no} points with a solution, {n_no} with none in range, "
