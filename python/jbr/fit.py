@@ -314,6 +314,25 @@ def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int = HAC_LAG) -
     return jtj_inv @ s @ jtj_inv * (jac.shape[0] / dof)
 
 
+HORIZON_CYCLES = (3, 6)  # cycles of the continuation stages before the full records
+
+
+def _horizons(ms: Sequence[Any]) -> list[int]:
+    """Continuation stages (cycles) shorter than the shortest record."""
+    shortest = min(float(m.t[-1]) * m.params.frequency for m in ms)
+    return [h for h in HORIZON_CYCLES if h < 0.8 * shortest]
+
+
+def _truncate(m: Any, n_cycles: float) -> Any:
+    """The first ``n_cycles`` of a measurement."""
+    from .measure import Measurement
+
+    k = int(np.searchsorted(m.t, n_cycles / m.params.frequency, side="right"))
+    cut = {c: (getattr(m, c)[:k] if getattr(m, c) is not None else None)
+           for c in ("p_lower", "p_upper")}
+    return Measurement(m.t[:k], m.z[:k], params=m.params, name=m.name, **cut)
+
+
 def optimise(prob: Problem, starts: Iterable[np.ndarray], max_nfev: int = 60
              ) -> tuple[np.ndarray, float, bool, str, tuple[float, ...]]:
     """Bounded trust-region least squares of ``prob`` from each start; the best wins.
@@ -428,8 +447,20 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
     import sys
 
     show = progress if progress is not None else (len(start_list) > 1 and sys.stderr.isatty())
-    theta, cost, ok, msg, costs = optimise(
-        prob, tqdm(start_list, desc="jbr fit: starts", disable=not show, leave=False), max_nfev)
+    # horizon continuation: long records make the output-error objective multimodal
+    # (a small parameter error becomes a phase slip after a few cycles), so each start
+    # is first fitted on the first cycles of every run, then on longer spans
+    horizons = _horizons(prob.ms)
+    staged = []
+    for s0 in tqdm(start_list, desc="jbr fit: starts", disable=not show, leave=False):
+        x = s0
+        for n_cyc in horizons:
+            short = Problem([_truncate(m, n_cyc) for m in prob.ms], free, base, bounds,
+                            weights, observation, dt, threads)
+            x = optimise(short, [x], max_nfev)[0]
+            prob.n_sims += short.n_sims
+        staged.append(x)
+    theta, cost, ok, msg, costs = optimise(prob, staged, max_nfev)
     se, corr = uncertainty(prob, theta)
     rig, obs = prob.split(theta)
     before = prob.rmse(x0)
