@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..params import PSI
+from .measurement import _as_1d
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -63,14 +64,7 @@ DEFAULT_MARGIN_FRACTION: float = 0.1
 
 
 def _vec(name: str, x: Any) -> np.ndarray:
-    try:
-        a = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(
-            f"{name}: must be a 1-D array of real numbers ({exc})"
-        ) from None
-    if a.ndim != 1:
-        raise ValueError(f"{name}: must be a 1-D array, got shape {a.shape}")
+    a = _as_1d(name, x)
     bad = ~np.isfinite(a)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
