@@ -314,7 +314,7 @@ def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int = HAC_LAG) -
     return jtj_inv @ s @ jtj_inv * (jac.shape[0] / dof)
 
 
-HORIZON_CYCLES = (3, 6)  # cycles of the continuation stages before the full records
+HORIZON_CYCLES = (1, 2, 4, 8)  # cycles of the continuation stages before the full records
 
 
 def _horizons(ms: Sequence[Any]) -> list[int]:

@@ -12,7 +12,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..fit import DEFAULT_FREE, _as_list, optimise, uncertainty
+from ..fit import DEFAULT_FREE, _as_list, _horizons, _truncate, optimise, uncertainty
 from ..observe import Observation
 from ..params import Params
 from .candidates import CANDIDATES, FAMILIES, Candidate
@@ -166,10 +166,25 @@ class _Workflow:
                                threads=self.threads, weights=self.w, **kw)
 
     def refit(self, spec: ModelSpec, ms: list | None = None, max_nfev: int | None = None,
-              extra_starts: Sequence[np.ndarray] = ()) -> tuple[ModelSpec, NuisanceProblem, float]:
+              extra_starts: Sequence[np.ndarray] = (), continuation: bool = False
+              ) -> tuple[ModelSpec, NuisanceProblem, float]:
+        """Fit ``spec`` on ``ms``; with ``continuation`` every start is first fitted on
+        the first cycles of each run (as jbr.fit does), so long records cannot trap it
+        in a phase-slip minimum."""
         ms = self.ms if ms is None else ms
+        nfev = max_nfev or self.max_nfev
+        starts = [np.asarray(spec.theta, float), *extra_starts]
+        if continuation:
+            staged = []
+            for x in starts:
+                for n_cyc in _horizons(ms):
+                    short = self.problem([_truncate(m, n_cyc) for m in ms], spec.rig, spec.free)
+                    x = optimise(short, [x], nfev)[0]
+                    self.n_sims += short.n_sims
+                staged.append(x)
+            starts = staged
         prob = self.problem(ms, spec.rig, spec.free)
-        theta, cost, *_ = optimise(prob, [spec.theta, *extra_starts], max_nfev or self.max_nfev)
+        theta, cost, *_ = optimise(prob, starts, nfev)
         self.n_sims += prob.n_sims
         return spec.with_theta(theta), prob, cost
 
@@ -293,14 +308,15 @@ def diagnose(measurements: Any, *, base: Params | None = None,
              max_effects: int = 2, top: int = 2, screen: float = 9.0, n_boot: int = 200,
              seed: int = 0,
              dt: float = 2e-5, threads: int | None = None, max_nfev: int = 30,
-             progress: bool | None = None) -> Diagnosis:
+             n_starts: int = 3, progress: bool | None = None) -> Diagnosis:
     """Find where the model and the measurements disagree, name the missing effect, add
     it, and show the held-out gap shrink.
 
     1. Observation model: a transducer lag (``observation.lag``, default 2 ms; fitted
        with ``fit_lag=True``), a camera time offset per run and a pressure offset per
        transducer (projected out of every fit), z quantisation in the weights.
-    2. Baseline: the empirical parameters ``free`` fitted jointly on all runs.
+    2. Baseline: the empirical parameters ``free`` fitted jointly on all runs, from the
+       base values and ``n_starts − 1`` random starts, by horizon continuation.
     3. Localise: residuals binned by phase per direction, position, velocity, pressure
        difference, time since the command edge, dwell/motion; block-bootstrap
        significance over cycles; channel lags at the edges.
@@ -335,7 +351,15 @@ def diagnose(measurements: Any, *, base: Params | None = None,
 
     theta0 = np.array([getattr(base, n) if n != "lag" else obs.lag for n in free], float)
     wf.log("baseline fit")
-    spec, prob, cost = wf.refit(ModelSpec(base, free, theta0), max_nfev=max(max_nfev, 40))
+    # the baseline from the user's values and from n_starts - 1 random points inside the
+    # bounds (as jbr.fit), each by horizon continuation: one biased baseline would make
+    # every later judgement about the effects a judgement about its local minimum
+    probe = wf.problem(ms, base, free)
+    rng = np.random.default_rng(seed)
+    extra = [probe.lo + rng.uniform(0.25, 0.75, len(free)) * (probe.hi - probe.lo)
+             for _ in range(max(int(n_starts) - 1, 0))]
+    spec, prob, cost = wf.refit(ModelSpec(base, free, theta0), max_nfev=max(max_nfev, 40),
+                                extra_starts=extra, continuation=True)
     baseline = spec
     loc = localise(prob, spec.theta, n_boot=n_boot, seed=seed)
     base_loc = loc
@@ -368,7 +392,8 @@ def diagnose(measurements: Any, *, base: Params | None = None,
             for j, n in enumerate(spec.free):
                 fresh[j] = theta0[free.index(n)] if n in free else fresh[j]
             try:
-                cspec, cprob, ccost = wf.refit(cspec, max_nfev=2 * max_nfev, extra_starts=[fresh])
+                cspec, cprob, ccost = wf.refit(cspec, max_nfev=2 * max_nfev, extra_starts=[fresh],
+                                               continuation=True)
                 ccv = wf.cross_validate(cspec)
             except FloatingPointError as exc:
                 reasons[cid] = f"refit failed: {exc}"
