@@ -1,8 +1,6 @@
 """The discrepancy workflow on data in which the effect is hidden (the CI tier; the
 larger tier is bench/diagnose_benchmark.py)."""
 
-import importlib
-
 import numpy as np
 import pytest
 
@@ -94,5 +92,3 @@ def test_cli_diagnose(tmp_path, capsys):
     assert "Diagnosis: coulomb_friction" in out
     assert (tmp_path / "rep" / "report.html").exists()
 
-
-_ = importlib

@@ -15,7 +15,7 @@ import numpy as np
 from ..fit import DEFAULT_FREE, _as_list, _horizons, _truncate, optimise, uncertainty
 from ..observe import Observation
 from ..params import Params
-from .candidates import CANDIDATES, FAMILIES, Candidate
+from .candidates import CANDIDATES, FAMILIES
 from .localise import RES_CHANNELS, Localisation, localise
 from .problem import NuisanceProblem
 
@@ -469,5 +469,3 @@ def _error_table(wf: _Workflow, cv: CVResult) -> Any:
                      "noise": s, "unit": "m" if c == "z" else "Pa"})
     return pd.DataFrame(rows)
 
-
-_ = RES_CHANNELS, Candidate
