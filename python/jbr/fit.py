@@ -4,14 +4,13 @@ on request. All runs are fitted jointly with one parameter vector."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from .observe import CHANNELS, OBSERVATION_BOUNDS, OBSERVATION_FIELDS, Observation, noise_level, observe
-from .params import FIELD_NAMES, FIELDS, Params
+from .params import FIELDS, Params
 from .simulate import simulate_batch
 
 __all__ = ["fit", "FitResult", "Problem", "DEFAULT_FREE", "DEFAULT_BOUNDS"]
