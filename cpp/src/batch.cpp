@@ -12,12 +12,15 @@ namespace jbr {
 
 namespace {
 
-void add_tables(std::vector<FlowTable>& tables, const double* p) {
+// Index of the run's flow table in ``tables`` (one per distinct law, r_lin and critical
+// ratio), built and appended the first time it is needed.
+size_t table_index(std::vector<FlowTable>& tables, const double* p) {
     const FlowLaw law = p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle;
     const double b = critical_ratio(law, p[P_iso_b]);
-    for (const FlowTable& t : tables)
-        if (t.law == law && t.r_lin == p[P_r_lin] && t.b == b) return;
+    for (size_t k = 0; k < tables.size(); ++k)
+        if (tables[k].law == law && tables[k].r_lin == p[P_r_lin] && tables[k].b == b) return k;
     tables.push_back(FlowTable::build(law, p[P_r_lin], p[P_iso_b]));
+    return tables.size() - 1;
 }
 
 }  // namespace
@@ -54,7 +57,8 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     if (n == 0) return;
     // flow tables (one per distinct law) in one flat array, then per-run constants
     std::vector<FlowTable> tables;
-    for (long i = 0; i < n; ++i) add_tables(tables, spec.params + i * kNumParams);
+    std::vector<size_t> table_of(n);
+    for (long i = 0; i < n; ++i) table_of[i] = table_index(tables, spec.params + i * kNumParams);
     std::vector<double> flat;
     std::vector<int> offsets;
     for (const FlowTable& t : tables) {
@@ -63,12 +67,8 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     }
     std::vector<RunConst> consts(n);
     for (long i = 0; i < n; ++i) {
-        const double* p = spec.params + i * kNumParams;
-        const FlowLaw law = p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle;
-        const double b = critical_ratio(law, p[P_iso_b]);
-        size_t k = 0;
-        while (!(tables[k].law == law && tables[k].r_lin == p[P_r_lin] && tables[k].b == b)) ++k;
-        consts[i] = RunConst::make(p, tables[k], offsets[k]);
+        const size_t k = table_of[i];
+        consts[i] = RunConst::make(spec.params + i * kNumParams, tables[k], offsets[k]);
         if (consts[i].delay != 0.0 && consts[i].tau < spec.dt)
             throw std::invalid_argument(
                 "run " + std::to_string(i) + ": tube_delay needs dt < tube_l/c = " +
