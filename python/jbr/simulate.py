@@ -205,8 +205,8 @@ def _check_run_args(p: Params, t_end: float, dt: float, sample_dt: float,
                     check_stability: bool = True) -> int:
     if not isinstance(p, Params):
         raise TypeError(f"expected jbr.Params, got {type(p).__name__}")
-    limit, mode = stable_dt_limit(p)
-    if check_stability and dt > limit:
+    limit, mode = stable_dt_limit(p) if check_stability else (math.inf, "")
+    if dt > limit:
         raise ValueError(f"dt={dt:g} s cannot be stable for these parameters: {mode} "
                          f"needs dt < {limit:.3g} s")
     if p.tube_delay:

@@ -119,7 +119,8 @@ def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: 
         except ValueError as exc:
             out["message"][i] = str(exc)
     res = simulate_batch([params[i] for i in ok_idx], dt=dt, sample_dt=sample_dt,
-                         n_cycles=n_cycles, threads=threads, throw=False)
+                         n_cycles=n_cycles, threads=threads, throw=False,
+                         check_stability=False)  # checked just above, run by run
     groups: dict[tuple[float, float, int], list[int]] = {}
     for k, (i, tr) in enumerate(zip(ok_idx, res.runs)):
         out["success"][i] = tr.success
