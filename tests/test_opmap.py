@@ -45,6 +45,26 @@ def test_first_crossing_of_a_non_monotonic_curve(monkeypatch):
     assert ds.attrs["n_simulations"] == sum(calls)
 
 
+def test_closer_look_finds_a_window_between_scan_points(monkeypatch):
+    # a_mix comes within 5 % of the target at the 30 and 35 psig scan points and is good
+    # only in [31, 33] psig between them (and again from 45 psig): the closer look must
+    # find the window, and the dataset must still report the range that was searched
+    def a(p, f, m):
+        if 31.0 <= p <= 33.0 or p >= 45.0:
+            return 60.0
+        return 54.0 if 25.0 <= p < 45.0 else 10.0
+
+    rg, calls = fake_grid(a)
+    monkeypatch.setattr(jbr.opmap, "run_grid", rg)
+    p_range = (jbr.psig(5), jbr.psig(100))
+    ds = jbr.operating_map(frequency=[5.0], m_load=[3.0], p_range=p_range,
+                           tol=jbr.psig(0.05))
+    got = float(ds["p_feed_min_psig"].squeeze())
+    assert 31.0 <= got <= 31.05
+    assert ds.attrs["n_closer_look_calls"] == 1
+    np.testing.assert_allclose(ds.attrs["p_range_pa"], p_range, rtol=0, atol=1e-9)
+
+
 def test_flags_no_solution_and_lower_bound(monkeypatch):
     def a(p, f, m):
         return {3.0: 10.0, 4.0: 99.0}.get(m, 60.0 if p >= 42.0 else 0.0)

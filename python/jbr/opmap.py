@@ -138,10 +138,10 @@ def operating_map(
             if hit.size and j < first[i]:
                 # the first crossing now lies in [fine point before, first good fine point]
                 h = hit[0]
-                p_hi = scan_p[j] + fine[h] * (scan_p[j + 1] - scan_p[j])
-                p_lo = scan_p[j] + (fine[h - 1] if h else 0.0) * (scan_p[j + 1] - scan_p[j])
+                b_hi = scan_p[j] + fine[h] * (scan_p[j + 1] - scan_p[j])
+                b_lo = scan_p[j] + (fine[h - 1] if h else 0.0) * (scan_p[j + 1] - scan_p[j])
                 first[i] = j  # marks "found below the old crossing"
-                refined[i] = (p_lo, p_hi, {m: res[m].reshape(len(todo), -1)[k, h]
+                refined[i] = (b_lo, b_hi, {m: res[m].reshape(len(todo), -1)[k, h]
                                            for m in METRIC_NAMES})
                 n_cross[i] += 1
     has = good.any(axis=1) | np.array([i in refined for i in range(npts)])
