@@ -161,7 +161,15 @@ def test_plot_operating_map(small_map, monkeypatch):
     monkeypatch.setattr(jbr.opmap, "run_grid", rg)
     ds = jbr.operating_map(frequency=[4.0, 5.0, 6.0], m_load=[2.0, 3.0, 5.0, 6.0])
     fig = jbr.plot.operating_map(ds)
-    assert any(list(getattr(c, "hatches", []) or []) == ["//"] for c in fig.axes[0].collections)
+    ax = fig.axes[0]
+    assert any(p.get_hatch() == "//" for p in ax.patches)  # the no-solution region
+    assert "searched 5–100 psig" in ax.get_title()
+    labels = ax.get_legend_handles_labels()[1]
+    assert labels == ["no pressure in range reaches the target"]
+    # a point whose run failed is marked as such, not drawn as "no solution"
+    ds["p_feed_min_psig"][0, 0] = np.nan
+    labels = jbr.plot.operating_map(ds).axes[0].get_legend_handles_labels()[1]
+    assert "no result (run failed)" in labels
 
 
 @pytest.mark.parametrize(("kw", "match"), [

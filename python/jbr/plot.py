@@ -90,11 +90,26 @@ def operating_map(ds: Any, ax: Any = None, levels: Any = None) -> Any:
         fig.colorbar(cs, ax=ax, label="least feed pressure for good mixing (psig)")
     nos = ds["no_solution"].values.T.astype(float)
     if nos.any() and len(f) > 1 and len(m) > 1:
-        ax.contourf(f, m, nos, levels=[0.5, 1.5], colors="none", hatches=["//"])
+        # hatch the whole grid behind the filled contours: what they leave blank (every
+        # cell touching a point without a solution) shows hatched, with no white gaps at
+        # the boundary; the red line (nos = 0.5) estimates the boundary between points
+        from matplotlib.patches import Rectangle
+
+        ax.add_patch(Rectangle((f.min(), m.min()), np.ptp(f), np.ptp(m), fill=False,
+                               hatch="//", edgecolor="0.25", linewidth=0, zorder=0))
         ax.contour(f, m, nos, levels=[0.5], colors="firebrick", linewidths=1.0)
         ff, mm = np.meshgrid(f, m)
         ax.scatter(ff[nos > 0.5], mm[nos > 0.5], marker="x", color="firebrick", s=14,
                    label="no pressure in range reaches the target")
+    failed = ~np.isfinite(p) & (nos < 0.5)
+    if failed.any():
+        if nos.any() and len(f) > 1 and len(m) > 1:  # a failed run is no "no solution"
+            ax.contourf(f, m, failed.astype(float), levels=[1e-6, 1.5], colors=["white"],
+                        zorder=0.5)
+        ff, mm = np.meshgrid(f, m)
+        ax.scatter(ff[failed], mm[failed], marker="o", facecolors="none", edgecolors="0.3", s=18,
+                   label="no result (run failed)")
+    if nos.any() or failed.any():
         ax.legend(loc="upper right", fontsize="small")
     target = ds.attrs.get("a_target", 55.0)
     pr = ds.attrs.get("p_range_pa", [np.nan, np.nan])
