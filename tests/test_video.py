@@ -130,6 +130,19 @@ def test_rejected_frames_are_reported_with_reasons(video):
     assert "1.25 px/mm" in rr
 
 
+def test_plot_shows_track_and_rejections(video):
+    r = track_led(video, px_per_mm=1.25)
+    fig = r.plot()
+    ax_z, ax_xy = fig.axes[:2]
+    labels = ax_z.get_legend_handles_labels()[1]
+    assert labels == ["z", "rejected: absent (3)", "rejected: ambiguous (1)"]
+    np.testing.assert_allclose(ax_z.lines[0].get_ydata(), r.z * 1e3)
+    assert ax_xy.yaxis_inverted()  # image rows grow downwards
+    assert len(ax_xy.collections[0].get_offsets()) == 146
+    with pytest.raises(ValueError, match="axes: need 2 axes"):
+        r.plot(axes=[ax_z])
+
+
 def test_raw_frames_are_more_accurate_still(frames):
     r = track_led(frames, fps=FPS, px_per_mm=1.25)
     x, y = _truth()

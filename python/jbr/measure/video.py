@@ -169,6 +169,59 @@ class TrackResult:
             f"y0 = {self.y0_px:.2f} px, {zr})"
         )
 
+    def plot(self, axes: Any = None) -> Any:
+        """The track at a glance: z (mm) against t with every rejected frame marked
+        at the bottom by reason, and the LED path in the image (px, y down), where a
+        lateral drift or a jump to a distractor shows at once.
+
+        Parameters
+        ----------
+        axes : pair of matplotlib Axes, optional
+            For the z trace and the image path; new ones by default.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib.pyplot as plt
+
+        if axes is None:
+            fig, axes = plt.subplots(
+                1, 2, figsize=(10, 3.6), width_ratios=[3, 1], constrained_layout=True
+            )
+        else:
+            axes = list(np.atleast_1d(axes))
+            if len(axes) < 2:
+                raise ValueError(f"axes: need 2 axes (z trace, image path), got {len(axes)}")
+            fig = axes[0].figure
+        ax_z, ax_xy = axes[0], axes[1]
+        ax_z.plot(self.t, self.z * 1e3, ".-", lw=0.8, ms=2, label="z")
+        by_reason: dict[str, list[float]] = {}
+        for r in self.rejected:
+            by_reason.setdefault(r.reason, []).append(r.t)
+        ok = np.isfinite(self.z)
+        floor = float(np.nanmin(self.z) * 1e3) if ok.any() else 0.0
+        for (reason, ts), mk in zip(sorted(by_reason.items()), "x+v^", strict=False):
+            ax_z.plot(ts, np.full(len(ts), floor), mk, color="firebrick", ms=6,
+                      ls="none", label=f"rejected: {reason} ({len(ts)})")
+        ax_z.set_xlabel("t (s)")
+        ax_z.set_ylabel("z (mm)")
+        ax_z.set_title(f"{Path(self.source).name}: {self.n_frames - len(self.rejected)} of "
+                       f"{self.n_frames} frames tracked, {self.px_per_mm:.4g} px/mm")
+        ax_z.legend(loc="upper right", fontsize="small")
+        sc = ax_xy.scatter(self.x_px[ok], self.y_px[ok], c=self.t[ok], s=4, cmap="viridis")
+        ax_xy.axhline(self.y0_px, color="grey", ls="--", lw=0.8, label="z = 0")
+        ax_xy.set_xlabel("x (px)")
+        ax_xy.set_ylabel("y (px, down)")
+        if not ax_xy.yaxis_inverted():
+            ax_xy.invert_yaxis()
+        ax_xy.set_aspect("equal", adjustable="datalim")
+        ax_xy.set_title("LED path in the image")
+        ax_xy.legend(loc="best", fontsize="small")
+        if ok.any():
+            fig.colorbar(sc, ax=ax_xy, label="t (s)")
+        return fig
+
     def to_pandas(self) -> pd.DataFrame:
         """``z`` (m), ``x_px``, ``y_px`` and the ``rejected`` reason, indexed by t."""
         import pandas as pd
