@@ -1,9 +1,6 @@
 """Convergence of the kernel's fixed-step RK4 (measured, not assumed)."""
 
-import math
-
 import numpy as np
-import pytest
 
 import jbr
 
