@@ -38,7 +38,10 @@ def batch64(params64):
 
 
 def test_batch_of_64_equals_batch_of_1(params64, batch64):
-    for i in (0, 1, 5, 6, 7, 8, 13, 40, 63):
+    # the 64-run batch is integrated in wide (16-lane) and narrow (8-lane) blocks, a
+    # single run in a narrow one: every run must come out bit for bit the same
+    assert jbr._core.N_WIDE_LANES > jbr._core.N_LANES
+    for i in range(len(params64)):
         solo = jbr.simulate_batch([params64[i]], n_cycles=3, threads=1)
         assert same(solo[0], batch64[i]), f"run {i} differs"
 

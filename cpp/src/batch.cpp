@@ -7,6 +7,7 @@
 #include <numeric>
 #include <stdexcept>
 #include <thread>
+#include <type_traits>
 
 namespace jbr {
 
@@ -85,33 +86,54 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     std::stable_sort(order.begin(), order.end(), [&](long a, long b) {
         return spec.n_samples[a] > spec.n_samples[b];
     });
-    const long n_blocks = (n + kLanes - 1) / kLanes;
     std::vector<double*> chan(kNumChannels);
     for (int c = 0; c < kNumChannels; ++c) chan[c] = res.chan[c].data();
 
+    // Block plan: wide blocks (more work per dependency chain, measured faster) while
+    // every thread still gets one, then narrow ones. A lane's arithmetic is the same at
+    // either width, so the plan never changes a run's result.
+    int n_threads = spec.threads > 0 ? spec.threads
+                                     : static_cast<int>(std::thread::hardware_concurrency());
+    n_threads = std::max(1, n_threads);
+    struct Block {
+        long start;
+        int width;
+    };
+    std::vector<Block> blocks;
+    for (long k = 0; k < n;) {
+        const int w = n - k >= static_cast<long>(kWideLanes) * n_threads ? kWideLanes : kLanes;
+        blocks.push_back({k, w});
+        k += w;
+    }
+    const long n_blocks = static_cast<long>(blocks.size());
+
+    auto run_block = [&](auto width, const Block& blk) {
+        constexpr int W = decltype(width)::value;
+        std::array<const RunConst*, W> runs{};
+        std::array<RunSink*, W> out{};
+        for (int l = 0; l < W; ++l) {
+            const long k = blk.start + l;
+            if (k < n) {
+                runs[l] = &consts[order[k]];
+                out[l] = &sinks[order[k]];
+            } else {  // padding lane: repeats a real run, writes nothing
+                runs[l] = &consts[order[blk.start]];
+                out[l] = nullptr;
+            }
+        }
+        BlockIntegrator<W>(runs, out, spec.dt, spec.sample_every, chan.data(), flat.data())
+            .run();
+    };
     std::atomic<long> next{0};
     auto worker = [&]() {
         for (long b = next++; b < n_blocks; b = next++) {
-            std::array<const RunConst*, kLanes> runs{};
-            std::array<RunSink*, kLanes> out{};
-            for (int l = 0; l < kLanes; ++l) {
-                const long k = b * kLanes + l;
-                if (k < n) {
-                    runs[l] = &consts[order[k]];
-                    out[l] = &sinks[order[k]];
-                } else {  // padding lane: repeats a real run, writes nothing
-                    runs[l] = &consts[order[b * kLanes]];
-                    out[l] = nullptr;
-                }
-            }
-            BlockIntegrator<kLanes>(runs, out, spec.dt, spec.sample_every, chan.data(),
-                                    flat.data())
-                .run();
+            if (blocks[b].width == kWideLanes)
+                run_block(std::integral_constant<int, kWideLanes>{}, blocks[b]);
+            else
+                run_block(std::integral_constant<int, kLanes>{}, blocks[b]);
         }
     };
-    int n_threads = spec.threads > 0 ? spec.threads
-                                     : static_cast<int>(std::thread::hardware_concurrency());
-    n_threads = std::max(1, std::min<int>(n_threads, static_cast<int>(n_blocks)));
+    n_threads = std::min<int>(n_threads, static_cast<int>(n_blocks));
     if (n_threads == 1) {
         worker();
     } else {

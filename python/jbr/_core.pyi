@@ -8,6 +8,7 @@ import numpy.typing as npt
 __version__: str
 PARAM_NAMES: tuple[str, ...]
 N_LANES: int
+N_WIDE_LANES: int
 C1: float
 C2: float
 OMEGA: float

@@ -1,7 +1,8 @@
-// Batch driver: many parameter sets in one call, blocks of kLanes runs split over
-// std::threads. A run's result depends only on its own parameters: blocks always run
-// all kLanes lanes (short blocks are padded), lanes never interact, and the split over
-// threads only decides who computes a block, never what is in it.
+// Batch driver: many parameter sets in one call, blocks of kWideLanes or kLanes runs
+// split over std::threads. A run's result depends only on its own parameters: blocks
+// always run all their lanes (short blocks are padded), lanes never interact and do
+// the same arithmetic at either width, and the split over threads only decides who
+// computes a block, never what is in it.
 #pragma once
 #include <string>
 #include <vector>
