@@ -35,14 +35,16 @@ def test_null_cases_name_nothing(seed):
     assert d.family is None
 
 
-def test_out_of_library_effect_is_not_claimed_with_false_confidence():
+def test_out_of_library_effect_is_not_claimed_with_false_confidence(record_property):
     """Polytropic exponents of the rig differ from the model's (not a §8 effect): the
     workflow must name nothing, or flag the structure that remains."""
     runs = make_runs(TRUE_RIG.replace(k_in=1.2, k_out=1.2, k_vol=1.4), OPERATING_POINTS[:4],
                      n_cycles=4, seed=7, time_offset=None)
     # one round: what matters is whether the first claim is made with confidence
     d = jbr.diagnose(runs, base=jbr.Params(), progress=False, max_effects=1)
-    print(repr(d))  # recorded in the test log: what the workflow says
+    # recorded (junit XML property and the captured log): what the workflow says
+    record_property("diagnosis", repr(d))
+    print(repr(d))
     assert d.effect is None or len(d.unexplained) > 0, repr(d)
 
 
@@ -61,6 +63,18 @@ def test_diagnosis_api_and_report(tmp_path):
     html = path.read_text()
     assert "data:image/png;base64" in html and "Discrepancy diagnosis" in html
     assert "valve_dead_time" in html
+    # identifiability of the named effect: checked, shown, and its value the same at
+    # every operating point
+    idf = d.steps[0].identifiability["valve_dead_time"]
+    assert idf.ok and idf.multiple_corr["valve_dead_time"] < 0.99
+    assert len(idf.profile["valve_dead_time"]) == 2
+    assert [lab for lab, _, _ in idf.per_point["valve_dead_time"]] == [
+        f"{p / 6894.757293168361:.3g} psig, {f:.3g} Hz, {m:.3g} kg"
+        for p, f, m in [(r.params.p_feed, r.params.frequency, r.params.m_load)
+                        for r in hidden_case("valve_dead_time", seed=0)[0]]]
+    for _, v, se in idf.per_point["valve_dead_time"]:
+        assert abs(v - 8e-3) < max(4 * se, 2e-4)
+    assert "Identifiability of valve_dead_time: identifiable" in html
     loc = d.baseline_localisation
     assert loc.n_significant > 0 and loc.where(3)
     # measured pressures answer late at the edges relative to the baseline (which hides

@@ -294,10 +294,20 @@ class FitResult:
         return fit_overlay(self, runs=runs)
 
 
+def _jtj_inv(jac: np.ndarray) -> np.ndarray:
+    """(JᵀJ)⁻¹ computed on unit-norm columns: parameters of very different scales (a
+    leak area in m² next to a discharge coefficient) leave JᵀJ too ill-conditioned for
+    a direct pseudo-inverse, which would silently drop the small directions."""
+    norms = np.linalg.norm(jac, axis=0)
+    norms = np.where(norms > 0, norms, 1.0)
+    js = jac / norms
+    return np.linalg.pinv(js.T @ js) / np.outer(norms, norms)
+
+
 def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int = HAC_LAG) -> np.ndarray:
     """Newey–West covariance of the least-squares estimate: (JᵀJ)⁻¹ S (JᵀJ)⁻¹ with S the
     Bartlett-weighted autocovariance of the scores J_t r_t within each run/channel."""
-    jtj_inv = np.linalg.pinv(jac.T @ jac)
+    jtj_inv = _jtj_inv(jac)
     s = np.zeros((jac.shape[1], jac.shape[1]))
     k = 0
     for _, _, mask, _ in blocks:

@@ -214,7 +214,10 @@ def edge_lags(prob: NuisanceProblem, theta: np.ndarray, tab: Any,
                 continue
             period, duty = 1.0 / m.params.frequency, m.params.duty
             ph = np.mod(m.t, period)
-            near = (np.minimum(ph, np.abs(ph - duty * period)) < window) & np.isfinite(y)
+            # both sides of the rising edge (phase 0 and the end of the period) and the
+            # falling one
+            dist = np.minimum(np.minimum(ph, period - ph), np.abs(ph - duty * period))
+            near = (dist < window) & np.isfinite(y)
             near &= m.t > window
             if not near.any():
                 continue

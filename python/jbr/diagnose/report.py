@@ -59,17 +59,22 @@ def overlay_figure(diag: Any, run: int) -> Any:
     m = diag.measurements[run]
     ps = [diag.baseline.replace(**m.operating_point), diag.params.replace(**m.operating_point)]
     sims = simulate_batch(ps, t_end=float(m.t[-1]) + 0.01, sample_dt=2e-4, throw=False)
-    d = float(diag.time_offsets[run]) if len(diag.time_offsets) > run else 0.0
-    obs = diag.observation.replace(time_offset=d)
+    # each model with its own fitted nuisances: camera time offset, transducer offsets
+    nuis = ((diag.baseline_time_offsets, diag.baseline_p_offsets),
+            (diag.time_offsets, diag.p_offsets))
     fig, axes = plt.subplots(1, 2, figsize=(12, 3.2), constrained_layout=True)
     axes[0].plot(m.t, m.z * 1e3, ".", ms=1.5, color="k", label="measured")
-    for tr, lab, col in zip(sims, ("baseline", "repaired"), ("tab:grey", "tab:red")):
+    for tr, (toffs, poffs), lab, col in zip(sims, nuis, ("baseline", "repaired"),
+                                            ("tab:grey", "tab:red")):
         if tr.success:
-            y = observe(tr, m.t, obs)
+            d = float(toffs[run]) if len(toffs) > run else 0.0
+            y = observe(tr, m.t, diag.observation.replace(time_offset=0.0, p_offset=0.0))
+            y["z"] = np.interp(m.t - d, tr.t, tr.z)
             axes[0].plot(m.t, y["z"] * 1e3, lw=1, color=col, label=lab)
             if m.p_lower is not None:
                 for c, ls in (("p_lower", "-"), ("p_upper", "--")):
-                    axes[1].plot(m.t, (y[c] - m.params.p_atm) / PSI, ls, lw=1, color=col)
+                    axes[1].plot(m.t, (y[c] + poffs.get(c, 0.0) - m.params.p_atm) / PSI, ls,
+                                 lw=1, color=col)
     if m.p_lower is not None:
         for c, ls in (("p_lower", "-"), ("p_upper", "--")):
             axes[1].plot(m.t, (getattr(m, c) - m.params.p_atm) / PSI, ".", ms=1, color="k",
@@ -80,6 +85,48 @@ def overlay_figure(diag: Any, run: int) -> Any:
         ax.set_xlabel("t (s)")
     axes[0].legend(fontsize="x-small")
     axes[0].set_title(m.name or f"run {run}", fontsize="small")
+    return fig
+
+
+def identifiability_figure(idf: Any) -> Any:
+    """Per new parameter: its profile (Δcost at ±2 se, the others refitted, against the
+    Jacobian's quadratic) and its estimate at each operating point alone (± 2 se)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    names = list(idf.se)
+    fig, axes = plt.subplots(len(names), 2, figsize=(11, 2.8 * len(names)),
+                             constrained_layout=True, squeeze=False)
+    for row, n in enumerate(names):
+        ax_p, ax_s = axes[row]
+        th, se = idf.estimate[n], idf.se[n]
+        pts = idf.profile.get(n, [])
+        if pts:
+            c = max(p[2] / (p[0] - th) ** 2 for p in pts if p[0] != th)
+            xs = np.linspace(th - 2.5 * se, th + 2.5 * se, 101)
+            ax_p.plot(xs, c * (xs - th) ** 2, color="grey", lw=1, label="quadratic (Jacobian)")
+            ax_p.plot([th] + [p[0] for p in pts], [0.0] + [p[1] for p in pts], "o",
+                      color="tab:red", label="profile (others refitted)")
+            ax_p.legend(fontsize="x-small")
+        ax_p.set_xlabel(n)
+        ax_p.set_ylabel("Δ cost")
+        ax_p.set_title(f"profile of {n}", fontsize="small")
+        rows = idf.per_point.get(n, [])
+        if rows:
+            y = np.arange(len(rows))
+            ax_s.errorbar([v for _, v, _ in rows], y, xerr=[2 * s for _, _, s in rows],
+                          fmt="o", color="tab:blue", capsize=3)
+            ax_s.set_yticks(y, [lab for lab, _, _ in rows], fontsize="x-small")
+            ax_s.axvline(th, color="tab:red", lw=1, label="joint fit")
+            ax_s.axvspan(th - 2 * se, th + 2 * se, color="tab:red", alpha=0.1)
+            ax_s.legend(fontsize="x-small")
+        spread = idf.spread.get(n)
+        ax_s.set_title(f"{n} per operating point" + (
+            f": spread {spread:.0%}, heterogeneity p = {idf.q_pvalue[n]:.2g}"
+            if spread is not None else ""), fontsize="small")
+        ax_s.set_xlabel(n)
+        for ax in (ax_p, ax_s):
+            ax.xaxis.set_major_locator(MaxNLocator(5))
     return fig
 
 
@@ -118,6 +165,13 @@ def write_report(diag: Any, path: Any) -> Path:
         parts.append(st.ranking.to_html(index=False, float_format="%.4g"))
         parts.append("<ul>" + "".join(f"<li><b>{esc(c)}</b>: {esc(w)}</li>"
                                       for c, w in st.reasons.items()) + "</ul>")
+        for cid, idf in st.identifiability.items():
+            verdict = "identifiable" if idf.ok else f"not identifiable: {idf.reason}"
+            parts.append(f"<h4>Identifiability of {esc(cid)}: {esc(verdict)}</h4>"
+                         f"<p>{esc(idf.summary)}</p>")
+            if idf.profile or idf.per_point:
+                parts.append("<img src='data:image/png;base64,"
+                             f"{_png(identifiability_figure(idf))}'>")
     parts.append("<h2>Held-out error per run and channel (leave one operating point out)</h2>")
     tab = diag.before.merge(diag.after, on=["run", "name", "channel", "noise", "unit"],
                             suffixes=("_before", "_after"))

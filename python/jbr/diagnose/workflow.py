@@ -12,11 +12,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..fit import DEFAULT_FREE, _as_list, _horizons, _truncate, optimise, uncertainty
+from ..fit import DEFAULT_FREE, _as_list, _horizons, _truncate, optimise
 from ..observe import Observation
-from ..params import Params
+from ..params import PSI, Params
 from .candidates import CANDIDATES, FAMILIES
-from .localise import RES_CHANNELS, Localisation, localise
+from .identify import Identifiability, identifiability
+from .localise import RES_CHANNELS, Localisation, localise, quantum
 from .problem import NuisanceProblem
 
 __all__ = ["diagnose", "Diagnosis", "Step", "ModelSpec"]
@@ -67,6 +68,7 @@ class Step:
     accepted: str | None
     family: tuple[str, ...] | None
     reasons: dict[str, str]
+    identifiability: dict[str, Identifiability] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, repr=False)
@@ -102,6 +104,9 @@ class Diagnosis:
     elapsed_s: float
     n_simulations: int
     time_offsets: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    p_offsets: dict[str, float] = field(default_factory=dict)
+    baseline_time_offsets: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    baseline_p_offsets: dict[str, float] = field(default_factory=dict)
 
     @property
     def gap_ratio(self) -> float:
@@ -146,6 +151,9 @@ class _Workflow:
             op = tuple(round(v, 9) for v in m.operating_point.values())
             keys.setdefault(op, []).append(i)
         self.folds = list(keys.values())
+        self.fold_labels = [f"{ms[f[0]].params.p_feed / PSI:.3g} psig, "
+                            f"{ms[f[0]].params.frequency:.3g} Hz, {ms[f[0]].params.m_load:.3g} kg"
+                            for f in self.folds]
         if len(self.folds) < 3:
             raise ValueError(f"the workflow cross-validates over operating points: need at "
                              f"least 3 distinct ones, got {len(self.folds)}")
@@ -156,6 +164,11 @@ class _Workflow:
             vals = [s for _, cc, _, s in prob0.blocks if cc == c]
             if vals:
                 self.w[c] = float(np.median(vals))
+        # video positions are rounded to q (a pixel): their error is at least q/√12 even
+        # where the smooth-based noise estimate sees none (a resting piston)
+        q = min((quantum(m.z) for m in ms), default=0.0)
+        if q > 0 and "z" in self.w:
+            self.w["z"] = max(self.w["z"], q / math.sqrt(12.0))
 
     def log(self, msg: str) -> None:
         if self.show:
@@ -197,7 +210,9 @@ class _Workflow:
         rng = np.random.default_rng(self.seed)
         for held in self.folds:
             train = [m for i, m in enumerate(self.ms) if i not in held]
-            fitted, tprob, _ = self.refit(spec, train, max_nfev=max(8, self.max_nfev // 2))
+            # warm start from the fit on all runs: the fold fit must converge from it,
+            # or the held-out point it saw would flatter the held-out error
+            fitted, tprob, _ = self.refit(spec, train, max_nfev=self.max_nfev)
             fold_theta.append(fitted.theta)
             hprob = self.problem([self.ms[i] for i in held], spec.rig, spec.free,
                                  p_offsets=dict(tprob.last_p_offsets))
@@ -270,30 +285,22 @@ class _Workflow:
         return ModelSpec(rig, free, theta, spec.effects + (cid,))
 
 
-def _identifiable(prob: NuisanceProblem, spec: ModelSpec, new: Sequence[str],
-                  cv: CVResult) -> tuple[bool, str]:
-    """Conditioning and collinearity of the Jacobian, and stability of the new
-    parameters across folds."""
-    if not new:
-        return True, "no new parameter"
-    se, corr = uncertainty(prob, spec.theta)
-    idx = [spec.free.index(n) for n in new]
-    worst = 0.0
-    for i in idx:
-        others = [j for j in range(len(spec.free)) if j not in idx]
-        if others:
-            worst = max(worst, float(np.nanmax(np.abs(corr[i, others]))))
-    if worst > 0.995:
-        return False, f"collinear with the baseline parameters (|corr| = {worst:.3f})"
-    for i in idx:
-        vals = cv.fold_theta[:, i]
-        val = spec.theta[i]
-        if se[i] > 0 and abs(val) < 2 * se[i]:
-            return False, f"{spec.free[i]} = {val:.3g} is not distinguishable from 0 (se {se[i]:.2g})"
-        spread = float(np.std(vals) / abs(np.mean(vals))) if np.mean(vals) else np.inf
-        if spread > 0.5:
-            return False, f"{spec.free[i]} unstable across operating points (CV {spread:.2f})"
-    return True, f"max |corr| {worst:.2f}"
+def _decide(passing: Sequence[tuple[str, float]], error0: float, margin: float
+            ) -> tuple[str | None, tuple[str, ...] | None]:
+    """The accepted candidate and its family, from the candidates that passed every
+    test, as ``(id, held-out error)`` best first, and the held-out error ``error0``
+    without them. A family is reported when another member of the best one's family
+    passed too and explains all but ``margin`` of the gap the best one explains: these
+    data cannot tell them apart."""
+    if not passing:
+        return None, None
+    best, e_best = passing[0]
+    for members in FAMILIES.values():
+        if best in members:
+            others = [e for cid, e in passing if cid in members and cid != best]
+            if others and others[0] - e_best <= margin * (error0 - e_best):
+                return best, tuple(members)
+    return best, None
 
 
 def _aic_bic(cost: float, k: int, n_cycles: int, n_res: int) -> tuple[float, float]:
@@ -361,6 +368,9 @@ def diagnose(measurements: Any, *, base: Params | None = None,
     spec, prob, cost = wf.refit(ModelSpec(base, free, theta0), max_nfev=max(max_nfev, 40),
                                 extra_starts=extra, continuation=True)
     baseline = spec
+    prob.residuals(spec.theta)  # the nuisances (time and pressure offsets) at the fit
+    wf.n_sims += len(ms)
+    base_offsets = (prob.last_time_offsets.copy(), dict(prob.last_p_offsets))
     loc = localise(prob, spec.theta, n_boot=n_boot, seed=seed)
     base_loc = loc
     wf.log("cross-validating the baseline")
@@ -377,6 +387,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
         if first_ranking is None:
             first_ranking = ranking
         reasons: dict[str, str] = {}
+        idents: dict[str, Identifiability] = {}
         trials = []
         for cid in ranking["candidate"].head(top):
             row = ranking.loc[ranking["candidate"] == cid].iloc[0]
@@ -400,7 +411,16 @@ def diagnose(measurements: Any, *, base: Params | None = None,
                 continue
             cloc = localise(cprob, cspec.theta, n_boot=n_boot, seed=seed)
             new = tuple(n for n in cspec.free if n not in spec.free)
-            ident, why_id = _identifiable(cprob, cspec, new, ccv)
+            if new:
+                idf, n_id = identifiability(cprob, cspec.theta, cspec.free, new, ccost,
+                                            wf.problem, wf.folds, wf.ms, cspec.rig,
+                                            labels=wf.fold_labels)
+                wf.n_sims += n_id
+                idents[cid] = idf
+                ident = idf.ok
+                why_id = idf.summary if idf.ok else f"not identifiable: {idf.reason}"
+            else:
+                ident, why_id = True, "no new parameter (its size is the known geometry)"
             improve = (cv.error - ccv.error) / cv.error
             folds_better = int(np.sum(ccv.fold_error < cv.fold_error))
             weakens = cloc.structure < 0.75 * loc.structure or cloc.structure < 0.1 * max(loc.structure, 1.0)
@@ -414,33 +434,24 @@ def diagnose(measurements: Any, *, base: Params | None = None,
                             f"ΔAIC {aic_c - aic_b:+.1f}; {why_id}")
             trials.append((ok, improve, cid, cspec, cprob, ccost, ccv, cloc))
         passing = sorted([t for t in trials if t[0]], key=lambda t: -t[1])
-        accepted = None
-        fam = None
+        accepted, fam = _decide([(t[2], t[6].error) for t in passing], cv.error, margin)
         if passing:
             best = passing[0]
-            accepted = best[2]
-            for fname, members in FAMILIES.items():
-                if accepted in members:
-                    # a family when the other member passes too and explains all but a
-                    # margin of the gap the best one explains
-                    others = [t for t in passing if t[2] in members and t[2] != accepted]
-                    if others:
-                        e_best, e_other = best[6].error, others[0][6].error
-                        if e_other - e_best <= margin * (cv.error - e_best):
-                            fam = members
             _, _, cid, spec, prob, cost, cv, loc = best
             named.append("|".join(fam) if fam else cid)
             family = family or fam
             for m in (fam or (cid,)):
                 if m in pool:
                     pool.remove(m)
-        steps.append(Step(spec, loc, ranking, accepted, fam, reasons))
+        steps.append(Step(spec, loc, ranking, accepted, fam, reasons, idents))
         if accepted is None:
             break
     # remaining structure nobody explains
     unexplained: tuple[str, ...] = ()
     if loc.n_significant:
         unexplained = tuple(loc.where(5))
+    prob.residuals(spec.theta)
+    wf.n_sims += len(ms)
     before = _error_table(wf, base_cv)
     after = _error_table(wf, cv)
     gap_b = float(np.mean([max(v - 1.0, 0.0) for v in base_cv.channel_mse.values()]))
@@ -454,7 +465,8 @@ def diagnose(measurements: Any, *, base: Params | None = None,
         if "lag" in spec.free else obs,
         measurements=tuple(ms), final_localisation=loc, baseline_localisation=base_loc,
         elapsed_s=time.perf_counter() - t0, n_simulations=wf.n_sims,
-        time_offsets=prob.last_time_offsets.copy())
+        time_offsets=prob.last_time_offsets.copy(), p_offsets=dict(prob.last_p_offsets),
+        baseline_time_offsets=base_offsets[0], baseline_p_offsets=base_offsets[1])
 
 
 def _error_table(wf: _Workflow, cv: CVResult) -> Any:

@@ -1,0 +1,160 @@
+"""The identifiability checks of the discrepancy workflow (jbr.diagnose.identify) on
+small least-squares problems whose answer is known: a well-posed new parameter passes,
+a collinear one, one with a flat profile and one that differs between operating points
+are each caught for the right reason. The parameters have the real scales (a leak area
+in m² beside a discharge coefficient), which the covariance must survive."""
+
+import importlib
+
+import numpy as np
+import pytest
+
+import jbr
+
+identify = importlib.import_module("jbr.diagnose.identify")
+optimise = importlib.import_module("jbr.fit").optimise
+BOUNDS = {"cf": (0.1, 2.0), "lv": (0.01, 1.0), "leak_cross_area": (0.0, 1e-4)}
+TRUE = {"cf": 0.9, "lv": 0.4, "leak_cross_area": 1.5e-6}
+NEW = ("leak_cross_area",)
+FREE = ("cf", "lv") + NEW
+
+
+def leak_effect(a: float, kink: float | None) -> float:
+    u = a * 1e6
+    return min(u, kink) if kink is not None else u
+
+
+class ToyProblem:
+    """r = (model − y) / σ per point, model = cf·x₁ + lv·x₂ + g(area)·x₃ (+ x₁ again in
+    the collinear case); the interface jbr.fit.optimise and the checks use."""
+
+    def __init__(self, ms, rig, free, *, collinear=False, kink=None):
+        self.ms, self.rig, self.free = ms, rig, tuple(free)
+        self.collinear, self.kink = collinear, kink
+        self.lo = np.array([BOUNDS[n][0] for n in self.free])
+        self.hi = np.array([BOUNDS[n][1] for n in self.free])
+        self.scale = np.array([max(abs(getattr(rig, n)), 1e-7) for n in self.free])
+        self.blocks = [(i, "z", np.ones(m["y"].size, bool), m["sigma"]) for i, m in enumerate(ms)]
+        self.n_res = int(sum(m["y"].size for m in ms))
+        self.n_sims = 0
+
+    def model(self, m, v):
+        g = leak_effect(v["leak_cross_area"], self.kink)
+        out = v["cf"] * m["x"][0] + v["lv"] * m["x"][1] + g * m["x"][2]
+        return out + (g * m["x"][0] if self.collinear else 0.0)
+
+    def residuals(self, theta):
+        v = {n: getattr(self.rig, n) for n in TRUE}
+        v.update(zip(self.free, np.asarray(theta, float)))
+        self.n_sims += len(self.ms)
+        return np.concatenate([(self.model(m, v) - m["y"]) / m["sigma"] for m in self.ms])
+
+    def residuals_and_jacobian(self, theta):
+        theta = np.asarray(theta, float)
+        r = self.residuals(theta)
+        cols = []
+        for j in range(theta.size):
+            h = 1e-6 * self.scale[j]
+            tp = theta.copy()
+            tp[j] += h
+            cols.append((self.residuals(tp) - r) / h)
+        return r, np.column_stack(cols)
+
+
+def make_data(n_points=5, area_per_point=None, collinear=False, kink=None, seed=0):
+    rng = np.random.default_rng(seed)
+    ms = []
+    for k in range(n_points):
+        x = rng.normal(size=(3, 200))
+        v = dict(TRUE)
+        if area_per_point is not None:
+            v["leak_cross_area"] = area_per_point[k]
+        tp = ToyProblem([{"x": x, "y": np.zeros(200), "sigma": 1.0}], jbr.Params(), FREE,
+                        collinear=collinear, kink=kink)
+        y = tp.model({"x": x}, v) + 0.05 * rng.normal(size=200)
+        ms.append({"x": x, "y": y, "sigma": 0.05})
+    return ms
+
+
+def check(ms, **kw):
+    rig = jbr.Params(**{n: TRUE[n] for n in ("cf", "lv")}, leak_cross_area=TRUE["leak_cross_area"])
+
+    def make_problem(sub, r, free):
+        return ToyProblem(sub, r, free, **kw)
+
+    prob = make_problem(ms, rig, FREE)
+    theta, cost, *_ = optimise(prob, [np.array([1.0, 0.5, 1e-6])], 200)
+    folds = [[k] for k in range(len(ms))]
+    idf, n_sims = identify.identifiability(prob, theta, FREE, NEW, cost, make_problem, folds,
+                                           ms, rig)
+    assert n_sims > 0
+    return idf, theta
+
+
+def test_a_well_posed_parameter_passes_all_three_checks():
+    idf, theta = check(make_data())
+    assert idf.ok, idf.reason
+    assert theta[2] == pytest.approx(1.5e-6, rel=0.02)
+    assert idf.multiple_corr["leak_cross_area"] < 0.3
+    assert idf.condition < 3
+    # a linear model has an exactly quadratic profile: the rise is what J predicts
+    for val, rise, pred in idf.profile["leak_cross_area"]:
+        assert rise == pytest.approx(pred, rel=0.05)
+    assert len(idf.per_point["leak_cross_area"]) == 5
+    assert idf.spread["leak_cross_area"] < 0.05
+    assert idf.q_pvalue["leak_cross_area"] > 0.001
+
+
+def test_a_parameter_collinear_with_the_others_is_caught():
+    # the leak's effect g·(x₁ + x₃) is a combination the fit can't split from cf·x₁ ...
+    # only when x₃ adds nothing: make x₃ = 0 so the leak column equals the cf column
+    ms = make_data(collinear=True)
+    for m in ms:
+        m["x"][2] = 0.0
+    idf, _ = check(ms, collinear=True)
+    assert not idf.ok
+    assert "collinear" in idf.reason and idf.multiple_corr["leak_cross_area"] > 0.999
+
+
+def test_a_flat_profile_is_caught():
+    # the model's leak saturates half a standard error above the estimate: beyond the
+    # kink the data say nothing, so the profile is flat on that side although the
+    # Jacobian at the optimum (and so the standard error) looks just as before
+    ms = make_data()
+    idf0, theta0 = check(ms)
+    kink = (theta0[2] + 0.5 * idf0.se["leak_cross_area"]) * 1e6
+    idf, theta = check(ms, kink=kink)
+    assert theta[2] == pytest.approx(theta0[2], rel=1e-6)
+    assert idf.se["leak_cross_area"] == pytest.approx(idf0.se["leak_cross_area"], rel=1e-3)
+    assert not idf.ok
+    assert "profile of leak_cross_area is flat" in idf.reason
+
+
+def test_a_value_that_differs_between_operating_points_is_caught():
+    idf, _ = check(make_data(area_per_point=[0.6e-6, 1.0e-6, 1.5e-6, 2.0e-6, 2.6e-6]))
+    assert not idf.ok
+    assert "unstable across operating points" in idf.reason
+    assert idf.spread["leak_cross_area"] > identify.MAX_SPREAD
+
+
+# --- the decision among candidates that passed ------------------------------------------
+workflow = importlib.import_module("jbr.diagnose.workflow")
+
+
+def test_decision_names_the_best_or_nothing():
+    assert workflow._decide([], 10.0, 0.05) == (None, None)
+    assert workflow._decide([("cross_leakage", 1.0), ("rod_leakage", 1.02)], 10.0, 0.05) \
+        == ("cross_leakage", None)  # not a family: leaks are told apart by the data
+
+
+def test_delay_pair_is_a_family_only_when_the_data_cannot_tell_them_apart():
+    # both explain the gap 10 -> 1 alike (within 5 % of the 9 explained): the family
+    fam = ("valve_dead_time", "tube_delay")
+    assert workflow._decide([("tube_delay", 1.0), ("valve_dead_time", 1.3)], 10.0, 0.05) \
+        == ("tube_delay", fam)
+    # the other member explains clearly less: the best one alone
+    assert workflow._decide([("valve_dead_time", 1.0), ("tube_delay", 2.0)], 10.0, 0.05) \
+        == ("valve_dead_time", None)
+    # only one member passed
+    assert workflow._decide([("valve_dead_time", 1.0), ("coulomb_friction", 1.01)], 10.0,
+                            0.05) == ("valve_dead_time", None)
