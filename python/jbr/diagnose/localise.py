@@ -179,7 +179,8 @@ def localise(prob: NuisanceProblem, theta: np.ndarray, *, n_boot: int = 200, see
                 rows.append({"feature": feat, "bin": k, "label": _label(feat, k, tab, b),
                              "channel": c, "n": int(tot_n[k]), "mean": float(mean[k]),
                              "se": float(se[k]), "z": float(mean[k] / se[k])})
-    table = pd.DataFrame(rows)
+    table = pd.DataFrame(rows, columns=["feature", "bin", "label", "channel", "n", "mean",
+                                        "se", "z"])
     z_crit = float(norm.isf(alpha / 2 / max(len(table), 1)))
     # significant: beyond the Bonferroni bootstrap bound, and large enough to matter
     table["significant"] = (table["z"].abs() > z_crit) & (table["mean"].abs() >= MIN_EFFECT)

@@ -239,9 +239,12 @@ class _Workflow:
         return CVResult(np.array(fold_err), mse, np.array(fold_theta), boot)
 
     def rank(self, spec: ModelSpec, prob: NuisanceProblem, pool: Sequence[str]) -> Any:
-        """Score test of each candidate: the part of its signature (the change it makes
-        to the predictions, with the baseline parameters' directions projected out) that
-        lines up with the residuals, and the binned correlation of the two."""
+        """Score test of each candidate: switched on at its typical magnitude, the change
+        it makes to the residuals, with the baseline parameters' directions projected
+        out (its signature), regressed on the residuals: ``score`` the fraction of the
+        residual sum of squares it explains, ``step`` the optimal multiple of the typical
+        magnitude, ``chi2_gain`` the score-test chi-square (0 where the fitted step is
+        negative, i.e. the effect would have to act backwards)."""
         import pandas as pd
 
         r0, jac = prob.residuals_and_jacobian(spec.theta)
