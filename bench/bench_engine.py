@@ -15,8 +15,9 @@ SciPy ``solve_ivp`` on a Python RHS), each of which is first checked against
 Timings are wall-clock, best of several repeats (the machine is shared; the median is
 given too). "Per core" divides by the threads *given* to the call, so a batch that
 cannot keep both threads busy is charged for both. The kernel integrates blocks of
-``jbr._core.N_LANES`` = 8 runs; a batch of 1 still computes 8 lanes and is counted as
-the one useful run it is.
+``jbr._core.N_WIDE_LANES`` = 16 runs while every thread still gets one, then blocks of
+``jbr._core.N_LANES`` = 8; a batch of 1 still computes 8 lanes and is counted as the
+one useful run it is.
 """
 
 from __future__ import annotations
@@ -277,7 +278,8 @@ def render(J: dict, N: dict, S: dict, chk: dict, acc: dict, load: tuple) -> str:
         f"dt = {DT:g} s, samples every {SAMPLE_DT:g} s: **{s:,} RK4 steps per run** "
         f"(jbr integrates to the last whole sample, t = {s * DT:.3f} s). "
         f"Kernel: `{kernel_revision()}`, built by `pip install` with `-O3 -march=native` "
-        f"(AVX-512 on this CPU), {jbr._core.N_LANES} lanes per block. Wall-clock, best of "
+        f"(AVX-512 on this CPU), blocks of {jbr._core.N_WIDE_LANES} lanes while every "
+        f"thread still gets one, then of {jbr._core.N_LANES}. Wall-clock, best of "
         f"the repeats (median in brackets); load average {load[0]:.2f} at start, "
         f"{load[1]:.2f} at end on 2 cores shared with other jobs, so medians can be "
         f"far above the best.\n")
@@ -506,7 +508,8 @@ cf·A_path on the half-step grid over one period (the spool motion is periodic w
 half period exceeds spool_time) — ≈ −20–30%; (2) divisions 7 → 3: one reciprocal for
 both volumes (1/(V_L·V_U)), one for both pressures (1/(p_L·p_U)), reused by r
 (= p_atm·(1/p_ch) or p_ch·(1/p_in), with 1/p_atm, 1/p_in per-run constants) and by the
-attenuation exponent; (3) kLanes = 16 or 32 to hide the latency (+25–30%, measured);
+attenuation exponent; (3) wider blocks to hide the latency — done since (`a858e6f`):
+16-lane blocks in large batches, 1.23× less CPU per run (32 lanes gave no more);
 (4) a W = 1 or 4 instantiation for batches below 8, so a single run stops paying for 8
 lanes (SciPy RK45 does the whole run faster than `jbr.simulate` today); (5) vectorise the
 per-lane `isfinite` health check and contact test or do them once per sample, and skip
