@@ -12,7 +12,7 @@ Parameter dictionaries use the ``MODEL.md`` §2 field names (``default_params()`
 
 Where MODEL.md leaves room, this file reads it as follows:
 
-* ζ of the port (§5) uses A_L for both chambers, as written (not A_U for the upper).
+* ζ of the port (§5, v2) uses each chamber's own piston area: A_L below, A_U above.
 * Table 3-2 breakpoints are the table's literal millimetres; they do not scale with
   ``valve_rh`` (only A_seg does).
 * Leakage and supply-refill orifices (§8, cf = 1) use the selected ``flow_law`` with
@@ -181,21 +181,26 @@ def passages(x: float) -> tuple[str, float, str, float]:
     raise AssertionError("unreachable")  # pragma: no cover
 
 
-def port_zeta(p: Mapping[str, Any]) -> float:
+def port_zeta(p: Mapping[str, Any], chamber: str = "lower") -> float:
     """Port local-resistance coefficient ζ (Tables 3-5, 3-6; MODEL.md §5), referenced
-    to the port velocity: 0.5(1 - A_port/A_t) + (1 - A_port/A_L)²."""
+    to the port velocity: 0.5(1 - A_port/A_t) + (1 - A_port/A_i)², A_i = A_L for the
+    lower chamber and A_U = A_L - A_r for the upper."""
     a_t = math.pi * p["tube_d"] ** 2 / 4
-    a_l = math.pi * p["bore"] ** 2 / 4
+    a_i = math.pi * p["bore"] ** 2 / 4
+    if chamber == "upper":
+        a_i -= p["n_rods"] * math.pi * p["rod_d"] ** 2 / 4
+    elif chamber != "lower":
+        raise ValueError(f"chamber={chamber!r}")
     a_port = math.pi * p["port_d"] ** 2 / 4
-    return 0.5 * (1.0 - a_port / a_t) + (1.0 - a_port / a_l) ** 2
+    return 0.5 * (1.0 - a_port / a_t) + (1.0 - a_port / a_i) ** 2
 
 
-def port_area(p: Mapping[str, Any]) -> float:
-    """Equivalent orifice of the cylinder port, A_eq = A_port/√ζ (m², MODEL.md §5)."""
-    return math.pi * p["port_d"] ** 2 / 4 / math.sqrt(port_zeta(p))
+def port_area(p: Mapping[str, Any], chamber: str = "lower") -> float:
+    """Equivalent orifice of a cylinder port, A_eq = A_port/√ζ (m², MODEL.md §5)."""
+    return math.pi * p["port_d"] ** 2 / 4 / math.sqrt(port_zeta(p, chamber))
 
 
-def path_area(mode: str, xe: float, p: Mapping[str, Any]) -> float:
+def path_area(mode: str, xe: float, p: Mapping[str, Any], chamber: str = "lower") -> float:
     """Area of the valve-to-chamber path (m², MODEL.md §5).
 
     A_v = min(A_seg(xe), A_t) (eq. 3-11/12 capped by the tube); the open path is the
@@ -207,7 +212,7 @@ def path_area(mode: str, xe: float, p: Mapping[str, Any]) -> float:
     a_v = min(segment_area(xe, p["valve_rh"]), a_t)
     if a_v <= 0.0:
         return 0.0
-    a_eq = port_area(p)
+    a_eq = port_area(p, chamber)
     return 1.0 / math.sqrt(a_v ** -2 + a_eq ** -2)
 
 
@@ -380,6 +385,8 @@ class _Model:
         self.phi_k = self.RT / 2.0 * self.tau  # φ = exp(-R_t·phi_k/p_ch)
         self.sched = SpoolSchedule(p, t_end)
         self.n = 5 if self.droop else 4
+        # §9 air consumption: with quad on, one more state, the mass drawn from the feed
+        self.quad = False
         # path area memo: A_path depends on time only through x
         self._x_memo = math.nan
         self._a_memo = (None, 0.0, None, 0.0)
@@ -413,8 +420,8 @@ class _Model:
     def areas(self, x: float) -> tuple[str, float, str, float]:
         if x != self._x_memo:
             lm, xel, rm, xeu = passages(x)
-            self._a_memo = (lm, path_area(lm, xel, self.p),
-                            rm, path_area(rm, xeu, self.p))
+            self._a_memo = (lm, path_area(lm, xel, self.p, "lower"),
+                            rm, path_area(rm, xeu, self.p, "upper"))
             self._x_memo = x
         return self._a_memo
 
@@ -489,6 +496,8 @@ class _Model:
         if self.droop:  # §8 supply_droop
             g_refill = self.G(self.p_sup, p_s, self.a_sup)
             out.append(self.RT / self.V_s * (g_refill - g_in))
+        if self.quad:  # §9: the feed delivers the inflow G_v, or refills the supply
+            out.append(g_refill if self.droop else g_in)
         return out
 
     def y0(self) -> list[float]:
@@ -502,7 +511,7 @@ class _Model:
 def derived(p: Mapping[str, Any]) -> dict[str, float]:
     """Derived quantities of §1/§2/§5: areas (m²), mass (kg), dead volumes (m³), etc."""
     m = _Model(p, 0.0)
-    return dict(A_L=m.A_L, A_r=m.A_r, A_U=m.A_U, A_t=m.A_t, A_eq=port_area(p), M=m.M,
+    return dict(A_L=m.A_L, A_r=m.A_r, A_U=m.A_U, A_t=m.A_t, A_eq=port_area(p), A_eq_U=port_area(p, "upper"), M=m.M,
                 V_L_dead=m.VL0, V_U_top=m.VU0, tau=m.tau, a_s=m.sched.a_s,
                 c=math.sqrt(GAMMA * m.RT))
 
@@ -563,7 +572,8 @@ def _grid(t_end: float, dt: float) -> np.ndarray:
 
 def _pack(m: _Model, t: np.ndarray, y: np.ndarray) -> dict[str, Any]:
     a = np.array([m.accel(*y[:4, k]) for k in range(t.size)])
-    return dict(
+    extra = {"m_supply": y[-1].copy()} if m.quad else {}
+    return dict(**extra,
         t=t, z=y[0].copy(), v=y[1].copy(), a=a,
         p_lower=y[2].copy(), p_upper=y[3].copy(),
         spool=np.array([m.sched.position(tk) for tk in t]),
@@ -585,7 +595,8 @@ def _initial_contact(m: _Model, y: np.ndarray) -> tuple[bool, bool]:
 
 def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
           rtol: float = 1e-10, atol: float | Sequence[float] | None = None,
-          y0: Sequence[float] | None = None, method: str = "DOP853") -> dict[str, Any]:
+          y0: Sequence[float] | None = None, method: str = "DOP853",
+          supply_mass: bool = False) -> dict[str, Any]:
     """High-accuracy trajectory of the model (MODEL.md §7, §9) with ``solve_ivp``.
 
     The integration is split at every instant where the right-hand side is not smooth
@@ -622,17 +633,26 @@ def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
     rtol, atol : solver tolerances; atol per state defaults to (1e-12 m, 1e-10 m/s,
         1e-6 Pa, 1e-6 Pa[, 1e-6 Pa]).
     y0 : initial state (default §7: at rest on the bottom stop, atmospheric chambers).
+    supply_mass : also integrate the mass drawn from the feed (§9 air consumption) as
+        one more state, returned as ``m_supply`` (kg, cumulative).
 
     Returns
     -------
     dict of arrays ``t, z, v, a, p_lower, p_upper, spool, command`` and ``p_supply``
-    (None without supply droop); command is 1.0 for UP, 0.0 for DOWN.
+    (None without supply droop); command is 1.0 for UP, 0.0 for DOWN; ``stop_events``,
+    a list of (t, |v|, kind) at every entry into ("bottom", "top") and exit from
+    ("bottom exit", "top exit") an end stop, located by the solver's events.
     """
     m = _Model(p, t_end)
     t_s = _grid(t_end, sample_dt)
     if atol is None:
-        atol = [1e-12, 1e-10] + [1e-6] * (m.n - 2)
+        atol = [1e-12, 1e-10] + [1e-6] * (m.n - 2) + ([1e-13] if supply_mass else [])
     y = np.array(m.y0() if y0 is None else y0, dtype=float)
+    if supply_mass:
+        m.quad = True
+        m.n += 1
+        if y0 is None:
+            y = np.append(y, 0.0)
     if y.size != m.n:
         raise ValueError(f"y0 must have {m.n} components")
     cuts = set(k for k in m.sched.kinks(p) if 0.0 < k < t_end)
@@ -655,6 +675,7 @@ def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
     out = np.empty((m.n, t_s.size))
     j = 0
     lower, upper = _initial_contact(m, y)
+    events: list[tuple[float, float, str]] = []
 
     def ev_lower(t: float, yy: np.ndarray) -> float:
         return yy[0]
@@ -694,14 +715,19 @@ def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
             if sol.status == 0:
                 break
             if sol.t_events[0].size:
+                events.append((t_stop, abs(float(y[1])),
+                               "bottom exit" if lower else "bottom"))
                 lower = not lower
             if sol.t_events[1].size:
+                events.append((t_stop, abs(float(y[1])), "top exit" if upper else "top"))
                 upper = not upper
             t = t_stop
         else:  # pragma: no cover
             raise RuntimeError(f"end-stop chatter: too many contact events near t={t}")
     m.contact = (None, None)
-    return _pack(m, t_s, out)
+    res = _pack(m, t_s, out)
+    res["stop_events"] = events
+    return res
 
 
 def rk4_solve(p: Mapping[str, Any], t_end: float, dt: float = 2e-5,

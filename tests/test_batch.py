@@ -62,7 +62,7 @@ def test_order_of_runs_does_not_change_results(params64, batch64):
 def test_runs_have_their_own_lengths(params64, batch64):
     for p, tr in zip(params64, batch64):
         assert tr.success
-        assert len(tr.t) == int(np.ceil(3 / p.frequency / 1e-3 - 1e-9)) + 1
+        assert len(tr.t) == int(np.ceil(4 / p.frequency / 1e-3 - 1e-9)) + 1  # 3 cycles + 1 (§9)
         assert tr.t[0] == 0.0
         np.testing.assert_allclose(np.diff(tr.t), 1e-3, rtol=1e-9)
 

@@ -144,8 +144,11 @@ def test_segment_area_limits_and_half_circle():
 
 def valve_areas(x, cf=1.0):
     a_t = math.pi * 0.009525**2 / 4
-    a_eq = _core.port_equivalent_area(math.pi * 0.004**2 / 4, a_t, math.pi * 0.0508**2 / 4)
-    return _core.valve_areas(np.asarray(x, float), RH, a_t, a_eq, cf), a_t
+    a_l = math.pi * 0.0508**2 / 4
+    a_u = a_l - 2 * math.pi * 0.00794**2 / 4
+    a_eq_l = _core.port_equivalent_area(math.pi * 0.004**2 / 4, a_t, a_l)
+    a_eq_u = _core.port_equivalent_area(math.pi * 0.004**2 / 4, a_t, a_u)
+    return _core.valve_areas(np.asarray(x, float), RH, a_t, a_eq_l, a_eq_u, cf), a_t
 
 
 def test_valve_area_continuous_and_bounded():

@@ -217,6 +217,13 @@ def test_port_zeta_and_series_path():
     a_v = rm.segment_area(h, RH)
     assert rm.path_area("out", h, P0) == pytest.approx((a_v ** -2 + a_eq ** -2) ** -0.5)
     assert rm.path_area("out", h, P0) < min(a_v, a_eq)
+    # the upper chamber's expansion uses A_U (MODEL.md v2 §5)
+    a_u = a_l - P0["n_rods"] * math.pi * P0["rod_d"] ** 2 / 4
+    zeta_u = 0.5 * (1 - a_port / a_t) + (1 - a_port / a_u) ** 2
+    assert rm.port_zeta(P0, "upper") == pytest.approx(zeta_u, rel=1e-15)
+    assert zeta_u < zeta
+    a_eq_u = a_port / math.sqrt(zeta_u)
+    assert rm.path_area("out", h, P0, "upper") == pytest.approx((a_v ** -2 + a_eq_u ** -2) ** -0.5)
 
 
 def test_tube_phi():

@@ -16,7 +16,7 @@ def default_run():
 
 def test_trajectory_shape_and_sampling(default_run):
     tr = default_run
-    n = int(math.ceil(12 / 5.3 / 1e-3 - 1e-9)) + 1
+    n = int(math.ceil(13 / 5.3 / 1e-3 - 1e-9)) + 1  # 12 cycles for the metrics and one more (§9)
     assert len(tr.t) == n and tr.t[0] == 0.0
     assert tr.t[-1] >= 12 / 5.3 - 1e-12
     np.testing.assert_allclose(np.diff(tr.t), 1e-3, rtol=1e-9)
@@ -27,7 +27,7 @@ def test_trajectory_shape_and_sampling(default_run):
     assert tr.p_supply is None
     assert tr.z[0] == 0 and tr.p_lower[0] == tr.p_upper[0] == 101325.0
     assert tr.success and tr.message == ""
-    assert "2266 samples" in repr(tr) and "ok" in repr(tr)
+    assert "2454 samples" in repr(tr) and "ok" in repr(tr)
 
 
 def test_command_and_spool_follow_section_3(default_run):
@@ -114,7 +114,7 @@ def test_metrics_of_an_analytic_trace():
     """z = A (1 - cos ωt)/2 has a = A ω²/2 cos ωt: peak up A ω²/2 at the start of each
     UP half, peak down A ω²/2 at the start of each DOWN half."""
     f, amp = 5.0, 0.08
-    t = np.arange(0, 12 / f + 1e-9, 1e-3)
+    t = np.arange(0, 13 / f + 1e-9, 1e-3)  # 12 cycles for the metrics, one more (§9)
     z = amp * (1 - np.cos(2 * np.pi * f * t)) / 2
     # the Savitzky-Golay estimator (11 samples, order 3) is linear: its exact response
     # to cos ωt at the sampled peak is its coefficients applied to the samples
@@ -157,7 +157,9 @@ def test_metrics_of_the_default_rig(default_run):
 
 
 def test_metrics_errors(default_run):
-    with pytest.raises(ValueError, match="n_cycles=13: the trace holds only 12 whole cycles"):
+    # the trace runs to 13/f: cycle 12 would need 5 frames beyond 13/f (§9)
+    with pytest.raises(ValueError, match=r"n_cycles=13 at 5.3 Hz: it must reach at least "
+                                         r"2.45783 s \(n_cycles/f plus 5 frames"):
         jbr.metrics(default_run, n_cycles=13)
     with pytest.raises(ValueError, match=r"n_measure=0"):
         jbr.metrics(default_run, n_measure=0)

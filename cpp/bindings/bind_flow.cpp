@@ -76,8 +76,9 @@ void bind_flow(py::module_& m) {
         py::arg("x"), "Table 3-2 at spool position x (m): (mode_L, xeL, mode_U, xeU).");
     m.def(
         "valve_areas",
-        [](const Arr& x, double rh, double a_tube, double a_eq, double cf) {
-            const jbr::ValveGeometry g{rh, a_tube, a_eq, cf};
+        [](const Arr& x, double rh, double a_tube, double a_eq_lower, double a_eq_upper,
+           double cf) {
+            const jbr::ValveGeometry g{rh, a_tube, a_eq_lower, a_eq_upper, cf};
             py::array_t<double> out({x.size(), py::ssize_t(4)});
             auto o = out.mutable_unchecked<2>();
             for (py::ssize_t i = 0; i < x.size(); ++i) {
@@ -89,10 +90,12 @@ void bind_flow(py::module_& m) {
             }
             return out;
         },
-        py::arg("x"), py::arg("rh"), py::arg("a_tube"), py::arg("a_eq"), py::arg("cf"),
+        py::arg("x"), py::arg("rh"), py::arg("a_tube"), py::arg("a_eq_lower"),
+        py::arg("a_eq_upper"), py::arg("cf"),
         "Per spool position: (mode_L, cf*A_path_L, mode_U, cf*A_path_U).");
     m.def("port_equivalent_area", &jbr::port_equivalent_area, py::arg("a_port"),
-          py::arg("a_tube"), py::arg("a_bore"), "A_eq = A_port / sqrt(zeta), m^2.");
+          py::arg("a_tube"), py::arg("a_piston"),
+          "A_eq = A_port / sqrt(zeta), m^2 (a_piston: the chamber's piston area, A_L or A_U).");
     m.def(
         "spool_position",
         [](const Arr& t, double frequency, double duty, double dead, double travel,

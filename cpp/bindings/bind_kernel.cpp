@@ -37,13 +37,25 @@ py::dict run_batch(const Params2D& params, double dt, long sample_every,
         jbr::run_batch(spec, res);
     }
     static const char* names[jbr::kNumChannels] = {
-        "t", "z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply"};
+        "t", "z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply", "m_supply"};
     py::dict out;
     for (int c = 0; c < jbr::kNumChannels; ++c) out[names[c]] = to_numpy(std::move(res.chan[c]));
     out["offset"] = to_numpy(std::move(res.offset));
     out["status"] = to_numpy(std::move(res.status));
     out["fail_time"] = to_numpy(std::move(res.fail_time));
     out["message"] = res.message;
+    const size_t n_ev = res.events.size();
+    std::vector<double> ev_t(n_ev), ev_v(n_ev);
+    std::vector<int> ev_k(n_ev);
+    for (size_t k = 0; k < n_ev; ++k) {
+        ev_t[k] = res.events[k].t;
+        ev_v[k] = res.events[k].speed;
+        ev_k[k] = res.events[k].kind;
+    }
+    out["event_t"] = to_numpy(std::move(ev_t));
+    out["event_speed"] = to_numpy(std::move(ev_v));
+    out["event_kind"] = to_numpy(std::move(ev_k));
+    out["event_offset"] = to_numpy(std::move(res.event_offset));
     return out;
 }
 
@@ -51,7 +63,7 @@ py::array_t<double> rhs(const Params2D& params, const std::vector<double>& y, do
                         double gdl, double gdu) {
     check_params(params);
     if (params.shape(0) != 1) throw std::invalid_argument("rhs takes one parameter row");
-    if (y.size() != jbr::kNumStates)
+    if (y.size() != jbr::S_M)
         throw std::invalid_argument("y must hold (z, v, p_lower, p_upper, p_supply)");
     return to_numpy(jbr::rhs_single(params.data(), y.data(), x, gdl, gdu));
 }
@@ -70,7 +82,7 @@ void bind_kernel(py::module_& m) {
     m.def("rhs", &rhs, py::arg("params"), py::arg("y"), py::arg("x"), py::arg("gv_lower_delayed") = 0.0,
           py::arg("gv_upper_delayed") = 0.0,
           "Model RHS at state y=(z, v, p_L, p_U, p_s) and spool position x (m): "
-          "(dz, dv, dp_L, dp_U, dp_s, G_v lower, G_v upper).");
+          "(dz, dv, dp_L, dp_U, dp_s, G_v lower, G_v upper, feed mass flow).");
 }
 
 }  // namespace jbr_py

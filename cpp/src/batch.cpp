@@ -141,10 +141,13 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
         for (int k = 0; k < n_threads; ++k) pool.emplace_back(worker);
         for (auto& th : pool) th.join();
     }
+    res.event_offset.assign(n, 0);
     for (long i = 0; i < n; ++i) {
         res.status[i] = sinks[i].status;
         res.fail_time[i] = sinks[i].fail_time;
         res.message[i] = sinks[i].message;
+        res.event_offset[i] = static_cast<long>(res.events.size());
+        res.events.insert(res.events.end(), sinks[i].events.begin(), sinks[i].events.end());
     }
 }
 
@@ -158,7 +161,8 @@ std::vector<double> rhs_single(const double* p, const double* y, double x, doubl
     c.tab.data = table.y.data();
     c.finalise();
     std::array<Vec<1>, kNumStates> ys;
-    for (int s = 0; s < kNumStates; ++s) ys[s][0] = y[s];
+    for (int s = 0; s < S_M; ++s) ys[s][0] = y[s];
+    ys[S_M][0] = 0.0;
     if (rc.rt_over_vs == 0.0) ys[S_PS][0] = rc.p_reg;  // no droop: p_in is the regulator
     ValveLanes<1> vs;
     set_valve_lane(vs, 0, x, valve_state(x, rc.valve));
@@ -167,10 +171,12 @@ std::vector<double> rhs_single(const double* p, const double* y, double x, doubl
     b[0] = gdu;
     Deriv<1> d;
     rhs<1>(c, ys, vs, a, b, Vec<1>::Zero(), d);
+    // dz, dv, dp_L, dp_U, dp_s, then G_v lower, G_v upper, then dm_s (the feed's flow)
     std::vector<double> out(kNumStates + 2);
-    for (int s = 0; s < kNumStates; ++s) out[s] = d.dy[s][0];
-    out[kNumStates] = d.gvl[0];
-    out[kNumStates + 1] = d.gvu[0];
+    for (int s = 0; s < S_M; ++s) out[s] = d.dy[s][0];
+    out[S_M] = d.gvl[0];
+    out[S_M + 1] = d.gvu[0];
+    out[S_M + 2] = d.dy[S_M][0];
     return out;
 }
 

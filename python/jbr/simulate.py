@@ -17,6 +17,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "SimulationError",
+    "StopEvents",
     "Trajectory",
     "BatchResult",
     "simulate",
@@ -29,11 +30,65 @@ __all__ = [
 #: A run blew up numerically (a non-finite or non-positive state); a RuntimeError.
 SimulationError = _core.SimulationError
 
-CHANNELS = ("t", "z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply")
+CHANNELS = ("t", "z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply",
+            "m_supply")
 UNITS = {
     "t": "s", "z": "m", "v": "m/s", "a": "m/s^2", "p_lower": "Pa", "p_upper": "Pa",
-    "spool": "m", "command": "1 = UP", "p_supply": "Pa",
+    "spool": "m", "command": "1 = UP", "p_supply": "Pa", "m_supply": "kg",
 }
+#: Kinds of :class:`StopEvents`, by code (the kernel's StopEventKind).
+STOP_EVENT_KINDS = ("bottom entry", "bottom exit", "top entry", "top exit")
+
+
+@dataclass(frozen=True, repr=False)
+class StopEvents:
+    """The instants the piston entered or left an end stop, as the kernel integrated
+    them (an entry is where the RK4 step is split, MODEL.md §7), and |v| there.
+
+    ``t`` (s), ``speed`` (m/s) and ``kind`` (codes of ``STOP_EVENT_KINDS``: 0 bottom
+    entry, 1 bottom exit, 2 top entry, 3 top exit), in time order.
+    """
+
+    t: np.ndarray
+    speed: np.ndarray
+    kind: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name, dtype in (("t", float), ("speed", float), ("kind", np.int64)):
+            arr = np.array(getattr(self, name), dtype=dtype)
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def __repr__(self) -> str:
+        nb, nt = int(np.sum(self.kind == 0)), int(np.sum(self.kind == 2))
+        return f"StopEvents({nb} bottom and {nt} top impacts)"
+
+    def entries(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """(times, entry speeds) of the impacts at ``side`` ("bottom" or "top")."""
+        code = {"bottom": 0, "top": 2}.get(side)
+        if code is None:
+            raise ValueError(f"side={side!r}: must be 'bottom' or 'top'")
+        sel = self.kind == code
+        return self.t[sel], self.speed[sel]
+
+    def contact_intervals(self) -> np.ndarray:
+        """(start, end) of every interval in contact with a stop, (n, 2) in s; a
+        contact still on at the end of the run ends at +inf."""
+        out = []
+        for entry, exit_ in ((0, 1), (2, 3)):
+            start = None
+            for t, k in zip(self.t, self.kind):
+                if k == entry and start is None:
+                    start = t
+                elif k == exit_ and start is not None:
+                    out.append((start, t))
+                    start = None
+            if start is not None:
+                out.append((start, math.inf))
+        return np.array(sorted(out), dtype=float).reshape(-1, 2)
 # RK4's stability boundary on the negative real axis is -2.785; keep a margin.
 _RK4_REAL_LIMIT = 2.5
 _RK4_IMAG_LIMIT = 2.5
@@ -45,8 +100,10 @@ class Trajectory:
 
     Arrays are read-only NumPy float64, time-major: ``t`` (s), ``z`` (m, up from the
     bottom stop), ``v`` (m/s), ``a`` (m/s², stop force included), ``p_lower`` and
-    ``p_upper`` (Pa absolute), ``spool`` (m), ``command`` (1 = UP, 0 = DOWN) and
-    ``p_supply`` (Pa absolute, only with the supply-droop effect, else None).
+    ``p_upper`` (Pa absolute), ``spool`` (m), ``command`` (1 = UP, 0 = DOWN),
+    ``p_supply`` (Pa absolute, only with the supply-droop effect, else None) and
+    ``m_supply`` (kg: the mass drawn from the feed since t = 0, for the air consumption
+    of MODEL.md §9). ``stop_events`` holds every entry into and exit from an end stop.
     """
 
     t: np.ndarray
@@ -59,6 +116,8 @@ class Trajectory:
     command: np.ndarray
     params: Params
     p_supply: np.ndarray | None = None
+    m_supply: np.ndarray | None = None
+    stop_events: StopEvents | None = None
     success: bool = True
     message: str = ""
     dt: float = float("nan")
@@ -104,6 +163,13 @@ class Trajectory:
         ds = xr.Dataset({k: ("t", v, {"units": UNITS[k]}) for k, v in ch.items()},
                         coords={"t": ("t", t, {"units": "s"})})
         ds.attrs["params"] = self.params.to_json()
+        if self.stop_events is not None:
+            ev = self.stop_events
+            ds["stop_event_t"] = ("stop_event", ev.t, {"units": "s"})
+            ds["stop_event_speed"] = ("stop_event", ev.speed, {"units": "m/s"})
+            ds["stop_event_kind"] = ("stop_event", ev.kind, {
+                "flag_values": list(range(4)), "flag_meanings": " ".join(
+                    k.replace(" ", "_") for k in STOP_EVENT_KINDS)})
         ds.attrs["success"] = int(self.success)
         ds.attrs["message"] = self.message
         return ds
@@ -178,7 +244,9 @@ def stable_dt_limit(p: Params) -> tuple[float, str]:
     a_port = math.pi * p.port_d**2 / 4
     v_min = min(a_l * p.z0_lower, (a_l - p.n_rods * math.pi * p.rod_d**2 / 4) * p.z0_upper) \
         + a_t * (p.tube_l + p.lv)
-    a_eq = float(_core.port_equivalent_area(a_port, a_t, a_l))
+    a_u = a_l - p.n_rods * math.pi * p.rod_d**2 / 4
+    # the upper port's expansion loss is the smaller (A_U < A_L): its path is the wider
+    a_eq = max(float(_core.port_equivalent_area(a_port, a_t, a)) for a in (a_l, a_u))
     a_v = min(math.pi * p.valve_rh**2, a_t)
     a_path = a_v * a_eq / math.hypot(a_v, a_eq)
     cond_area = max(p.cf * a_path, p.leak_cross_area, p.leak_rod_area, p.supply_area)
@@ -254,13 +322,16 @@ def simulate_batch(
     params : iterable of Params
         One parameter set per run.
     t_end : float or sequence of float, optional
-        Simulated time per run, s; default ``n_cycles / frequency`` of each run.
+        Simulated time per run, s; default ``(n_cycles + 1) / frequency`` of each run:
+        one cycle past the ``n_cycles`` whose metrics are taken, so the acceleration
+        filter's edge fit never touches a measured cycle (MODEL.md §9).
     dt : float
         RK4 step, s (default 2e-5).
     sample_dt : float
         Output interval, s; a whole multiple of ``dt`` (default 1e-3 = 1000 fps).
     n_cycles : float
-        Cycles simulated when ``t_end`` is not given (default 12).
+        Cycles for the metrics when ``t_end`` is not given (default 12; one more is
+        simulated).
     threads : int, optional
         Worker threads; default all cores. Results do not depend on it.
     throw : bool
@@ -281,7 +352,8 @@ def simulate_batch(
     if threads is not None and (int(threads) != threads or threads < 1):
         raise ValueError(f"threads={threads!r}: must be a positive integer or None")
     if t_end is None:
-        ends = [n_cycles / p.frequency if isinstance(p, Params) else 0.0 for p in plist]
+        ends = [(n_cycles + 1) / p.frequency if isinstance(p, Params) else 0.0
+                for p in plist]
     elif np.ndim(t_end) == 0:
         ends = [float(t_end)] * len(plist)
     else:
@@ -304,6 +376,7 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
             ) -> BatchResult:
     off = raw["offset"]
     status = raw["status"]
+    ev_off = np.append(raw["event_offset"], len(raw["event_t"]))
     runs = []
     for i, p in enumerate(plist):
         n = int(raw["t"].shape[0] - off[i]) if i == len(plist) - 1 else int(off[i + 1] - off[i])
@@ -313,16 +386,22 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
         if not ok and throw:
             raise SimulationError(msg)
         ch = {c: raw[c][sl] for c in CHANNELS}
+        es = slice(int(ev_off[i]), int(ev_off[i + 1]))
+        ev_t, ev_v, ev_k = raw["event_t"][es], raw["event_speed"][es], raw["event_kind"][es]
         if not ok:  # keep the samples written before the failure (last good step)
             n_keep = int(np.floor((raw["fail_time"][i] - dt) / sample_dt + 1e-9)) + 1
             for c in CHANNELS:
                 ch[c] = ch[c][:max(1, min(n, n_keep))]
+            keep = ev_t < raw["fail_time"][i]
+            ev_t, ev_v, ev_k = ev_t[keep], ev_v[keep], ev_k[keep]
+        order = np.argsort(ev_t, kind="stable")
         droop = p.supply_volume > 0 and p.supply_area > 0
         runs.append(Trajectory(
             t=ch["t"], z=ch["z"], v=ch["v"], a=ch["a"], p_lower=ch["p_lower"],
             p_upper=ch["p_upper"], spool=ch["spool"], command=ch["command"],
-            p_supply=ch["p_supply"] if droop else None, params=p, success=bool(ok),
-            message=msg, dt=dt))
+            p_supply=ch["p_supply"] if droop else None, m_supply=ch["m_supply"],
+            stop_events=StopEvents(ev_t[order], ev_v[order], ev_k[order]), params=p,
+            success=bool(ok), message=msg, dt=dt))
     return BatchResult(tuple(runs), status == 0, tuple(r.message for r in runs))
 
 
@@ -342,13 +421,14 @@ def simulate(
     params : Params, optional
         The rig and operating point (default: the thesis rig, ``Params()``).
     t_end : float, optional
-        Simulated time, s; default ``n_cycles / params.frequency``.
+        Simulated time, s; default ``(n_cycles + 1) / params.frequency``: the cycles
+        the metrics take and one more, unmeasured (MODEL.md §9).
     dt : float
         RK4 step, s (default 2e-5; checked against a stability estimate).
     sample_dt : float
         Output interval, s (a whole multiple of dt; default 1e-3).
     n_cycles : float
-        Cycles when ``t_end`` is not given (default 12).
+        Cycles for the metrics when ``t_end`` is not given (default 12).
     throw : bool
         Raise :class:`SimulationError` when the run blows up (default); with False the
         returned Trajectory has ``success=False`` and a message, and holds the samples
@@ -376,9 +456,10 @@ def rhs(params: Params, y: Sequence[float], x: float, gv_delayed: tuple[float, f
 
     Returns
     -------
-    ndarray of 7
+    ndarray of 8
         dz/dt, dv/dt, dp_L/dt, dp_U/dt, dp_s/dt, then the valve flows G_v into the lower
-        and upper chamber (kg/s, before the tube).
+        and upper chamber (kg/s, before the tube), then the mass flow drawn from the
+        feed (kg/s: the inflow passages' G_v, or the regulator's with supply droop).
     """
     y = list(map(float, y))
     if len(y) == 4:

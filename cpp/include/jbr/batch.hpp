@@ -29,6 +29,8 @@ struct BatchResult {
     std::vector<int> status;
     std::vector<double> fail_time;
     std::vector<std::string> message;
+    std::vector<StopEvent> events;  // every run's end-stop events, run after run
+    std::vector<long> event_offset;  // start of run i in events
 };
 
 // Validates the spec (std::invalid_argument) and allocates the result.
@@ -37,8 +39,9 @@ BatchResult prepare_batch(const BatchSpec& spec);
 void run_batch(const BatchSpec& spec, BatchResult& res);
 
 // The model RHS for one state (tests): y = (z, v, p_L, p_U, p_s) at spool position x,
-// with delayed valve flows gdl/gdu for the tube_delay effect. Returns dy (5) followed by
-// the valve flows G_v into the lower and upper chamber (kg/s).
+// with delayed valve flows gdl/gdu for the tube_delay effect. Returns dy (5: without the
+// supply-mass quadrature) followed by the valve flows G_v into the lower and upper
+// chamber and the mass flow drawn from the feed (kg/s).
 std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl,
                                double gdu);
 

@@ -50,13 +50,13 @@ inline Vec<W> rod_leakage(const Vec<W>& p_u, const Vec<W>& p_atm, const Vec<W>& 
     return mass_flow_block<W>(p_u, p_atm, area, inv_sqrt_t, tab);
 }
 
-// supply_droop: dp_s/dt = (R T / V_s)(G(p_atm + p_feed → p_s) − Σ G_v over inflow
-// passages), Pa/s; zero where the effect is off (rt_over_vs = 0).
+// supply_droop: the regulator's refill G(p_atm + p_feed → p_s) of the supply volume,
+// kg/s (cf = 1); dp_s/dt = (R T / V_s)(refill − Σ G_v over inflow passages) in model.hpp.
+// Zero where the effect is off (area = 0).
 template <int W>
-inline Vec<W> supply_dpdt(const Vec<W>& p_s, const Vec<W>& p_reg, const Vec<W>& area,
-                          const Vec<W>& rt_over_vs, const Vec<W>& g_out,
-                          const Vec<W>& inv_sqrt_t, const TableLanes<W>& tab) {
-    return rt_over_vs * (mass_flow_block<W>(p_reg, p_s, area, inv_sqrt_t, tab) - g_out);
+inline Vec<W> supply_refill(const Vec<W>& p_s, const Vec<W>& p_reg, const Vec<W>& area,
+                            const Vec<W>& inv_sqrt_t, const TableLanes<W>& tab) {
+    return mass_flow_block<W>(p_reg, p_s, area, inv_sqrt_t, tab);
 }
 
 }  // namespace jbr

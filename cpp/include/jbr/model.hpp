@@ -1,6 +1,7 @@
 // The right-hand side of the whole model (MODEL.md §3–§8) over a block of W runs.
 // State per lane: z (m), v (m/s), p_L, p_U (Pa abs), p_s (Pa abs; held at the regulated
-// pressure when supply droop is off, so p_in = p_s always).
+// pressure when supply droop is off, so p_in = p_s always), and m_s (kg): the mass drawn
+// from the feed since t = 0, a quadrature state for the air consumption of §9.
 #pragma once
 #include <array>
 #include <cmath>
@@ -17,14 +18,14 @@
 
 namespace jbr {
 
-constexpr int kNumStates = 5;
-enum State : int { S_Z = 0, S_V, S_PL, S_PU, S_PS };
+constexpr int kNumStates = 6;
+enum State : int { S_Z = 0, S_V, S_PL, S_PU, S_PS, S_M };
 
 // Per-run constants, derived once from the parameter row and hoisted out of the step.
 struct RunConst {
     double p_reg, p_atm, inv_sqrt_t, rt, a_l, a_u, a_r, inv_m, vd_l, vd_u, stroke;
     double k_in, k_out, k_vol, beta, alpha, alpha_is_one, fc, inv_veps, stop_k, stop_c;
-    double leak_x, leak_r, rt_over_vs, sup_area, delay, tau;
+    double leak_x, leak_r, rt_over_vs, sup_area, droop, delay, tau;
     TubeConst tube;
     ValveGeometry valve;
     double period, duty, dead, travel, spool_time;
@@ -65,10 +66,12 @@ struct RunConst {
         const bool droop = p[P_supply_volume] > 0.0 && p[P_supply_area] > 0.0;
         c.rt_over_vs = droop ? kR * p[P_T] / p[P_supply_volume] : 0.0;
         c.sup_area = droop ? p[P_supply_area] : 0.0;
+        c.droop = droop ? 1.0 : 0.0;
         c.delay = p[P_tube_delay] != 0.0 ? 1.0 : 0.0;
         c.tau = p[P_tube_l] / std::sqrt(kGamma * kR * p[P_T]);  // s
         c.tube = TubeConst::make(p[P_tube_d], p[P_tube_l], p[P_T]);
-        c.valve = {p[P_valve_rh], a_t, port_equivalent_area(a_port, a_t, a_l), p[P_cf]};
+        c.valve = {p[P_valve_rh], a_t, port_equivalent_area(a_port, a_t, a_l),
+                   port_equivalent_area(a_port, a_t, a_l - a_r), p[P_cf]};
         c.period = 1.0 / p[P_frequency];
         c.duty = p[P_duty];
         c.dead = p[P_valve_dead_time];
@@ -91,7 +94,7 @@ template <int W>
 struct BlockConst {
     Vec<W> p_reg, p_atm, inv_sqrt_t, rt, a_l, a_u, a_r, inv_m, vd_l, vd_u, stroke;
     Vec<W> k_in, k_out, k_vol, beta, alpha, alpha_is_one, fc, inv_veps, stop_k, stop_c;
-    Vec<W> leak_x, leak_r, rt_over_vs, sup_area, delay, tau;
+    Vec<W> leak_x, leak_r, rt_over_vs, sup_area, droop, delay, tau;
     Vec<W> ka, lam, turb, re_k;
     TableLanes<W> tab;
     bool any_pow = false, any_leak_x = false, any_leak_r = false, any_droop = false,
@@ -104,7 +107,7 @@ struct BlockConst {
         JBR_SET(stroke) JBR_SET(k_in) JBR_SET(k_out) JBR_SET(k_vol) JBR_SET(beta)
         JBR_SET(alpha) JBR_SET(alpha_is_one) JBR_SET(fc) JBR_SET(inv_veps)
         JBR_SET(stop_k) JBR_SET(stop_c) JBR_SET(leak_x) JBR_SET(leak_r)
-        JBR_SET(rt_over_vs) JBR_SET(sup_area) JBR_SET(delay) JBR_SET(tau)
+        JBR_SET(rt_over_vs) JBR_SET(sup_area) JBR_SET(droop) JBR_SET(delay) JBR_SET(tau)
 #undef JBR_SET
         ka[l] = c.tube.ka;
         lam[l] = c.tube.lam;
@@ -199,13 +202,17 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     out.dy[S_PL] = chamber_dpdt<W>(pl, vol_l, dvol_l, g_l, c.rt, c.k_in, c.k_out, c.k_vol);
     out.dy[S_PU] = chamber_dpdt<W>(pu, vol_u, dvol_u, g_u, c.rt, c.k_in, c.k_out, c.k_vol);
 
-    // §8 supply droop (the supply sees the flow at the valve, before the tube)
+    // §8 supply droop (the supply sees the flow at the valve, before the tube); §9 air
+    // consumption: the feed delivers the inflow passages' G_v, or with supply droop the
+    // regulator's refill of the supply volume
+    const Vec<W> g_out = vs.wl * out.gvl + vs.wu * out.gvu;  // kg/s
     if (c.any_droop) {
-        const Vec<W> g_out = vs.wl * out.gvl + vs.wu * out.gvu;
-        out.dy[S_PS] = supply_dpdt<W>(ps, c.p_reg, c.sup_area, c.rt_over_vs, g_out,
-                                      c.inv_sqrt_t, c.tab);
+        const Vec<W> g_reg = supply_refill<W>(ps, c.p_reg, c.sup_area, c.inv_sqrt_t, c.tab);
+        out.dy[S_PS] = c.rt_over_vs * (g_reg - g_out);
+        out.dy[S_M] = c.droop * g_reg + (1.0 - c.droop) * g_out;
     } else {
         out.dy[S_PS].setZero();
+        out.dy[S_M] = g_out;
     }
 
     // §7 piston

@@ -14,14 +14,26 @@
 namespace jbr {
 
 // Where the samples of one run go: run i writes sample k of channel c at
-// chan[c][offset + k]. Channels: t, z, v, a, p_L, p_U, spool x, command, p_s.
-constexpr int kNumChannels = 9;
+// chan[c][offset + k]. Channels: t, z, v, a, p_L, p_U, spool x, command, p_s, m_s.
+constexpr int kNumChannels = 10;
+
+// End-stop events (MODEL.md §9): the instant the piston enters or leaves a stop, and
+// its speed there. Entries are the instants the step is split at (§7), so their time
+// and speed come from the integration itself, not from the sampled z.
+enum StopEventKind : int { kBottomEntry = 0, kBottomExit = 1, kTopEntry = 2, kTopExit = 3 };
+struct StopEvent {
+    double t;      // s
+    double speed;  // |v|, m/s
+    int kind;      // StopEventKind
+};
+
 struct RunSink {
     long offset = 0;
     long n_samples = 0;
     int status = 0;          // 0 ok, 1 numerical failure
     double fail_time = 0.0;  // s
     std::string message;
+    std::vector<StopEvent> events;
 };
 
 template <int W>
@@ -47,6 +59,7 @@ class BlockIntegrator {
         y[S_PL] = c_.p_atm;
         y[S_PU] = c_.p_atm;
         y[S_PS] = c_.p_reg;
+        y[S_M].setZero();
         long n_max = 0;
         std::array<long, W> n_end{};
         std::array<bool, W> alive{};
@@ -85,6 +98,7 @@ class BlockIntegrator {
             stages(y, k1, Vec<W>::Constant(dt_), Vec<W>::Constant(th), Vec<W>::Constant(tn),
                    vh, vn, auto_mode, yt);
             split_contacts(t, tn, y, yt, spool_at_t, alive);
+            record_exits(t, y, yt, alive);
             bool any_alive = false;
             for (int l = 0; l < W; ++l) {
                 if (alive[l] && !healthy(yt, l)) {
@@ -131,9 +145,30 @@ class BlockIntegrator {
         std::array<Vec<W>, kNumStates> ya, yb;
         substep(y, t0, h1, t1, mode1, ya);
         substep(ya, t1, Vec<W>::Constant(dt_) - h1, Vec<W>::Constant(tn), mode2, yb);
-        for (int l = 0; l < W; ++l)
-            if (split[l])
-                for (int s = 0; s < kNumStates; ++s) yt[s][l] = yb[s][l];
+        for (int l = 0; l < W; ++l) {
+            if (!split[l]) continue;
+            for (int s = 0; s < kNumStates; ++s) yt[s][l] = yb[s][l];
+            if (sinks_[l])  // §9 impact: the entry speed at the split instant
+                sinks_[l]->events.push_back({t1[l], std::abs(ya[S_V][l]),
+                                             mode2[l] == kContactBottom ? kBottomEntry
+                                                                        : kTopEntry});
+        }
+    }
+
+    // Where a lane's piston leaves a stop during the step (no force jump there, so no
+    // split), its instant by linear interpolation of z, for the contact intervals of §9.
+    void record_exits(double t, const std::array<Vec<W>, kNumStates>& y,
+                      const std::array<Vec<W>, kNumStates>& yt, const std::array<bool, W>& alive) {
+        for (int l = 0; l < W; ++l) {
+            const double z0 = y[S_Z][l], z1 = yt[S_Z][l], top = c_.stroke[l];
+            const bool bottom = z0 < 0.0 && z1 >= 0.0;
+            const bool upper = z0 > top && z1 <= top;
+            if (!sinks_[l] || !alive[l] || !(bottom || upper)) continue;
+            const double theta = bottom ? -z0 / (z1 - z0) : (z0 - top) / (z0 - z1);
+            const double te = t + std::clamp(theta, 0.0, 1.0) * dt_;
+            const double ve = y[S_V][l] + theta * (yt[S_V][l] - y[S_V][l]);
+            sinks_[l]->events.push_back({te, std::abs(ve), bottom ? kBottomExit : kTopExit});
+        }
     }
 
     // Stages 2-4 of classical RK4 from y with stage 1 given (k1), step h, mid-step time
@@ -235,6 +270,7 @@ class BlockIntegrator {
             chan_[6][i] = vs.x[l];
             chan_[7][i] = command(t, r.period, r.duty);
             chan_[8][i] = y[S_PS][l];
+            chan_[9][i] = y[S_M][l];
         }
     }
 

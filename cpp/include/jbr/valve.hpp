@@ -62,9 +62,10 @@ inline double segment_area(double h, double rh) {
 
 // Tables 3-5/3-6: equivalent orifice of the port (contraction tube → port, expansion
 // port → chamber, ζ referenced to the port velocity): A_eq = A_port / sqrt(ζ), m².
-inline double port_equivalent_area(double a_port, double a_tube, double a_bore) {
-    const double zeta =
-        0.5 * (1.0 - a_port / a_tube) + (1.0 - a_port / a_bore) * (1.0 - a_port / a_bore);
+// a_piston is the chamber's own piston area: A_L for the lower, A_U for the upper (§5).
+inline double port_equivalent_area(double a_port, double a_tube, double a_piston) {
+    const double zeta = 0.5 * (1.0 - a_port / a_tube) +
+                        (1.0 - a_port / a_piston) * (1.0 - a_port / a_piston);
     return a_port / std::sqrt(zeta);
 }
 
@@ -117,7 +118,7 @@ struct Spool {
 // Geometry of one run's valve path, and the passage areas at a spool position:
 // cf·A_path per chamber (m²) and whether the passage feeds from the supply.
 struct ValveGeometry {
-    double rh = 0.0, a_tube = 0.0, a_eq = 0.0, cf = 1.0;
+    double rh = 0.0, a_tube = 0.0, a_eq_l = 0.0, a_eq_u = 0.0, cf = 1.0;  // m², m², m², –
 };
 struct ValveState {
     double cal = 0.0, cau = 0.0;  // cf·A_path, m²
@@ -125,12 +126,12 @@ struct ValveState {
 };
 inline ValveState valve_state(double x, const ValveGeometry& g) {
     const Passages p = passages(x);
-    auto area = [&](const Opening& o) {
+    auto area = [&](const Opening& o, double a_eq) {
         if (o.mode == 0) return 0.0;
         const double a_v = std::min(segment_area(o.h, g.rh), g.a_tube);
-        return g.cf * path_area(a_v, g.a_eq);
+        return g.cf * path_area(a_v, a_eq);
     };
-    return {area(p.lower), area(p.upper), p.lower.mode, p.upper.mode};
+    return {area(p.lower, g.a_eq_l), area(p.upper, g.a_eq_u), p.lower.mode, p.upper.mode};
 }
 
 }  // namespace jbr
