@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from .params import FIELD_NAMES, FIELDS, Params, psig
+from .simulate import DEFAULT_DT
 
 __all__ = ["main", "build_parser", "params_from_args", "add_params_options"]
 
@@ -119,7 +120,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     add_params_options(p)
     p.add_argument("--cycles", type=int, default=12, help="cycles to simulate (default 12)")
     p.add_argument("--measure", type=int, default=5, help="cycles averaged (default last 5)")
-    p.add_argument("--dt", type=float, default=2e-5, help="RK4 step, s (default 2e-5)")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT,
+                   help=f"RK4 step, s (default {DEFAULT_DT:g})")
     p.add_argument("--sample-dt", type=float, default=1e-3, help="output interval, s")
     p.add_argument("--csv", metavar="PATH", help="write the trajectory as CSV")
     p.add_argument("--plot", metavar="PATH", help="write a PNG plot of the trajectory")
@@ -236,7 +238,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
     n_scan = args.scan or max(8, int(np.ceil((p_hi - p_lo) / (5 * PSI))) + 1)
     n_bis = int(np.ceil(np.log2(max((p_hi - p_lo) / (n_scan - 1) / tol, 1.0))))
     probe = [base.replace(frequency=f, m_load=m) for f in freqs for m in loads]
-    est = estimate_seconds(probe, args.cycles, 2e-5, args.threads) * (n_scan + n_bis)
+    est = estimate_seconds(probe, args.cycles, DEFAULT_DT, args.threads) * (n_scan + n_bis)
     if args.scheduler is None:
         _confirm_cost(est, args, f"this map ({len(probe)} points x ~{n_scan + n_bis} runs)")
     out = Path(args.out)
@@ -313,7 +315,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     import itertools
 
     probe = [base.replace(**dict(zip(axes, v))) for v in itertools.product(*axes.values())]
-    est = estimate_seconds(probe, args.cycles, 2e-5, args.threads)
+    est = estimate_seconds(probe, args.cycles, DEFAULT_DT, args.threads)
     if args.scheduler is None:
         _confirm_cost(est, args, f"this sweep ({len(probe)} runs)")
     t0 = time.perf_counter()

@@ -11,7 +11,7 @@ import numpy as np
 
 from .observe import CHANNELS, OBSERVATION_BOUNDS, OBSERVATION_FIELDS, Observation, noise_level, observe
 from .params import FIELDS, Params
-from .simulate import simulate_batch
+from .simulate import DEFAULT_DT, simulate_batch
 
 __all__ = ["fit", "FitResult", "Problem", "DEFAULT_FREE", "DEFAULT_BOUNDS"]
 
@@ -56,7 +56,7 @@ class Problem:
     def __init__(self, measurements: Any, free: Sequence[str], base: Params,
                  bounds: Mapping[str, tuple[float, float]] | None = None,
                  weights: Mapping[str, float] | None = None,
-                 observation: Observation | None = None, dt: float = 2e-5,
+                 observation: Observation | None = None, dt: float = DEFAULT_DT,
                  threads: int | None = None, channels: Sequence[str] = CHANNELS):
         self.ms = _as_list(measurements)
         if not isinstance(base, Params):
@@ -397,7 +397,7 @@ def uncertainty(prob: Problem, theta: np.ndarray) -> tuple[np.ndarray, np.ndarra
 def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params | None = None,
         bounds: Mapping[str, tuple[float, float]] | None = None,
         weights: Mapping[str, float] | None = None, observation: Observation | None = None,
-        n_starts: int = 3, seed: int = 0, dt: float = 2e-5, threads: int | None = None,
+        n_starts: int = 3, seed: int = 0, dt: float = DEFAULT_DT, threads: int | None = None,
         max_nfev: int = 60, starts: Iterable[Mapping[str, float]] | None = None,
         progress: bool | None = None) -> FitResult:
     """Fit parameters of the model to measured runs by output-error least squares.

@@ -10,6 +10,7 @@ import numpy as np
 
 from .metrics import A_MIX_GOOD, METRIC_NAMES, METRIC_UNITS
 from .params import PSI, Params, psig
+from .simulate import DEFAULT_DT
 from .sweep import _check_axes, _coord, provenance, run_grid
 
 __all__ = ["operating_map", "operation_table"]
@@ -29,7 +30,7 @@ def operating_map(
     threads: int | None = None,
     executor: Any = None,
     progress: bool | None = None,
-    dt: float = 2e-5,
+    dt: float = DEFAULT_DT,
     n_cycles: int = 12,
     n_measure: int = 5,
     fps: float = 1000.0,

@@ -25,7 +25,11 @@ __all__ = [
     "pack_params",
     "stable_dt_limit",
     "rhs",
+    "DEFAULT_DT",
 ]
+
+#: The default RK4 step, s: every function that integrates takes its ``dt`` from here.
+DEFAULT_DT = 2e-5
 
 #: A run blew up numerically (a non-finite or non-positive state); a RuntimeError.
 SimulationError = _core.SimulationError
@@ -308,7 +312,7 @@ def simulate_batch(
     params: Iterable[Params],
     *,
     t_end: float | Sequence[float] | None = None,
-    dt: float = 2e-5,
+    dt: float = DEFAULT_DT,
     sample_dt: float = 1e-3,
     n_cycles: float = 12,
     threads: int | None = None,
@@ -408,7 +412,7 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
 def simulate(
     params: Params | None = None,
     t_end: float | None = None,
-    dt: float = 2e-5,
+    dt: float = DEFAULT_DT,
     sample_dt: float = 1e-3,
     n_cycles: float = 12,
     *,

@@ -17,7 +17,7 @@ import numpy as np
 
 from .metrics import METRIC_NAMES, METRIC_UNITS, metrics_arrays
 from .params import FIELD_NAMES, FIELDS, PSI, Params
-from .simulate import simulate_batch
+from .simulate import DEFAULT_DT, simulate_batch
 
 __all__ = ["sweep", "run_grid", "lab_units", "estimate_seconds", "lane_steps_per_second"]
 
@@ -88,7 +88,7 @@ def lane_steps_per_second() -> float:
         t0 = time.perf_counter()
         simulate_batch(block, t_end=0.1, threads=1)
         el = time.perf_counter() - t0
-        _measured_rate.append(max(_core.N_LANES * 0.1 / 2e-5 / el, 1e5))
+        _measured_rate.append(max(_core.N_LANES * 0.1 / DEFAULT_DT / el, 1e5))
     return _measured_rate[0]
 
 
@@ -154,7 +154,7 @@ def _want_progress(progress: bool | None, est: float) -> bool:
     return est > 2.0 and sys.stderr.isatty()
 
 
-def run_grid(params: list[Params], *, dt: float = 2e-5, sample_dt: float = 1e-3,
+def run_grid(params: list[Params], *, dt: float = DEFAULT_DT, sample_dt: float = 1e-3,
              n_cycles: int = 12, n_measure: int = 5, fps: float = 1000.0,
              threads: int | None = None, executor: Any = None, progress: bool | None = None,
              chunk_size: int | None = None, desc: str = "jbr") -> dict[str, np.ndarray]:
@@ -208,7 +208,7 @@ def _store(out: dict[str, np.ndarray], a: int, part: dict[str, np.ndarray]) -> N
 
 
 def sweep(base: Params | None = None, *, threads: int | None = None, executor: Any = None,
-          progress: bool | None = None, dt: float = 2e-5, sample_dt: float = 1e-3,
+          progress: bool | None = None, dt: float = DEFAULT_DT, sample_dt: float = 1e-3,
           n_cycles: int = 12, n_measure: int = 5, fps: float = 1000.0,
           chunk_size: int | None = None, **axes: Iterable[Any]):
     """Simulate the cartesian product of parameter axes and reduce it to §9 metrics.

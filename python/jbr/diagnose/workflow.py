@@ -15,6 +15,7 @@ import numpy as np
 from ..fit import DEFAULT_FREE, _as_list, _horizons, _truncate, optimise
 from ..observe import Observation
 from ..params import PSI, Params
+from ..simulate import DEFAULT_DT
 from .candidates import CANDIDATES, FAMILIES
 from .identify import Identifiability, identifiability
 from .localise import RES_CHANNELS, Localisation, localise, quantum
@@ -317,7 +318,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
              fit_lag: bool = False, free: Sequence[str] = DEFAULT_FREE, margin: float = 0.05,
              max_effects: int = 2, top: int = 2, screen: float = 9.0, n_boot: int = 200,
              seed: int = 0,
-             dt: float = 2e-5, threads: int | None = None, max_nfev: int = 30,
+             dt: float = DEFAULT_DT, threads: int | None = None, max_nfev: int = 30,
              n_starts: int = 3, progress: bool | None = None) -> Diagnosis:
     """Find where the model and the measurements disagree, name the missing effect, add
     it, and show the held-out gap shrink.
