@@ -24,7 +24,8 @@ from .measure import Measurement, read_measurement, read_measurements
 from .fit import FitResult, fit
 from .metrics import A_MIX_GOOD, Metrics, metrics
 from .observe import Observation
-from .opmap import operating_map, operation_table
+from .map_report import map_report
+from .opmap import operating_map, operation_table, recommended
 from .params import EFFECTS, Params, psig, to_psig
 from .simulate import BatchResult, SimulationError, Trajectory, simulate, simulate_batch
 from .sweep import sweep
@@ -51,6 +52,8 @@ __all__ = [
     "mixing",
     "operating_map",
     "operation_table",
+    "recommended",
+    "map_report",
     "plot",
     "psig",
     "read_measurement",

@@ -10,7 +10,8 @@ import time
 from pathlib import Path
 from typing import Callable, Sequence
 
-from .params import FIELD_NAMES, FIELDS, Params, psig
+from .opmap import DEFAULT_BAND, DEFAULT_RESOLUTION
+from .params import FIELD_NAMES, FIELDS, PSI, Params, psig
 from .simulate import DEFAULT_DT
 
 __all__ = ["main", "build_parser", "params_from_args", "add_params_options"]
@@ -218,7 +219,6 @@ def _cmd_map(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .opmap import operating_map, operation_table
-    from .params import PSI
     from .sweep import estimate_seconds
 
     base = params_from_args(args)
@@ -232,25 +232,28 @@ def _cmd_map(args: argparse.Namespace) -> int:
     if not p_lo < p_hi:
         raise ValueError(f"--p-range {args.p_range!r}: range in the wrong order (low must be "
                          "below high)")
-    if not args.tol > 0:
-        raise ValueError(f"--tol {args.tol!r}: must be a positive pressure in psig")
-    tol = args.tol * PSI
-    n_scan = args.scan or max(8, int(np.ceil((p_hi - p_lo) / (5 * PSI))) + 1)
-    n_bis = int(np.ceil(np.log2(max((p_hi - p_lo) / (n_scan - 1) / tol, 1.0))))
+    for flag, v in (("--tol", args.tol), ("--resolution", args.resolution),
+                    ("--band", args.band)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{flag} {v!r}: must be a positive pressure in psig")
+    tol, res, band = args.tol * PSI, args.resolution * PSI, args.band * PSI
+    n_scan = int(np.ceil((p_hi - p_lo) / res - 1e-9)) + 1
+    # bisection: both answers, each ~ log2(resolution / tol) steps below its grid answer
+    n_bis = 2 * int(np.ceil(np.log2(max(res / tol, 1.0))))
     probe = [base.replace(frequency=f, m_load=m) for f in freqs for m in loads]
-    est = estimate_seconds(probe, args.cycles, DEFAULT_DT, args.threads) * (n_scan + n_bis)
+    est = estimate_seconds(probe, args.cycles + 1, DEFAULT_DT, args.threads) * (n_scan + n_bis)
     if args.scheduler is None:
         _confirm_cost(est, args, f"this map ({len(probe)} points x ~{n_scan + n_bis} runs)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     print(f"jbr map: {len(freqs)} frequencies x {len(loads)} loads, target a_mix >= "
-          f"{args.target:g} m/s^2, p_feed {p_lo / PSI:g}-{p_hi / PSI:g} psig "
-          f"(estimated {est:.0f} s)")
+          f"{args.target:g} m/s^2, p_feed {p_lo / PSI:g}-{p_hi / PSI:g} psig every "
+          f"{args.resolution:g} psig, robust over {args.band:g} psig (estimated {est:.0f} s)")
     t0 = time.perf_counter()
     ds = operating_map(base, frequency=freqs, m_load=loads, a_target=args.target,
-                       p_range=(p_lo, p_hi), tol=tol, n_scan=n_scan, threads=args.threads,
-                       executor=_executor(args), progress=False if args.no_progress else None,
-                       n_cycles=args.cycles)
+                       p_range=(p_lo, p_hi), resolution=res, band=band, tol=tol,
+                       threads=args.threads, executor=_executor(args),
+                       progress=False if args.no_progress else None, n_cycles=args.cycles)
     elapsed = time.perf_counter() - t0
     import matplotlib
 
@@ -258,37 +261,53 @@ def _cmd_map(args: argparse.Namespace) -> int:
     from . import plot
 
     png, csv, nc = out / "operating_map.png", out / "operating_map.csv", out / "operating_map.nc"
-    plot.operating_map(ds).savefig(png, dpi=130)
+    plot.operating_map(ds, air=True).savefig(png, dpi=130)
     table = operation_table(ds)
     table.to_csv(csv, index=False, float_format="%.4g")
     ds.to_netcdf(nc)
-    n_no = int(ds["no_solution"].sum())
+    n_pts = len(probe)
     print(f"  {ds.attrs['n_simulations']} simulations in {elapsed:.1f} s "
-          f"({ds.attrs['n_scan']} scan pressures, {ds.attrs['n_closer_look_calls']} closer look, "
-          f"{ds.attrs['n_bisection_steps']} bisection steps)")
-    if n_no:
-        print(f"  {n_no} of {len(probe)} points reach no a_mix >= {args.target:g} in range")
+          f"({ds.attrs['n_scan']} grid pressures, {ds.attrs['n_bisection_steps']} bisection "
+          "steps)")
+    n_rob = int(np.isfinite(ds["p_feed_robust"].values).sum())
+    n_min = int(np.isfinite(ds["p_feed_min"].values).sum())
+    print(f"  {n_rob} of {n_pts} points have a robust pressure, {n_min} a least pressure; "
+          f"flagged: {int(ds['flag_isolated'].sum())} isolated, "
+          f"{int(ds['flag_not_periodic'].sum())} not periodic, "
+          f"{int(ds['flag_impact'].sum())} impact-driven")
     print(f"  figure: {png}\n  table:  {csv}\n  data:   {nc}")
+    if args.report:
+        from .map_report import map_report
+
+        print(f"  report: {map_report(ds, args.report)}")
     return 0
 
 
 def _add_map(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "map", help="the operating map: least feed pressure for good mixing (the main job)",
-        description="Compute the operating map of thesis Figure 5-18 / Table 5-2: for each "
-                    "(frequency, load) the least feed pressure at which a_mix reaches the "
-                    "target. Writes operating_map.png, .csv and .nc.")
+        "map", help="the operating map: least and robust feed pressure for good mixing "
+                    "(the main job)",
+        description="Compute the operating map of thesis Figure 5-18 / Table 5-2 (MODEL.md "
+                    "§9): for each (frequency, load) the least feed pressure at which a_mix "
+                    "reaches the target, and the robust one from which it holds over a "
+                    "band of pressures, with air consumption and impacts there. Writes "
+                    "operating_map.png, .csv and .nc.")
     p.add_argument("--frequency", default="3:8:11", metavar="START:STOP:N",
                    help="frequencies, Hz (default 3:8:11)")
     p.add_argument("--load", default="2:8:7", metavar="START:STOP:N",
                    help="loads m_load, kg (default 2:8:7)")
     p.add_argument("--target", type=float, default=55.0, help="a_mix target, m/s^2 (55)")
     p.add_argument("--p-range", default="5,100", metavar="LOW,HIGH",
-                   help="feed pressures searched, psig (default 5,100)")
-    p.add_argument("--tol", type=float, default=0.1, help="pressure resolution, psig (0.1)")
-    p.add_argument("--scan", type=int, help="scan points per (frequency, load) before "
-                                            "bisection (default: one per 5 psig)")
+                   help="feed pressures searched, psig, within 0-200 (default 5,100)")
+    p.add_argument("--resolution", type=float, default=DEFAULT_RESOLUTION / PSI,
+                   help=f"pressure grid spacing, psig (default {DEFAULT_RESOLUTION / PSI:g})")
+    p.add_argument("--band", type=float, default=DEFAULT_BAND / PSI,
+                   help=f"band the robust pressure must hold over, psig (default "
+                        f"{DEFAULT_BAND / PSI:g})")
+    p.add_argument("--tol", type=float, default=0.1, help="bisection tolerance, psig (0.1)")
     p.add_argument("--out", default=".", help="output folder (default: here)")
+    p.add_argument("--report", metavar="DIR",
+                   help="also write a self-contained HTML report (index.html) there")
     add_params_options(p, operating_point=False)
     _add_run_options(p)
     p.set_defaults(func=_cmd_map)

@@ -64,60 +64,125 @@ def trajectory(traj: Any, axes: Any = None, label: str | None = None) -> Any:
     return fig
 
 
-def operating_map(ds: Any, ax: Any = None, levels: Any = None) -> Any:
-    """Figure 5-18: frequency (x) against load (y), filled contours of the least feed
-    pressure for good mixing (psig), labelled; the no-solution region hatched."""
+_FLAG_MARKERS = (  # variable, label, marker style
+    ("flag_isolated", "target met at isolated pressures below the answer",
+     dict(marker="^", facecolors="none", edgecolors="darkorange", s=46, linewidths=1.2)),
+    ("flag_not_periodic", "not periodic at the answer",
+     dict(marker="s", facecolors="none", edgecolors="deepskyblue", s=70, linewidths=1.2)),
+    ("flag_impact", "peak impact-driven at the answer",
+     dict(marker="*", color="crimson", s=40, linewidths=0)),
+)
+
+
+def operating_map(ds: Any, ax: Any = None, levels: Any = None, which: str = "robust",
+                  air: bool = False) -> Any:
+    """Figure 5-18: frequency (x) against load (y), filled contours of the feed pressure
+    for good mixing (psig), labelled; the region without an answer hatched; the flagged
+    points of MODEL.md §9 marked (isolated good windows, non-periodic runs,
+    impact-driven peaks) with a legend.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A result of :func:`jbr.operating_map`.
+    ax : matplotlib Axes, optional
+        Where to draw the map (with ``air``, a sequence of two Axes).
+    levels : sequence of float, optional
+        Contour levels, psig.
+    which : {"robust", "min"}
+        Draw ``p_feed_robust`` (default: the pressure that holds over the band) or
+        ``p_feed_min``.
+    air : bool
+        Add a second panel: the air consumption at the answer (NL/min, ANR).
+    """
     plt = _plt()
+    if which not in ("robust", "min"):
+        raise ValueError(f"which={which!r}: must be 'robust' or 'min'")
     if ax is None:
-        fig, ax = plt.subplots(figsize=(7.5, 5.5), constrained_layout=True)
+        if air:
+            fig, axes = plt.subplots(1, 2, figsize=(14, 5.5), constrained_layout=True)
+        else:
+            fig, axes = plt.subplots(figsize=(7.5, 5.5), constrained_layout=True)
+            axes = [axes]
     else:
-        fig = ax.figure
+        axes = list(ax) if air else [ax]
+        fig = axes[0].figure
     f = ds["frequency"].values
     m = ds["m_load"].values
-    p = ds["p_feed_min_psig"].values.T  # (load, frequency)
-    finite = np.isfinite(p)
+    p = ds[f"p_feed_{which}_psig"].values.T  # (load, frequency)
+    none_var = "no_robust" if which == "robust" else "no_solution"
+    nos = ds[none_var].values.T.astype(float) if none_var in ds else np.zeros_like(p)
+    _contours(fig, axes[0], f, m, p, levels, "viridis",
+              f"{'robust' if which == 'robust' else 'least'} feed pressure for good mixing "
+              "(psig)")
+    ax0 = axes[0]
+    grid2d = len(f) > 1 and len(m) > 1
+    ff, mm = np.meshgrid(f, m)
+    if nos.any() and grid2d:
+        # hatch the whole grid behind the filled contours: what they leave blank (every
+        # cell touching a point without an answer) shows hatched, with no white gaps at
+        # the boundary; the red line (nos = 0.5) estimates the boundary between points
+        from matplotlib.patches import Rectangle
+
+        ax0.add_patch(Rectangle((f.min(), m.min()), np.ptp(f), np.ptp(m), fill=False,
+                                hatch="//", edgecolor="0.25", linewidth=0, zorder=0))
+        ax0.contour(f, m, nos, levels=[0.5], colors="firebrick", linewidths=1.0)
+    if nos.any():
+        what = "band" if which == "robust" else "pressure"
+        ax0.scatter(ff[nos > 0.5], mm[nos > 0.5], marker="x", color="firebrick", s=14,
+                    label=f"no {what} in range reaches the target")
+    failed = ~np.isfinite(p) & (nos < 0.5)
+    if failed.any():
+        if nos.any() and grid2d:  # a failed run is no "no solution"
+            ax0.contourf(f, m, failed.astype(float), levels=[1e-6, 1.5], colors=["white"],
+                         zorder=0.5)
+        ax0.scatter(ff[failed], mm[failed], marker="o", facecolors="none", edgecolors="0.3",
+                    s=18, label="no result (run failed)")
+    for var, label, style in _FLAG_MARKERS:
+        if var in ds and ds[var].values.any():
+            sel = ds[var].values.T
+            ax0.scatter(ff[sel], mm[sel], label=label, zorder=3, **style)
+    if ax0.get_legend_handles_labels()[1]:
+        ax0.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2,
+                   fontsize="small", frameon=False)
+    target = ds.attrs.get("a_target", 55.0)
+    pr = ds.attrs.get("p_range_pa", [np.nan, np.nan])
+    res = ds.attrs.get("resolution_pa", np.nan) / PSI
+    rule = (f"a_mix ≥ {target:g} m/s² over a {ds.attrs.get('band_pa', np.nan) / PSI:g} psig "
+            "band" if which == "robust" else f"least p_feed for a_mix ≥ {target:g} m/s²")
+    ax0.set_xlabel("frequency (Hz)")
+    ax0.set_ylabel("load (kg)")
+    ax0.set_title(f"Operating map: {rule}\n(grid {res:.3g} psig, searched "
+                  f"{pr[0] / PSI:.0f}–{pr[1] / PSI:.0f} psig)", fontsize="medium")
+    if air:
+        q = ds[f"air_nlpm_at_{which}"].values.T
+        _contours(fig, axes[1], f, m, q, None, "magma_r",
+                  "air consumption at the answer (NL/min, ANR)")
+        axes[1].set_xlabel("frequency (Hz)")
+        axes[1].set_ylabel("load (kg)")
+        axes[1].set_title("Free-air consumption at the operating point (ISO 8778)",
+                          fontsize="medium")
+    return fig
+
+
+def _contours(fig: Any, ax: Any, f: np.ndarray, m: np.ndarray, v: np.ndarray, levels: Any,
+              cmap: str, label: str) -> None:
+    """Filled, labelled contours of v (load × frequency) with a colour bar."""
+    finite = np.isfinite(v)
     if levels is None and finite.any():
-        lo, hi = np.nanmin(p), np.nanmax(p)
-        step = max(1.0, float(np.round((hi - lo) / 10))) if hi > lo else 1.0
+        lo, hi = np.nanmin(v), np.nanmax(v)
+        raw = (hi - lo) / 10 if hi > lo else 1.0
+        mag = 10 ** np.floor(np.log10(raw))
+        step = min((s * mag for s in (1, 2, 2.5, 5, 10) if s * mag >= raw), default=raw)
         levels = np.arange(np.floor(lo / step) * step, np.ceil(hi / step) * step + step, step)
         if len(levels) < 2:
             levels = [lo - 0.5, lo + 0.5]
     if finite.sum() >= 1 and len(f) > 1 and len(m) > 1:
-        cs = ax.contourf(f, m, np.ma.masked_invalid(p), levels=levels, cmap="viridis")
-        lines = ax.contour(f, m, np.ma.masked_invalid(p), levels=levels, colors="k",
+        cs = ax.contourf(f, m, np.ma.masked_invalid(v), levels=levels, cmap=cmap)
+        lines = ax.contour(f, m, np.ma.masked_invalid(v), levels=levels, colors="k",
                            linewidths=0.6)
         ax.clabel(lines, fmt="%g", fontsize=8)
-        fig.colorbar(cs, ax=ax, label="least feed pressure for good mixing (psig)")
-    nos = ds["no_solution"].values.T.astype(float)
-    if nos.any() and len(f) > 1 and len(m) > 1:
-        # hatch the whole grid behind the filled contours: what they leave blank (every
-        # cell touching a point without a solution) shows hatched, with no white gaps at
-        # the boundary; the red line (nos = 0.5) estimates the boundary between points
-        from matplotlib.patches import Rectangle
-
-        ax.add_patch(Rectangle((f.min(), m.min()), np.ptp(f), np.ptp(m), fill=False,
-                               hatch="//", edgecolor="0.25", linewidth=0, zorder=0))
-        ax.contour(f, m, nos, levels=[0.5], colors="firebrick", linewidths=1.0)
-        ff, mm = np.meshgrid(f, m)
-        ax.scatter(ff[nos > 0.5], mm[nos > 0.5], marker="x", color="firebrick", s=14,
-                   label="no pressure in range reaches the target")
-    failed = ~np.isfinite(p) & (nos < 0.5)
-    if failed.any():
-        if nos.any() and len(f) > 1 and len(m) > 1:  # a failed run is no "no solution"
-            ax.contourf(f, m, failed.astype(float), levels=[1e-6, 1.5], colors=["white"],
-                        zorder=0.5)
-        ff, mm = np.meshgrid(f, m)
-        ax.scatter(ff[failed], mm[failed], marker="o", facecolors="none", edgecolors="0.3", s=18,
-                   label="no result (run failed)")
-    if nos.any() or failed.any():
-        ax.legend(loc="upper right", fontsize="small")
-    target = ds.attrs.get("a_target", 55.0)
-    pr = ds.attrs.get("p_range_pa", [np.nan, np.nan])
-    ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel("load (kg)")
-    ax.set_title(f"Operating map: least p_feed for a_mix ≥ {target:g} m/s² "
-                 f"(searched {pr[0] / PSI:.0f}–{pr[1] / PSI:.0f} psig)")
-    return fig
+        fig.colorbar(cs, ax=ax, label=label)
 
 
 def sweep(ds: Any, x: str, hue: str | None = None, var: str = "a_mix", ax: Any = None,

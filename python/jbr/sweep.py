@@ -15,7 +15,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .metrics import METRIC_NAMES, METRIC_UNITS, metrics_arrays
+from .metrics import METRIC_DOCS, METRIC_NAMES, METRIC_UNITS, STEADY_CLASSES, metrics_arrays
 from .params import FIELD_NAMES, FIELDS, PSI, Params
 from .simulate import DEFAULT_DT, simulate_batch
 
@@ -108,13 +108,11 @@ def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: 
     from .simulate import _check_run_args
 
     n = len(params)
-    out: dict[str, np.ndarray] = {k: np.full(n, np.nan) for k in METRIC_NAMES}
-    out["success"] = np.zeros(n, dtype=bool)
-    out["message"] = np.full(n, "", dtype=object)
+    out = _empty_result(n)
     ok_idx = []
     for i, p in enumerate(params):
         try:
-            _check_run_args(p, n_cycles / p.frequency, dt, sample_dt)
+            _check_run_args(p, (n_cycles + 1) / p.frequency, dt, sample_dt)
             ok_idx.append(i)
         except ValueError as exc:
             out["message"][i] = str(exc)
@@ -128,12 +126,24 @@ def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: 
         if tr.success:
             groups.setdefault((params[i].frequency, params[i].duty, len(tr.t)), []).append(k)
     for (f, duty, _), ks in groups.items():
-        z = np.stack([res.runs[k].z for k in ks])
-        m = metrics_arrays(res.runs[ks[0]].t, z, f, duty, n_cycles=n_cycles,
-                           n_measure=n_measure, fps=fps)
+        runs = [res.runs[k] for k in ks]
+        m = metrics_arrays(runs[0].t, np.stack([r.z for r in runs]), f, duty,
+                           n_cycles=n_cycles, n_measure=n_measure, fps=fps,
+                           m_supply=np.stack([r.m_supply for r in runs]),
+                           stop_events=[r.stop_events for r in runs])
         idx = [ok_idx[k] for k in ks]
         for name in METRIC_NAMES:
             out[name][idx] = m[name]
+        out["steady"][idx] = m["steady"]
+    return out
+
+
+def _empty_result(n: int) -> dict[str, np.ndarray]:
+    """Metric arrays for n runs, NaN (steady -1) until a run fills them."""
+    out: dict[str, np.ndarray] = {k: np.full(n, np.nan) for k in METRIC_NAMES}
+    out["steady"] = np.full(n, -1, dtype=np.int64)
+    out["success"] = np.zeros(n, dtype=bool)
+    out["message"] = np.full(n, "", dtype=object)
     return out
 
 
@@ -160,8 +170,10 @@ def run_grid(params: list[Params], *, dt: float = DEFAULT_DT, sample_dt: float =
              chunk_size: int | None = None, desc: str = "jbr") -> dict[str, np.ndarray]:
     """Metrics of a flat list of parameter sets, in chunks (locally or on ``executor``).
 
-    Returns metric name -> array (NaN where the run failed), ``success`` and
-    ``message`` (why a run failed; empty where it succeeded).
+    Each run simulates ``n_cycles + 1`` cycles and measures the last ``n_measure`` of
+    the first ``n_cycles`` (MODEL.md §9). Returns metric name -> array (NaN where the
+    run failed), ``steady`` (codes of ``STEADY_CLASSES``, -1 where the run failed),
+    ``success`` and ``message`` (why a run failed; empty where it succeeded).
     """
     if int(n_cycles) != n_cycles or n_cycles < 1:
         raise ValueError(f"n_cycles={n_cycles!r}: sweeps need a whole number of cycles >= 1")
@@ -173,13 +185,11 @@ def run_grid(params: list[Params], *, dt: float = DEFAULT_DT, sample_dt: float =
         chunk_size = 128 if ex is None else 64
     if int(chunk_size) != chunk_size or chunk_size < 1:
         raise ValueError(f"chunk_size={chunk_size!r}: must be a positive integer")
-    out = {k: np.full(n, np.nan) for k in METRIC_NAMES}
-    out["success"] = np.zeros(n, dtype=bool)
-    out["message"] = np.full(n, "", dtype=object)
+    out = _empty_result(n)
     if n == 0:
         return out
     chunks = [(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
-    est = estimate_seconds(params, n_cycles, dt, threads)
+    est = estimate_seconds(params, n_cycles + 1, dt, threads)
     from tqdm.auto import tqdm
 
     bar = tqdm(total=n, unit="run", desc=desc, disable=not _want_progress(progress, est),
@@ -277,7 +287,7 @@ def provenance(base: Params, settings: Mapping[str, Any]) -> dict[str, Any]:
 
     attrs = {"jbr_version": __version__, "base_params": base.to_json(),
              "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-             "model": "MODEL.md v1 (Cai 2018 / Richer & Hurmuzlu 2000)"}
+             "model": "MODEL.md v2 (Cai 2018 / Richer & Hurmuzlu 2000)"}
     attrs.update({k: v for k, v in settings.items()})
     return attrs
 
@@ -287,14 +297,25 @@ def _dataset(base: Params, ax: Mapping[str, np.ndarray], shape: tuple[int, ...],
     import xarray as xr
 
     dims = list(ax)
-    data = {}
-    for k in METRIC_NAMES:
-        data[k] = (dims, res[k].reshape(shape), {"units": METRIC_UNITS[k]})
+    data = metric_variables(dims, shape, res)
     data["success"] = (dims, res["success"].reshape(shape),
                        {"long_name": "run integrated without numerical failure"})
     data["message"] = (dims, res["message"].astype(str).reshape(shape),
                        {"long_name": "why the run failed (empty where it succeeded)"})
     coords = {n: _coord(n, v) for n, v in ax.items()}
-    ds = xr.Dataset(data, coords=coords, attrs=provenance(base, settings))
-    ds["a_mix"].attrs["long_name"] = "min(a_up, a_down): the mixing indicator (good >= 55)"
-    return ds
+    return xr.Dataset(data, coords=coords, attrs=provenance(base, settings))
+
+
+def metric_variables(dims: Sequence[str], shape: tuple[int, ...], res: Mapping[str, Any],
+                     suffix: str = "", where: str = "") -> dict[str, Any]:
+    """The §9 metrics of a result of :func:`run_grid` as Dataset variables (units and
+    long names in attrs, the steady class as its label), named ``<metric><suffix>``."""
+    data: dict[str, Any] = {}
+    for k in METRIC_NAMES:
+        data[k + suffix] = (dims, np.asarray(res[k], dtype=float).reshape(shape),
+                            {"units": METRIC_UNITS[k], "long_name": METRIC_DOCS[k] + where})
+    labels = np.array(list(STEADY_CLASSES) + [""], dtype=object)
+    data["steady" + suffix] = (dims, labels[np.asarray(res["steady"])].astype(str).reshape(shape),
+                               {"long_name": "steady-state class (periodic, period-2, "
+                                             "unsettled; empty: run failed)" + where})
+    return data
