@@ -1,5 +1,6 @@
-"""The operating map (Figure 5-18 / Table 5-2): search logic and agreement with a
-brute-force scan."""
+"""The operating map (Figure 5-18 / Table 5-2, MODEL.md v2 §9): the grid-and-bisection
+search of p_feed_min and p_feed_robust, its flags, its agreement with a brute-force scan
+at its own resolution, the table, the plot, the report and the CLI."""
 
 import numpy as np
 import pandas as pd
@@ -8,19 +9,28 @@ import pytest
 import jbr
 import jbr.opmap
 from jbr.metrics import METRIC_NAMES
+from jbr.map_html import scan_panels
 from jbr.params import PSI
 
 
-def fake_grid(a_of_p):
-    """A stand-in for the batch kernel: a_mix as a given function of p_feed (psig)."""
+def fake_grid(a_of_p, steady_of_p=None, impact_of_p=None, air_of_p=None):
+    """A stand-in for the batch kernel: a_mix (and optionally the steady class, an
+    impact-driven UP peak and the air consumption) as given functions of p_feed (psig),
+    frequency and load."""
     calls = []
 
     def run_grid(plist, **kw):
         calls.append(len(plist))
         n = len(plist)
-        a = np.array([a_of_p(p.p_feed / PSI, p.frequency, p.m_load) for p in plist])
+        args = [(p.p_feed / PSI, p.frequency, p.m_load) for p in plist]
         out = {k: np.full(n, 1.0) for k in METRIC_NAMES}
-        out["a_mix"] = a
+        out["a_up_impact"] = out["a_down_impact"] = np.zeros(n)
+        out["a_mix"] = np.array([a_of_p(*x) for x in args])
+        out["steady"] = np.array([steady_of_p(*x) if steady_of_p else 0 for x in args])
+        if impact_of_p:
+            out["a_up_impact"] = np.array([float(impact_of_p(*x)) for x in args])
+        if air_of_p:
+            out["air_nlpm"] = np.array([air_of_p(*x) for x in args])
         out["success"] = np.ones(n, dtype=bool)
         out["message"] = np.full(n, "", dtype=object)
         return out
@@ -28,54 +38,73 @@ def fake_grid(a_of_p):
     return run_grid, calls
 
 
-def test_first_crossing_of_a_non_monotonic_curve(monkeypatch):
-    # good in [20, 30] psig, poor in (30, 50), good again above 50: the least pressure
-    # is 20 psig; a bisection that assumes monotonicity would not find it
-    def a(p, f, m):
-        return 60.0 if 20 <= p <= 30 or p > 50 else 40.0
+def one(ds, name):
+    return ds[name].values.item()
 
-    rg, calls = fake_grid(a)
+
+def test_least_and_robust_pressure_of_a_non_monotonic_curve(monkeypatch):
+    # good in [20, 23] psig (two grid pressures, 20 and 22.5) and from 50: the least
+    # pressure is 20, but no 5-psig band holds before 50; a bisection that assumes
+    # monotonicity would find neither
+    rg, calls = fake_grid(lambda p, f, m: 60.0 if 20 <= p <= 23 or p >= 50 else 40.0)
     monkeypatch.setattr(jbr.opmap, "run_grid", rg)
     ds = jbr.operating_map(frequency=[5.0], m_load=[3.0], tol=jbr.psig(0.05))
-    got = float(ds["p_feed_min_psig"].squeeze())
-    assert 20.0 <= got <= 20.05
-    assert not bool(ds["no_solution"].squeeze())
-    assert calls[0] == ds.attrs["n_scan"]  # one batched scan call
-    assert len(calls) == 1 + ds.attrs["n_closer_look_calls"] + ds.attrs["n_bisection_steps"]
+    assert one(ds, "p_feed_min_grid") == pytest.approx(jbr.psig(20))
+    assert one(ds, "p_feed_robust_grid") == pytest.approx(jbr.psig(50))
+    assert 20.0 <= one(ds, "p_feed_min_psig") <= 20.05
+    assert 50.0 <= one(ds, "p_feed_robust_psig") <= 50.05
+    assert one(ds, "flag_isolated") and one(ds, "flagged")
+    assert not one(ds, "flag_not_periodic") and not one(ds, "flag_impact")
+    assert one(ds, "n_crossings") == 2
+    assert calls[0] == ds.attrs["n_scan"] == 39  # one batched scan call, 5-100 by 2.5
+    assert len(calls) == 1 + ds.attrs["n_bisection_steps"]
     assert ds.attrs["n_simulations"] == sum(calls)
+    # both brackets in one call per bisection step
+    assert all(c == 2 for c in calls[1:])
+    np.testing.assert_allclose(ds["p_scan"].values[[0, -1]], [jbr.psig(5), jbr.psig(100)])
 
 
-def test_closer_look_finds_a_window_between_scan_points(monkeypatch):
-    # a_mix comes within 5 % of the target at the 30 and 35 psig scan points and is good
-    # only in [31, 33] psig between them (and again from 45 psig): the closer look must
-    # find the window, and the dataset must still report the range that was searched
-    def a(p, f, m):
-        if 31.0 <= p <= 33.0 or p >= 45.0:
-            return 60.0
-        return 54.0 if 25.0 <= p < 45.0 else 10.0
-
-    rg, calls = fake_grid(a)
+def test_robust_band_must_fit_in_range_and_resolution_is_reported(monkeypatch):
+    # good only from 97 psig: the 5-psig band above any good grid pressure leaves the
+    # range, so there is a least pressure but no robust one
+    rg, _ = fake_grid(lambda p, f, m: 60.0 if p >= 97 else 0.0)
     monkeypatch.setattr(jbr.opmap, "run_grid", rg)
-    p_range = (jbr.psig(5), jbr.psig(100))
-    ds = jbr.operating_map(frequency=[5.0], m_load=[3.0], p_range=p_range,
-                           tol=jbr.psig(0.05))
-    got = float(ds["p_feed_min_psig"].squeeze())
-    assert 31.0 <= got <= 31.05
-    assert ds.attrs["n_closer_look_calls"] == 1
-    np.testing.assert_allclose(ds.attrs["p_range_pa"], p_range, rtol=0, atol=1e-9)
+    ds = jbr.operating_map(frequency=[5.0], m_load=[3.0], resolution=jbr.psig(2.0))
+    assert np.isfinite(one(ds, "p_feed_min"))
+    assert np.isnan(one(ds, "p_feed_robust")) and one(ds, "no_robust")
+    assert not one(ds, "no_solution")
+    # 95 psig / 2.0 is not whole: the grid uses the largest spacing <= 2.0 that is
+    spacing = ds.attrs["resolution_pa"]
+    assert spacing <= jbr.psig(2.0) and ds.attrs["n_scan"] == 49
+    np.testing.assert_allclose(np.diff(ds["p_scan"].values), spacing)
+    assert ds.attrs["resolution_requested_pa"] == pytest.approx(jbr.psig(2.0))
 
 
-def test_flags_no_solution_and_lower_bound(monkeypatch):
-    def a(p, f, m):
-        return {3.0: 10.0, 4.0: 99.0}.get(m, 60.0 if p >= 42.0 else 0.0)
+def test_flags_at_the_answer(monkeypatch):
+    # load 3: good from 30 psig, period-2 there; load 4: good from 30, its UP peak
+    # impact-driven; load 5: good from 30, periodic and free of impacts
+    rg, _ = fake_grid(lambda p, f, m: 60.0 if p >= 30 else 10.0,
+                      steady_of_p=lambda p, f, m: 1 if m == 3.0 else 0,
+                      impact_of_p=lambda p, f, m: m == 4.0)
+    monkeypatch.setattr(jbr.opmap, "run_grid", rg)
+    ds = jbr.operating_map(frequency=[5.0], m_load=[3.0, 4.0, 5.0])
+    np.testing.assert_array_equal(ds["flag_not_periodic"].values[0], [True, False, False])
+    np.testing.assert_array_equal(ds["flag_impact"].values[0], [False, True, False])
+    np.testing.assert_array_equal(ds["flagged"].values[0], [True, True, False])
+    np.testing.assert_array_equal(ds["steady_at_robust"].values[0],
+                                  ["period-2", "periodic", "periodic"])
+    assert not ds["flag_isolated"].values.any()
 
-    rg, _ = fake_grid(a)
+
+def test_no_solution_and_lower_bound(monkeypatch):
+    rg, _ = fake_grid(lambda p, f, m: {3.0: 10.0, 4.0: 99.0}.get(m, 60.0 if p >= 42.0 else 0.0))
     monkeypatch.setattr(jbr.opmap, "run_grid", rg)
     ds = jbr.operating_map(frequency=[5.0, 6.0], m_load=[3.0, 4.0, 5.0])
-    assert ds["no_solution"].sel(m_load=3.0).all() and ds["p_feed_min"].sel(m_load=3.0).isnull().all()
+    assert ds["no_solution"].sel(m_load=3.0).all() and ds["no_robust"].sel(m_load=3.0).all()
+    assert ds["p_feed_min"].sel(m_load=3.0).isnull().all()
     assert ds["at_lower_bound"].sel(m_load=4.0).all()
-    assert float(ds["p_feed_min_psig"].sel(m_load=4.0, frequency=5.0)) == pytest.approx(5.0)
-    p = ds["p_feed_min_psig"].sel(m_load=5.0).values
+    assert float(ds["p_feed_robust_psig"].sel(m_load=4.0, frequency=5.0)) == pytest.approx(5.0)
+    p = ds["p_feed_robust_psig"].sel(m_load=5.0).values
     assert np.all((p >= 42.0) & (p <= 42.1))
 
 
@@ -88,115 +117,178 @@ def test_batched_across_points(monkeypatch):
                                np.broadcast_to([20.0, 30.0, 40.0, 50.0], (3, 4)), atol=0.1)
 
 
-P_LO, P_HI, SCAN = 10.0, 70.0, 13  # scan every 5 psig
-FINE = 0.5  # brute-force step, psig (every scan pressure is on the fine grid)
-TOL = 0.25
+# ------------------------------------------------------------- against brute force
+P_LO, P_HI, RES, BAND = 10.0, 60.0, 2.5, 5.0
+FREQS, LOADS = [3.5, 6.5], [2.0, 4.0]
+CYCLES = 8
 
 
 @pytest.fixture(scope="module")
 def small_map():
-    return jbr.operating_map(frequency=[6.0, 7.5], m_load=[3.0, 6.0], n_scan=SCAN,
-                             p_range=(jbr.psig(P_LO), jbr.psig(P_HI)), tol=jbr.psig(TOL),
-                             progress=False)
+    return jbr.operating_map(frequency=FREQS, m_load=LOADS, p_range=(jbr.psig(P_LO),
+                             jbr.psig(P_HI)), resolution=jbr.psig(RES), band=jbr.psig(BAND),
+                             tol=jbr.psig(0.25), n_cycles=CYCLES, n_measure=4, progress=False)
 
 
 @pytest.fixture(scope="module")
-def brute():
-    ps = np.arange(P_LO, P_HI + 1e-9, FINE)
-    ds = jbr.sweep(p_feed=jbr.psig(ps), frequency=[6.0, 7.5], m_load=[3.0, 6.0], progress=False)
-    return ps, ds
+def brute(small_map):
+    # the map's own grid pressures (the same floats), swept plainly
+    ps = small_map["p_scan"].values
+    np.testing.assert_allclose(ps / PSI, np.arange(P_LO, P_HI + 1e-9, RES), rtol=1e-12)
+    return ps / PSI, jbr.sweep(p_feed=ps, frequency=FREQS, m_load=LOADS, n_cycles=CYCLES,
+                               n_measure=4, progress=False)
 
 
-def test_agrees_with_brute_force_fine_scan(small_map, brute):
-    """Against a 0.5-psig brute-force scan of the same points:
-    (i) the map's pressure is the first crossing inside the first scan interval where
-        the brute-force curve is good at the scan pressure, within tol + the fine step;
-    (ii) whatever good pressures the brute force finds below it form runs narrower than
-        the scan spacing (a run at least that wide must contain a scan pressure, so the
-        scan cannot miss it) — the isolated spikes of a non-monotonic a_mix."""
-    ps, ds = brute
-    scan = np.linspace(P_LO, P_HI, SCAN)
-    spacing = scan[1] - scan[0]
-    on_scan = np.isin(np.round(ps, 6), np.round(scan, 6))
-    assert on_scan.sum() == SCAN
-    for f in (6.0, 7.5):
-        for m in (3.0, 6.0):
-            good = ds["a_mix"].sel(frequency=f, m_load=m).values >= 55.0
-            got = float(small_map["p_feed_min_psig"].sel(frequency=f, m_load=m))
-            scan_good = np.flatnonzero(good & on_scan)
-            if scan_good.size == 0:
-                assert np.isnan(got)
-                continue
-            k = scan_good[0]
-            lo = max(k - int(round(spacing / FINE)), 0)
-            want = ps[lo + np.flatnonzero(good[lo:k + 1])[0]] if lo < k else ps[k]
-            assert abs(got - want) <= TOL + FINE, (f, m, got, want)
-            assert float(small_map["a_mix"].sel(frequency=f, m_load=m)) >= 55.0
-            below = good & (ps < got - TOL - FINE)
-            runs = np.split(ps[below], np.flatnonzero(np.diff(ps[below]) > FINE + 1e-9) + 1)
-            for run in runs:
-                if run.size:
-                    assert run[-1] - run[0] < spacing, (f, m, run)
-            if below.any():
-                assert int(small_map["n_crossings"].sel(frequency=f, m_load=m)) >= 1
+def test_agrees_with_a_brute_force_scan_at_its_resolution(small_map, brute):
+    """Every answer is the least scan pressure that meets its rule (computed here from a
+    plain sweep of the same grid), refined within one grid step below it."""
+    ps, sw = brute
+    n_band = int(round(BAND / RES))
+    seen_gap = False
+    for f in FREQS:
+        for m in LOADS:
+            good = sw["a_mix"].sel(frequency=f, m_load=m).values >= 55.0
+            pt = small_map.sel(frequency=f, m_load=m)
+            np.testing.assert_array_equal(pt["a_mix_scan"].values,
+                                          sw["a_mix"].sel(frequency=f, m_load=m).values)
+            want_min = ps[np.argmax(good)] if good.any() else np.nan
+            robust = [k for k in range(len(ps) - n_band) if good[k:k + n_band + 1].all()]
+            want_rob = ps[robust[0]] if robust else np.nan
+            for name, want in (("min", want_min), ("robust", want_rob)):
+                got_grid = float(pt[f"p_feed_{name}_grid"]) / PSI
+                got = float(pt[f"p_feed_{name}_psig"])
+                if np.isnan(want):
+                    assert np.isnan(got_grid) and np.isnan(got), (f, m, name)
+                    continue
+                assert got_grid == pytest.approx(want, abs=1e-9), (f, m, name)
+                lower = want - RES if want > P_LO else want
+                assert lower - 1e-9 <= got <= want + 1e-9, (f, m, name, got)
+                assert float(pt[f"a_mix_at_{name}"]) >= 55.0
+            if np.isfinite(want_min) and np.isfinite(want_rob) and want_rob > want_min:
+                seen_gap = True
+                assert bool(pt["flag_isolated"])
+    assert np.isfinite(small_map["p_feed_robust"].values).any()
+    # the map is only interesting if some point's least pressure is not robust
+    assert seen_gap or not np.isfinite(small_map["p_feed_min"].values).all()
 
 
-def test_table_5_2_and_csv(small_map, tmp_path):
+def test_metrics_at_the_answer_are_those_of_a_run_there(small_map):
+    f, m = FREQS[1], LOADS[0]
+    pt = small_map.sel(frequency=f, m_load=m)
+    p = float(pt["p_feed_robust"])
+    assert np.isfinite(p)
+    tr = jbr.simulate(jbr.Params(frequency=f, m_load=m, p_feed=p), n_cycles=CYCLES)
+    mm = jbr.metrics(tr, n_cycles=CYCLES, n_measure=4)
+    for k in ("a_mix", "air_nlpm", "impact_speed_bottom", "spread"):
+        assert float(pt[f"{k}_at_robust"]) == pytest.approx(getattr(mm, k), rel=1e-12)
+    assert str(pt["steady_at_robust"].values) == mm.steady
+
+
+def test_table_per_load_with_recommended_point(small_map, tmp_path):
     table = jbr.operation_table(small_map)
-    assert list(table.columns) == ["frequency_hz", "load_kg", "p_feed_min_psig", "a_up_m_s2",
-                                   "a_down_m_s2", "a_mix_m_s2", "amplitude_mm", "no_solution"]
-    assert len(table) == 4
+    assert {"load_kg", "frequency_hz", "p_feed_robust_psig", "p_feed_min_psig", "air_nlpm",
+            "impact_speed_m_s", "steady", "isolated", "not_periodic", "impact_driven",
+            "recommended"} <= set(table.columns)
+    assert len(table) == 4 and list(table["load_kg"]) == sorted(table["load_kg"])
+    for m, grp in table.groupby("load_kg"):
+        ok = grp[np.isfinite(grp["p_feed_robust_psig"])]
+        assert grp["recommended"].sum() == (1 if len(ok) else 0)
+        if len(ok):
+            assert grp.loc[grp["recommended"], "air_nlpm"].item() == ok["air_nlpm"].min()
+    rec = jbr.recommended(small_map)
+    assert len(rec) == table["recommended"].sum()
     table.to_csv(tmp_path / "t.csv", index=False)
     back = pd.read_csv(tmp_path / "t.csv")
-    np.testing.assert_allclose(back["p_feed_min_psig"], table["p_feed_min_psig"])
+    np.testing.assert_allclose(back["p_feed_robust_psig"], table["p_feed_robust_psig"])
     with pytest.raises(ValueError, match="not an operating map"):
-        jbr.operation_table(small_map.drop_vars("no_solution"))
+        jbr.operation_table(small_map.drop_vars("flagged"))
 
 
-def test_plot_operating_map(small_map, monkeypatch):
-    fig = jbr.plot.operating_map(small_map)
-    ax = fig.axes[0]
-    assert ax.get_xlabel() == "frequency (Hz)" and ax.get_ylabel() == "load (kg)"
-    rg, _ = fake_grid(lambda p, f, m: 0.0 if m > 4 else 60.0)
+def test_air_at_the_answer_grows_with_pressure(monkeypatch):
+    # the recommended point is the least air among the robust answers, not the least
+    # pressure: here the higher frequency needs less pressure but more air
+    rg, _ = fake_grid(lambda p, f, m: 60.0 if p >= 40 - 4 * f else 0.0,
+                      air_of_p=lambda p, f, m: p * f)
+    monkeypatch.setattr(jbr.opmap, "run_grid", rg)
+    ds = jbr.operating_map(frequency=[2.0, 5.0], m_load=[3.0])
+    t = jbr.operation_table(ds)
+    assert t.loc[t["recommended"], "frequency_hz"].item() == 2.0
+
+
+def test_plot_draws_robust_pressure_flags_and_air(small_map, monkeypatch):
+    fig = jbr.plot.operating_map(small_map, air=True)
+    assert len([a for a in fig.axes if a.get_xlabel() == "frequency (Hz)"]) == 2
+    assert "over a 5 psig band" in fig.axes[0].get_title()
+    assert "grid 2.5 psig" in fig.axes[0].get_title()
+    fig = jbr.plot.operating_map(small_map, which="min")
+    assert "least p_feed" in fig.axes[0].get_title()
+    with pytest.raises(ValueError, match="which='max'"):
+        jbr.plot.operating_map(small_map, which="max")
+    rg, _ = fake_grid(lambda p, f, m: 0.0 if m > 4 else (60.0 if p >= 30 or 10 <= p <= 12 else 0.0),
+                      steady_of_p=lambda p, f, m: 2 if f == 5.0 else 0,
+                      impact_of_p=lambda p, f, m: f == 6.0)
     monkeypatch.setattr(jbr.opmap, "run_grid", rg)
     ds = jbr.operating_map(frequency=[4.0, 5.0, 6.0], m_load=[2.0, 3.0, 5.0, 6.0])
-    fig = jbr.plot.operating_map(ds)
-    ax = fig.axes[0]
-    assert any(p.get_hatch() == "//" for p in ax.patches)  # the no-solution region
-    assert "searched 5–100 psig" in ax.get_title()
+    ax = jbr.plot.operating_map(ds).axes[0]
+    assert any(p.get_hatch() == "//" for p in ax.patches)  # the no-answer region
     labels = ax.get_legend_handles_labels()[1]
-    assert labels == ["no pressure in range reaches the target"]
-    # a point whose run failed is marked as such, not drawn as "no solution"
-    ds["p_feed_min_psig"][0, 0] = np.nan
-    labels = jbr.plot.operating_map(ds).axes[0].get_legend_handles_labels()[1]
-    assert "no result (run failed)" in labels
+    assert labels == ["no band in range reaches the target",
+                      "target met at isolated pressures below the answer",
+                      "not periodic at the answer", "peak impact-driven at the answer"]
+
+
+def test_report_shows_every_point(small_map, tmp_path):
+    path = jbr.map_report(small_map, tmp_path / "rep")
+    text = path.read_text()
+    assert path.name == "index.html"
+    assert text.count("data:image/png;base64,") == 3
+    assert "Operation table" in text and "Recommended operating points" in text
+    fig = scan_panels(small_map)
+    assert len(fig.axes) == len(FREQS) * len(LOADS)
+    titles = [a.get_title() for a in fig.axes]
+    assert f"{FREQS[0]:g} Hz, {LOADS[0]:g} kg" in titles[0]
 
 
 @pytest.mark.parametrize(("kw", "match"), [
-    ({"p_range": (jbr.psig(50), jbr.psig(10))}, "p_range=.*needs 0 < low < high"),
-    ({"tol": 0.0}, "tol=0.0"),
-    ({"a_target": -5.0}, "a_target=-5.0"),
-    ({"n_scan": 1}, "n_scan=1: must be an integer >= 2"),
-    ({"frequency": []}, "axis frequency: needs a non-empty"),
-    ({"m_load": [2.0, np.inf]}, "axis m_load: non-finite value inf"),
-], ids=["p_range", "tol", "target", "n_scan", "empty", "inf"])
+    ({"p_range": (jbr.psig(50), jbr.psig(10))}, r"p_range=.*needs 0 <= low < high"),
+    ({"p_range": (jbr.psig(-5), jbr.psig(10))}, r"p_range=.*\(-5, 10\) psig"),
+    ({"p_range": (jbr.psig(10), jbr.psig(250))}, r"200 psig, the cylinder's rating"),
+    ({"resolution": 0.0}, r"resolution=0.0 Pa: must be positive"),
+    ({"resolution": jbr.psig(200)}, r"resolution=.*at most the width of p_range"),
+    ({"band": -1.0}, r"band=-1.0 Pa: must be positive"),
+    ({"band": jbr.psig(96)}, r"band=.*at most the width of p_range, .* \(95 psig\)"),
+    ({"tol": 0.0}, r"tol=0.0"),
+    ({"tol": jbr.psig(3)}, r"tol=.*below the resolution"),
+    ({"a_target": -5.0}, r"a_target=-5.0"),
+    ({"frequency": []}, r"axis frequency: needs a non-empty"),
+    ({"m_load": [2.0, np.inf]}, r"axis m_load: non-finite value inf"),
+], ids=["order", "negative", "rating", "res0", "res-wide", "band0", "band-wide", "tol",
+        "tol-res", "target", "empty", "inf"])
 def test_bad_input(kw, match):
     args = dict(frequency=[5.0], m_load=[3.0]) | kw
     with pytest.raises(ValueError, match=match):
         jbr.operating_map(**args)
 
 
-def test_cli_map_writes_three_files(tmp_path, capsys):
+def test_cli_map_writes_files_and_report(tmp_path, capsys):
     from jbr.cli import main
 
-    rc = main(["map", "--frequency", "6:7:2", "--load", "3,5", "--p-range", "10,60",
-               "--tol", "0.5", "--cycles", "6", "--out", str(tmp_path), "--no-progress"])
+    rc = main(["map", "--frequency", "6:7:2", "--load", "3,5", "--p-range", "10,40",
+               "--resolution", "5", "--band", "5", "--tol", "0.5", "--cycles", "6",
+               "--out", str(tmp_path), "--report", str(tmp_path / "rep"), "--no-progress"])
     assert rc == 0
     out = capsys.readouterr().out
-    assert "simulations in" in out
-    for name in ("operating_map.png", "operating_map.csv", "operating_map.nc"):
+    assert "simulations in" in out and "have a robust pressure" in out
+    for name in ("operating_map.png", "operating_map.csv", "operating_map.nc",
+                 "rep/index.html"):
         assert (tmp_path / name).stat().st_size > 100
-    assert len(pd.read_csv(tmp_path / "operating_map.csv")) == 4
+    table = pd.read_csv(tmp_path / "operating_map.csv")
+    ds = jbr.operating_map(frequency=[6.0, 7.0], m_load=[3.0, 5.0], p_range=(jbr.psig(10),
+                           jbr.psig(40)), resolution=jbr.psig(5), band=jbr.psig(5),
+                           tol=jbr.psig(0.5), n_cycles=6, progress=False)
+    want = jbr.operation_table(ds)
+    np.testing.assert_allclose(table["p_feed_robust_psig"], want["p_feed_robust_psig"],
+                               rtol=1e-3)
 
 
 @pytest.mark.parametrize(("argv", "msg"), [
@@ -205,11 +297,16 @@ def test_cli_map_writes_three_files(tmp_path, capsys):
     (["map", "--p-range", "60,10"], "range in the wrong order"),
     (["map", "--load", "2:8"], "expected start:stop:count"),
     (["map", "--tol", "-1"], "--tol -1.0"),
+    (["map", "--resolution", "0"], "--resolution 0.0: must be a positive pressure"),
+    (["map", "--band", "-5"], "--band -5.0"),
+    (["map", "--p-range", "10,300", "--frequency", "5:5:1", "--load", "3:3:1"],
+     "the cylinder's rating"),
     (["sweep"], "give at least one --axis"),
     (["sweep", "--axis", "cff=1:2:3"], "unknown Params field 'cff'"),
     (["sweep", "--axis", "cf=1,nan"], "non-finite"),
     (["sweep", "--axis", "p_feed=15:45:3bar"], "unknown unit 'bar'"),
-], ids=["order", "hours", "p-order", "bad-range", "tol", "no-axis", "unknown", "nan", "unit"])
+], ids=["order", "hours", "p-order", "bad-range", "tol", "resolution", "band", "rating",
+        "no-axis", "unknown", "nan", "unit"])
 def test_cli_bad_input(argv, msg, capsys):
     from jbr.cli import main
 
@@ -229,21 +326,3 @@ def test_cli_sweep_units(tmp_path, capsys):
     with xr.open_dataset(out) as ds:
         np.testing.assert_allclose(ds["p_feed"].values, [jbr.psig(20), jbr.psig(30)])
         np.testing.assert_allclose(ds["z0_lower"].values, [0.005, 0.006])
-
-
-def test_closer_look_finds_a_window_narrower_than_the_scan(monkeypatch):
-    # good only in [16, 18] psig below 40: no scan pressure lands in it, but a_mix comes
-    # within 5 % of the target around it, so the map looks closer there
-    def a(p, f, m):
-        return 60.0 if 16.0 <= p <= 18.0 or p >= 40.0 else 53.0
-
-    rg, calls = fake_grid(a)
-    monkeypatch.setattr(jbr.opmap, "run_grid", rg)
-    ds = jbr.operating_map(frequency=[5.0], m_load=[3.0], tol=jbr.psig(0.05))
-    assert 16.0 <= float(ds["p_feed_min_psig"].squeeze()) <= 16.05
-    assert int(ds["n_crossings"].squeeze()) >= 2
-    # without the warning (a_mix far below the target) the window stays unseen, as documented
-    rg2, _ = fake_grid(lambda p, f, m: 60.0 if 16.0 <= p <= 18.0 or p >= 40.0 else 20.0)
-    monkeypatch.setattr(jbr.opmap, "run_grid", rg2)
-    ds2 = jbr.operating_map(frequency=[5.0], m_load=[3.0], tol=jbr.psig(0.05))
-    assert 35.0 <= float(ds2["p_feed_min_psig"].squeeze()) <= 40.05

@@ -24,7 +24,7 @@ from .measure import Measurement, read_measurement, read_measurements
 from .fit import FitResult, fit
 from .metrics import A_MIX_GOOD, Metrics, metrics
 from .observe import Observation
-from .map_report import map_report
+from .map_html import map_report
 from .opmap import operating_map, operation_table, recommended
 from .params import EFFECTS, Params, psig, to_psig
 from .simulate import BatchResult, SimulationError, Trajectory, simulate, simulate_batch

@@ -277,7 +277,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
           f"{int(ds['flag_impact'].sum())} impact-driven")
     print(f"  figure: {png}\n  table:  {csv}\n  data:   {nc}")
     if args.report:
-        from .map_report import map_report
+        from .map_html import map_report
 
         print(f"  report: {map_report(ds, args.report)}")
     return 0
