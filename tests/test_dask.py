@@ -12,7 +12,8 @@ distributed = pytest.importorskip("distributed")  # the [dask] extra; installed 
 @pytest.fixture(scope="module")
 def client():
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=50)
+                                       dashboard_address=":0", silence_logs=50)  # any free port: a
+                                       # dashboard already on 8787 is no failure
     c = distributed.Client(cluster)
     yield c
     c.close()
