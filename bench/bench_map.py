@@ -1,28 +1,29 @@
-"""Operating-map and sweep benchmark of issue 3.
+"""Operating-map and sweep benchmark (issues 3 and 10; MODEL.md v2 §9).
 
-1. The default ``jbr map`` (frequency 3-8 Hz x 11, load 2-8 kg x 7, a_mix >= 55 m/s²,
-   5-100 psig to 0.1 psig), run as the real command in a subprocess: wall time, the
-   simulations it needed, and the RK4 steps behind them.
-2. The naive approach on the same grid: each (frequency, load) point on its own, scalar
-   bisection of p_feed over 5-100 psig to 0.1 psig assuming a_mix is monotonic, one
-   ``jbr.simulate`` per evaluation. It is timed on a fixed subset of the points and
-   extrapolated from its measured cost per RK4 step. The same bisection decisions are
-   also replayed for all 77 points in batched calls (a run's result does not depend on
-   its batch, checked on the subset), which gives its exact simulation count and how
-   many points it gets wrong against the scan + bisection map.
-3. A 10^4-run ``jbr.sweep`` against the engine's own batch throughput
-   (``jbr.simulate_batch`` on the same 10^4 parameter sets in one call), with the
-   sweep's time split into kernel, engine Python layer, metric reduction and set-up.
+1. The default ``jbr map --report`` (frequency 3-8 Hz x 11, load 2-8 kg x 7, a_mix >=
+   55 m/s², 5-100 psig on the default grid, robust over the default band), run as the
+   real command in a subprocess ``--repeat`` times: end-to-end wall and CPU time, the
+   map computation's own time, simulations used. Baseline in the same run: the same
+   number of simulations of the same parameter sets in one ``jbr.simulate_batch`` call
+   (what the kernel alone needs), so the map's search and metric overhead is a ratio.
+2. The cost of the resolution: the map at 5, 2.5 and 1.25 psig (in process), time and
+   simulations, and how many points' answers move against the finest grid — what the
+   default resolution buys.
+3. What the default map says: how many of the 77 points each answer and each flag
+   covers, the steady-state classes at the answers, impact speeds and air consumption.
+4. A 10^4-run ``jbr.sweep`` against the engine's own batch throughput, with the sweep's
+   time split into kernel, engine Python layer, metric reduction and set-up.
 
-Every part checks its answer (map minima re-simulated with ``jbr.simulate``, sweep
-metrics against ``jbr.metrics(jbr.simulate(...))``). The figures, the load average and
-the machine go to the ``map`` section of ``bench/RESULTS.md``.
+Every part checks its answer with ``jbr.simulate`` + ``jbr.metrics`` (the robust answer
+holds at every grid pressure of its band and not just below the final bracket; sweep
+metrics equal those of single runs). Figures, load averages and the machine go to the
+``map`` section of ``bench/RESULTS.md`` with the code revision.
 
-    python bench/bench_map.py            # full run (~5-8 min on 2 shared cores)
-    python bench/bench_map.py --quick    # 3x3 map, 3 naive points, 10^3-run sweep; no write
+    python bench/bench_map.py            # full run
+    python bench/bench_map.py --quick    # 3x3 map, 10^3-run sweep; does not write
 
-The machine is shared: wall times move with the load of other jobs, so the process CPU
-time is given next to them (CPU/wall = the cores the benchmark actually got).
+The machine is shared: wall times move with the load of other jobs, so the CPU time is
+given next to them (CPU/wall = the cores the benchmark actually got).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -47,34 +48,22 @@ import jbr
 sys.path.insert(0, str(Path(__file__).parent))
 
 SWEEP_MOD = sys.modules["jbr.sweep"]  # the module (``jbr.sweep`` is the function)
-
 P0 = jbr.Params()
-DT = 2e-5
-SAMPLE_DT = 1e-3
 N_CYCLES = 12
 A_TARGET = 55.0
-P_LO, P_HI = jbr.psig(5.0), jbr.psig(100.0)
-TOL = jbr.psig(0.1)
+PSI = jbr.psig(1.0)
 MAP_TARGET_S = 60.0
 OVERHEAD_TARGET = 0.10
 
-FULL = dict(freq="3:8:11", load="2:8:7", naive_points=12,
+FULL = dict(freq="3:8:11", load="2:8:7", repeat=3, resolutions=(5.0, 2.5, 1.25),
             sweep=dict(p_feed=jbr.psig(np.linspace(10.0, 60.0, 25)),
                        frequency=np.linspace(5.0, 8.0, 20), m_load=np.linspace(2.0, 8.0, 20)))
-QUICK = dict(freq="3:8:3", load="2:8:3", naive_points=3,
+QUICK = dict(freq="3:8:3", load="2:8:3", repeat=1, resolutions=(5.0, 2.5),
              sweep=dict(p_feed=jbr.psig(np.linspace(10.0, 60.0, 10)),
                         frequency=np.linspace(5.0, 8.0, 10), m_load=np.linspace(2.0, 8.0, 10)))
 
 
 # ----------------------------------------------------------------------------- helpers
-def steps_per_run(frequency: float) -> int:
-    """RK4 steps of one run of N_CYCLES at ``frequency``: jbr integrates to the last
-    whole sample."""
-    every = int(round(SAMPLE_DT / DT))
-    n_samples = int(math.ceil(N_CYCLES / frequency / SAMPLE_DT - 1e-9)) + 1
-    return (n_samples - 1) * every
-
-
 def grid(spec: str) -> np.ndarray:
     a, b, n = spec.split(":")
     return np.linspace(float(a), float(b), int(n))
@@ -107,7 +96,7 @@ class Probe:
         self.targets = targets
         self.t = {k: 0.0 for k in targets}
         self.n = {k: 0 for k in targets}
-        self.sizes = {k: [] for k in targets}
+        self.sizes: dict[str, list[int]] = {k: [] for k in targets}
         self._undo: list[tuple[Any, str, Any]] = []
 
     def __enter__(self) -> "Probe":
@@ -134,23 +123,31 @@ class Probe:
         self._undo.clear()
 
 
-def a_mix_of(tr: jbr.Trajectory) -> float:
-    """a_mix of one run; a failed run counts as not good (NaN)."""
-    return jbr.metrics(tr).a_mix if tr.success else float("nan")
+def revision() -> str:
+    r = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], capture_output=True,
+                       text=True, check=False, cwd=Path(__file__).parent)
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True, check=False,
+                           cwd=Path(__file__).parent).stdout.strip()
+    return r.stdout.strip() + (" (with uncommitted changes)" if dirty else "")
+
+
+def median(xs: list[float]) -> float:
+    return float(np.median(xs))
 
 
 # ----------------------------------------------------------------------------- 1. map
 def run_cli_map(freq: str, load: str, out: Path) -> dict:
-    """The real ``jbr map`` command (defaults unless a smaller grid is asked for)."""
+    """The real ``jbr map --report`` command (defaults unless a smaller grid is asked)."""
     exe = Path(sys.executable).with_name("jbr")
     cmd = [str(exe) if exe.exists() else sys.executable, "map", "--out", str(out),
-           "--no-progress"]
+           "--report", str(out / "report"), "--no-progress"]
     if not exe.exists():
         cmd[1:1] = ["-m", "jbr.cli"]
     if (freq, load) != (FULL["freq"], FULL["load"]):
         cmd += ["--frequency", freq, "--load", load]
-    shown = [a for a in cmd[cmd.index("map"):] if a not in ("--out", str(out))]
-    r: dict[str, Any] = {"cmd": "jbr " + " ".join(shown) + " --out TMPDIR"}
+    shown = [a for a in cmd[cmd.index("map"):] if str(out) not in a]
+    r: dict[str, Any] = {"cmd": "jbr " + " ".join(shown).replace("--out --report", "--report")}
     with timed(r, children=True):
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
@@ -162,183 +159,101 @@ def run_cli_map(freq: str, load: str, out: Path) -> dict:
 
     with xr.open_dataset(out / "operating_map.nc") as ds:
         r["ds"] = ds.load()
-    r["files"] = sorted(p.name for p in out.iterdir())
+    r["report_bytes"] = (out / "report" / "index.html").stat().st_size
     return r
 
 
-def map_steps(ds) -> tuple[int, int]:
-    """(simulations, RK4 steps) the map needed: every point at every scan pressure,
-    then one run per bisection step for each point with an open first bracket."""
-    n_scan, n_bis = int(ds.attrs["n_scan"]), int(ds.attrs["n_bisection_steps"])
-    sims = steps = 0
-    for f in ds["frequency"].values:
-        for m in ds["m_load"].values:
-            pt = ds.sel(frequency=f, m_load=m)
-            bracket = not bool(pt["no_solution"]) and not bool(pt["at_lower_bound"])
-            n = n_scan + (n_bis if bracket else 0)
-            sims += n
-            steps += n * steps_per_run(float(f))
-    # the closer look below first crossings adds a few runs the formula cannot know:
-    # count them at the mean steps per run
-    total = int(ds.attrs["n_simulations"])
-    steps += (total - sims) * steps / max(sims, 1)
-    return total, int(steps)
+def map_params(ds) -> list[jbr.Params]:
+    """The scan's parameter sets (every point at every grid pressure)."""
+    return [P0.replace(frequency=float(f), m_load=float(m), p_feed=float(p))
+            for f in ds["frequency"].values for m in ds["m_load"].values
+            for p in ds["p_scan"].values]
+
+
+def engine_baseline(ds) -> dict:
+    """The kernel alone on as many runs as the map simulated: its scan's parameter sets
+    (plus as many again from the start of the list for the bisection runs), one
+    ``simulate_batch`` call, trajectories only."""
+    scan = map_params(ds)
+    n = int(ds.attrs["n_simulations"])
+    plist = (scan * (n // len(scan) + 1))[:n]
+    r: dict[str, Any] = {"n": n}
+    with timed(r):
+        jbr.simulate_batch(plist, n_cycles=N_CYCLES)
+    return r
 
 
 def check_map(ds) -> list[dict]:
-    """Re-simulate the map with jbr.simulate at a few points: the minimum reaches the
-    target (and is the a_mix the map reports), the lower end of the final bracket does
-    not, and a no-solution point stays below target at the top of the range."""
-    width = (P_HI - P_LO) / (int(ds.attrs["n_scan"]) - 1) / 2 ** int(ds.attrs["n_bisection_steps"])
+    """Re-simulate at a few points with jbr.simulate: the robust answer reaches the
+    target there and at every grid pressure of its band, not at the lower end of its
+    final bracket; a point with no answer stays below the target at the grid's top."""
+    band = ds.attrs["band_pa"]
+    spacing = ds.attrs["resolution_pa"]
+    width = spacing / 2 ** int(ds.attrs["n_bisection_steps"])
     flat = ds.stack(pt=("frequency", "m_load"))
-    sol = flat.isel(pt=np.flatnonzero(~flat["no_solution"].values))
-    picks = {int(np.argmin(sol["p_feed_min"].values)): "lowest p_feed_min",
-             int(np.argmax(sol["p_feed_min"].values)): "highest p_feed_min"}
-    nonmono = np.flatnonzero(sol["n_crossings"].values > 1)
-    if nonmono.size:
-        picks.setdefault(int(nonmono[len(nonmono) // 2]), "a_mix not monotonic in p_feed")
+    rob = np.flatnonzero(np.isfinite(flat["p_feed_robust"].values))
+    picks: dict[int, str] = {}
+    if rob.size:
+        vals = flat["p_feed_robust"].values[rob]
+        picks[int(rob[np.argmin(vals)])] = "lowest p_feed_robust"
+        picks.setdefault(int(rob[np.argmax(vals)]), "highest p_feed_robust")
+        iso = rob[flat["flag_isolated"].values[rob]]
+        if iso.size:
+            picks.setdefault(int(iso[len(iso) // 2]), "isolated window below the answer")
     out = []
     for i, why in picks.items():
-        pt = sol.isel(pt=i)
-        f, m, p_min = float(pt["frequency"]), float(pt["m_load"]), float(pt["p_feed_min"])
-        p = P0.replace(frequency=f, m_load=m)
-        a_min = a_mix_of(jbr.simulate(p.replace(p_feed=p_min)))
-        below = None
-        if not bool(pt["at_lower_bound"]):
-            below = a_mix_of(jbr.simulate(p.replace(p_feed=p_min - width)))
-        ok = (a_min >= A_TARGET and math.isclose(a_min, float(pt["a_mix"]), rel_tol=1e-9)
-              and (below is None or not below >= A_TARGET))
-        out.append(dict(why=why, f=f, m=m, p_psig=p_min / jbr.psig(1.0), a=a_min,
-                        a_map=float(pt["a_mix"]), below=below, width_psig=width / jbr.psig(1.0),
-                        ok=ok))
-    nosol = np.flatnonzero(flat["no_solution"].values)
-    if nosol.size:
-        pt = flat.isel(pt=int(nosol[0]))
+        pt = flat.isel(pt=i)
         f, m = float(pt["frequency"]), float(pt["m_load"])
-        a_top = a_mix_of(jbr.simulate(P0.replace(frequency=f, m_load=m, p_feed=P_HI)))
-        out.append(dict(why="no solution in range", f=f, m=m, p_psig=P_HI / jbr.psig(1.0),
-                        a=a_top, a_map=float("nan"), below=None, width_psig=width,
+        p_rob, p_grid = float(pt["p_feed_robust"]), float(pt["p_feed_robust_grid"])
+        base = P0.replace(frequency=f, m_load=m)
+
+        def a_at(p: float) -> float:
+            return jbr.metrics(jbr.simulate(base.replace(p_feed=p))).a_mix
+
+        a_rob = a_at(p_rob)
+        band_p = p_grid + spacing * np.arange(int(round(band / spacing)) + 1)
+        a_band = [a_at(float(p)) for p in band_p]
+        below = None if bool(pt["at_lower_bound"]) or p_rob == p_grid - spacing else \
+            a_at(p_rob - width)
+        ok = (a_rob >= A_TARGET and math.isclose(a_rob, float(pt["a_mix_at_robust"]),
+                                                  rel_tol=1e-9)
+              and min(a_band) >= A_TARGET and (below is None or not below >= A_TARGET))
+        out.append(dict(why=why, f=f, m=m, p_psig=p_rob / PSI, a=a_rob,
+                        a_map=float(pt["a_mix_at_robust"]), band_psig=band_p / PSI,
+                        a_band=a_band, below=below, width_psig=width / PSI, ok=ok))
+    nos = np.flatnonzero(flat["no_solution"].values)
+    if nos.size:
+        pt = flat.isel(pt=int(nos[0]))
+        f, m = float(pt["frequency"]), float(pt["m_load"])
+        p_top = float(ds["p_scan"].values[-1])
+        a_top = jbr.metrics(jbr.simulate(P0.replace(frequency=f, m_load=m, p_feed=p_top))).a_mix
+        out.append(dict(why="no solution in range", f=f, m=m, p_psig=p_top / PSI, a=a_top,
                         ok=not a_top >= A_TARGET))
     return out
 
 
-# ----------------------------------------------------------------------------- 2. naive
-def naive_bisection(points: Sequence[tuple[float, float]],
-                    evaluate: Callable[[list[jbr.Params]], list[float]]) -> dict:
-    """Independent bisection per point, assuming a_mix rises with p_feed: good at 5 psig
-    -> 5 psig; not good at 100 psig -> no solution; else halve [lo, hi] until it is
-    narrower than 0.1 psig and answer hi. ``evaluate`` gives a_mix of a list of runs;
-    all open points are evaluated together (one at a time in the scalar version)."""
-    n = len(points)
-    p_min = np.full(n, np.nan)
-    sims = np.zeros(n, dtype=int)
-
-    def ev(idx: np.ndarray, p: np.ndarray) -> np.ndarray:
-        sims[idx] += 1
-        return np.asarray(evaluate([P0.replace(frequency=points[i][0], m_load=points[i][1],
-                                               p_feed=float(q)) for i, q in zip(idx, p)]))
-
-    every = np.arange(n)
-    good_lo = ev(every, np.full(n, P_LO)) >= A_TARGET
-    p_min[good_lo] = P_LO
-    rest = every[~good_lo]
-    good_hi = ev(rest, np.full(rest.size, P_HI)) >= A_TARGET
-    lo = np.full(n, np.nan)
-    hi = np.full(n, np.nan)
-    lo[rest[good_hi]], hi[rest[good_hi]] = P_LO, P_HI
-    while True:
-        open_ = np.flatnonzero(np.isfinite(lo) & (hi - lo > TOL))
-        if open_.size == 0:
-            break
-        mid = 0.5 * (lo[open_] + hi[open_])
-        up = ev(open_, mid) >= A_TARGET
-        hi[open_[up]] = mid[up]
-        lo[open_[~up]] = mid[~up]
-    sol = np.isfinite(hi)
-    p_min[sol] = hi[sol]
-    return dict(p_min=p_min, sims=sims)
-
-
-def scalar_eval(plist: list[jbr.Params]) -> list[float]:
-    return [a_mix_of(jbr.simulate(p, dt=DT, sample_dt=SAMPLE_DT, n_cycles=N_CYCLES,
-                                  throw=False)) for p in plist]
-
-
-def batch_eval(plist: list[jbr.Params]) -> list[float]:
-    res = jbr.simulate_batch(plist, dt=DT, sample_dt=SAMPLE_DT, n_cycles=N_CYCLES)
-    return [a_mix_of(tr) for tr in res]
-
-
-def subset(n_freq: int, n_load: int, k: int) -> list[int]:
-    """k points spread over the flattened (frequency, load) grid with a stride that is
-    not a multiple of the load count, so they cover the frequencies and the loads."""
-    n = n_freq * n_load
-    stride = max(1, n // k)
-    while stride > 1 and math.gcd(stride, n_load) != 1:
-        stride -= 1
-    start = (n - stride * (k - 1) - 1) // 2
-    return [start + stride * j for j in range(k)]
-
-
-def compare(p_naive: np.ndarray, p_map: np.ndarray) -> list[tuple[str, str]]:
-    """Per point: (who is wrong, how). Both methods only ever answer a pressure where
-    a_mix >= target was simulated, so where they differ by more than the 0.1-psig
-    tolerance the higher answer is not the least pressure: that method is wrong. A
-    "no solution" against a found one is wrong too. ("", "") where they agree."""
+# ----------------------------------------------------------------------- 2. resolution
+def run_resolutions(freq: str, load: str, resolutions: tuple[float, ...]) -> list[dict]:
     out = []
-    for a, b in zip(p_naive, p_map):
-        if np.isnan(a) and np.isnan(b):
-            out.append(("", ""))
-        elif np.isnan(a):
-            out.append(("naive", "says no solution; the map found one"))
-        elif np.isnan(b):
-            out.append(("map", "says no solution; the naive bisection found one"))
-        elif abs(a - b) <= TOL * (1 + 1e-9):
-            out.append(("", ""))
-        elif a > b:
-            out.append(("naive", "too high: bisected past the first good window"))
-        else:
-            out.append(("map", "too high: a good window between two scan pressures"))
+    for res in resolutions:
+        r: dict[str, Any] = {"res": res}
+        with timed(r):
+            ds = jbr.operating_map(frequency=grid(freq), m_load=grid(load),
+                                   resolution=jbr.psig(res), progress=False)
+        r["ds"] = ds
+        out.append(r)
+    fine = out[-1]["ds"]
+    for r in out:
+        for name in ("min", "robust"):
+            a = r["ds"][f"p_feed_{name}_psig"].values
+            b = fine[f"p_feed_{name}_psig"].values
+            both = np.isfinite(a) & np.isfinite(b)
+            r[f"moved_{name}"] = int(np.sum(np.isfinite(a) != np.isfinite(b))
+                                     + np.sum(both & (np.abs(a - b) > r["res"])))
     return out
 
 
-def run_naive(ds, n_points: int) -> dict:
-    freqs, loads = ds["frequency"].values, ds["m_load"].values
-    points = [(float(f), float(m)) for f in freqs for m in loads]
-    p_map = ds["p_feed_min"].values.reshape(-1)
-    # (a) all points, the same decisions in batched calls: counts and correctness
-    r_all: dict[str, Any] = {}
-    with timed(r_all):
-        rep = naive_bisection(points, batch_eval)
-    r_all.update(rep)
-    r_all["verdict"] = compare(rep["p_min"], p_map)
-    r_all["steps"] = int(sum(s * steps_per_run(f) for s, (f, _) in zip(rep["sims"], points)))
-    # (b) the subset, scalar: one jbr.simulate per evaluation, one point at a time
-    idx = subset(len(freqs), len(loads), n_points)
-    r_sub: dict[str, Any] = {"idx": idx, "per_point": []}
-    with timed(r_sub):
-        for i in idx:
-            t0 = time.perf_counter()
-            one = naive_bisection([points[i]], scalar_eval)
-            r_sub["per_point"].append(dict(i=i, f=points[i][0], m=points[i][1],
-                                           p=float(one["p_min"][0]), sims=int(one["sims"][0]),
-                                           wall=time.perf_counter() - t0))
-    sub_p = np.array([d["p"] for d in r_sub["per_point"]])
-    r_sub["sims"] = int(sum(d["sims"] for d in r_sub["per_point"]))
-    r_sub["steps"] = int(sum(d["sims"] * steps_per_run(d["f"]) for d in r_sub["per_point"]))
-    r_sub["verdict"] = [r_all["verdict"][i] for i in idx]
-    r_sub["same_as_batched"] = bool(np.array_equal(sub_p, rep["p_min"][idx], equal_nan=True)
-                                    and all(d["sims"] == rep["sims"][d["i"]]
-                                            for d in r_sub["per_point"]))
-    # extrapolation: the scalar cost per RK4 step measured on the subset, times the
-    # exact RK4 steps the naive needs on all points
-    r_sub["s_per_step"] = r_sub["wall"] / r_sub["steps"]
-    r_all["extrapolated_wall"] = r_sub["s_per_step"] * r_all["steps"]
-    r_all["points"] = points
-    return dict(all=r_all, sub=r_sub)
-
-
-# ----------------------------------------------------------------------------- 3. sweep
+# ----------------------------------------------------------------------------- 4. sweep
 def axis_text(name: str, v: np.ndarray) -> str:
     lab = jbr.to_psig(v) if name == "p_feed" else v
     call = f"linspace({lab[0]:g}, {lab[-1]:g}, {len(v)})"
@@ -355,179 +270,156 @@ def sweep_params(axes: dict[str, np.ndarray]) -> list[jbr.Params]:
 def run_sweep(axes: dict[str, np.ndarray], n_check: int = 4) -> dict:
     plist = sweep_params(axes)
     n = len(plist)
-    steps = int(sum(steps_per_run(p.frequency) for p in plist))
     check_idx = sorted({0, n // 3, (2 * n) // 3, n - 1})[:n_check]
-    # engine baseline: the same parameter sets in one simulate_batch call
     base: dict[str, Any] = {}
     with Probe({"kernel": (jbr._core, "run_batch")}) as pb, timed(base):
-        res = jbr.simulate_batch(plist, dt=DT, sample_dt=SAMPLE_DT, n_cycles=N_CYCLES)
+        res = jbr.simulate_batch(plist, n_cycles=N_CYCLES)
     base["kernel"] = pb.t["kernel"]
     base["ok"] = int(np.sum(res.success))
     base_metrics = {i: jbr.metrics(res[i]) for i in check_idx}
     del res
-    # the sweep: chunks through the batch kernel, reduced to §9 metrics
     sw: dict[str, Any] = {}
     targets = {"kernel": (jbr._core, "run_batch"),
                "simulate_batch": (SWEEP_MOD, "simulate_batch"),
                "metrics": (SWEEP_MOD, "metrics_arrays"),
                "dataset": (SWEEP_MOD, "_dataset")}
     with Probe(targets) as pb, timed(sw):
-        ds = jbr.sweep(P0, progress=False, dt=DT, sample_dt=SAMPLE_DT, n_cycles=N_CYCLES,
-                       **axes)
+        ds = jbr.sweep(P0, progress=False, n_cycles=N_CYCLES, **axes)
     sw.update({k: pb.t[k] for k in targets})
     sw["chunks"] = pb.n["kernel"]
     sw["chunk_size"] = max(pb.sizes["simulate_batch"], default=0)
     sw["elapsed_attr"] = float(ds.attrs["elapsed_s"])
     sw["ok"] = int(ds["success"].sum())
-    # answer check: sweep metrics = jbr.metrics(jbr.simulate(p)) = metrics of the
-    # baseline's trajectories, at a few points
-    flat = {k: ds[k].values.reshape(-1) for k in jbr.metrics(jbr.simulate(plist[0])).to_dict()}
+    names = [k for k in jbr.metrics(jbr.simulate(plist[0])).to_dict() if k != "steady"]
+    flat = {k: ds[k].values.reshape(-1) for k in names}
     checks = []
     for i in check_idx:
-        ref = jbr.metrics(jbr.simulate(plist[i], dt=DT, sample_dt=SAMPLE_DT, n_cycles=N_CYCLES))
-        dev = max(abs(flat[k][i] - v) / max(abs(v), 1e-300) for k, v in ref.to_dict().items())
-        dev_b = max(abs(getattr(base_metrics[i], k) - v) for k, v in ref.to_dict().items())
-        checks.append(dict(i=i, p=plist[i], a_mix=ref.a_mix, dev=dev, dev_base=dev_b,
-                           ok=dev <= 1e-12 and dev_b == 0.0))
-    return dict(n=n, steps=steps, base=base, sweep=sw, checks=checks,
-                axes_text=", ".join(axis_text(k, v) for k, v in axes.items()),
-                chunk_size=sw["chunk_size"])
+        ref = jbr.metrics(jbr.simulate(plist[i], n_cycles=N_CYCLES))
+        rd = {k: float(getattr(ref, k)) for k in names}
+        dev = max(abs(flat[k][i] - v) / max(abs(v), 1e-300) for k, v in rd.items()
+                  if np.isfinite(v))
+        dev_b = max(abs(float(getattr(base_metrics[i], k)) - v) for k, v in rd.items()
+                    if np.isfinite(v))
+        checks.append(dict(i=i, dev=dev, dev_base=dev_b, ok=dev <= 1e-12 and dev_b == 0.0))
+    return dict(n=n, base=base, sweep=sw, checks=checks,
+                axes_text=", ".join(axis_text(k, v) for k, v in axes.items()))
 
 
 # ----------------------------------------------------------------------------- report
-def fmt_e(x: float) -> str:
-    m, e = f"{x:.2e}".split("e")
-    return f"{m}×10^{int(e)}"
-
-
-def render(M: dict, N: dict, S: dict, map_chk: list[dict], quick: bool, t_total: float) -> str:
-    ds = M["ds"]
-    sims, steps = map_steps(ds)
+def render(maps: list[dict], B: dict, R: list[dict], S: dict, chk: list[dict],
+           quick: bool, t_total: float) -> str:
+    ds = maps[0]["ds"]
+    a = ds.attrs
     npts = ds["frequency"].size * ds["m_load"].size
-    n_no = int(ds["no_solution"].sum())
-    n_nonmono = int((ds["n_crossings"] > 1).sum())
-    psi = jbr.psig(1.0)
     L: list[str] = []
     add = L.append
-    add("## map: the operating map and sweeps (issue 3)\n")
-    add(f"Rig `jbr.Params()`, {N_CYCLES} cycles per run at dt = {DT:g} s, metrics of the "
-        f"last 5 cycles, target a_mix ≥ {A_TARGET:g} m/s², p_feed 5–100 psig to 0.1 psig. "
-        f"2 logical cores shared with other jobs: every timing gives the 1-min load "
-        f"average before → after it and the CPU time the benchmark got (CPU/wall = cores "
-        f"used; 2.0 would be the whole machine).\n")
-
-    # 1. map
-    d = M
-    add(f"### 1. `{d['cmd']}`\n")
+    add("## map: the operating map and sweeps (issues 3, 10)\n")
+    add(f"Code revision **{revision()}**. Rig `jbr.Params()`, {N_CYCLES} measured-for cycles "
+        f"+ 1 unmeasured per run (MODEL.md v2 §9) at dt = {a['dt']:g} s, metrics of the "
+        f"last {a['n_measure']} of the {N_CYCLES}, target a_mix ≥ {A_TARGET:g} m/s², "
+        f"p_feed {a['p_range_pa'][0] / PSI:g}–{a['p_range_pa'][1] / PSI:g} psig on a "
+        f"{a['resolution_pa'] / PSI:g}-psig grid, bisection to {a['tol_pa'] / PSI:g} psig, "
+        f"robust band {a['band_pa'] / PSI:g} psig. 2 logical cores, possibly shared: each "
+        "timing gives the CPU time next to the wall time and the 1-min load average.\n")
+    walls = [m["wall"] for m in maps]
+    comps = [float(m["ds"].attrs["elapsed_s"]) for m in maps]
+    cpus = [m["cpu"] for m in maps]
+    add(f"### 1. `{maps[0]['cmd']} --out TMPDIR`\n")
     add(f"- {ds['frequency'].size} frequencies × {ds['m_load'].size} loads = {npts} points; "
-        f"{ds.attrs['n_scan']}-point scan + {ds.attrs['n_bisection_steps']} batched "
-        f"bisection steps: **{int(ds.attrs['n_simulations']):,} simulations** "
-        f"({steps / 1e6:.0f}×10^6 RK4 steps)"
-        + ("" if sims == int(ds.attrs["n_simulations"]) else
-           f" [step count from {sims} sims: MISMATCH]") + ".")
-    add(f"- **{d['wall']:.1f} s end to end** (the command in a subprocess: start-up, "
-        f"map, figure, CSV, netCDF); the map computation itself "
-        f"{float(ds.attrs['elapsed_s']):.1f} s = {steps / float(ds.attrs['elapsed_s']):.3g} "
-        f"RK4 steps/s. CPU {d['cpu']:.1f} s (CPU/wall {d['cpu'] / d['wall']:.2f}); load "
-        f"{d['load_before']:.2f} → {d['load_after']:.2f}.")
-    add(f"- The command's own estimate before it started: {d['estimate']:g} s "
-        f"(from a throughput measured at start, {SWEEP_MOD.lane_steps_per_second():.2e} "
-        f"lane-steps/s per core); real time / estimate = "
-        f"{float(ds.attrs['elapsed_s']) / d['estimate']:.2f}.")
-    verdict = "met" if d["wall"] < MAP_TARGET_S else "missed"
-    add(f"- Target < {MAP_TARGET_S:g} s: **{verdict}**.")
-    add(f"- Result: {npts - n_no} points with a solution, {n_no} with none in range, "
-        f"{n_nonmono} where a_mix crosses the target more than once along the scan (not "
-        f"monotonic in p_feed). The command printed:\n")
-    add("```\n" + d["stdout"] + "\n```\n")
+        f"{a['n_scan']} grid pressures + {a['n_bisection_steps']} batched bisection steps: "
+        f"**{a['n_simulations']:,} simulations**.")
+    add(f"- **{median(walls):.1f} s end to end** (median of {len(maps)} runs of the command "
+        f"in a subprocess: start-up, map, figure, CSV, netCDF, HTML report; runs: "
+        f"{', '.join(f'{w:.1f}' for w in walls)} s); the map computation itself "
+        f"**{median(comps):.1f} s** (median); CPU {median(cpus):.1f} s (CPU/wall "
+        f"{median(cpus) / median(walls):.2f}); load {maps[0]['load_before']:.2f} → "
+        f"{maps[-1]['load_after']:.2f}.")
+    add(f"- Baseline in the same run: the kernel alone, {B['n']:,} runs of the map's "
+        f"parameter sets in one `simulate_batch` call: {B['wall']:.1f} s (CPU "
+        f"{B['cpu']:.1f} s). Map computation / kernel alone = "
+        f"**{median(comps) / B['wall']:.2f}** (search, metrics, Dataset).")
+    add(f"- The command's own estimate before it started: {maps[0]['estimate']:.0f} s.")
+    add(f"- Target < {MAP_TARGET_S:g} s end to end: "
+        f"**{'met' if median(walls) < MAP_TARGET_S else 'missed'}**. The report page is "
+        f"{maps[0]['report_bytes'] / 1e6:.1f} MB (images embedded).")
+    add("\nThe command printed:\n\n```\n" + maps[0]["stdout"] + "\n```\n")
 
-    # 2. naive
-    A, B_ = N["all"], N["sub"]
-    sub_pts = ", ".join(f"({p['f']:g} Hz, {p['m']:g} kg)" for p in B_["per_point"])
-    n_sub = len(B_["idx"])
-    def count(verdicts, who):
-        return sum(1 for w, _ in verdicts if w == who)
-
-    add("### 2. Naive: independent scalar bisection per point\n")
-    add("Each point alone: a_mix at 5 psig (good → 5 psig), at 100 psig (not good → no "
-        "solution), then bisection of [5, 100] psig to 0.1 psig assuming monotonicity "
-        "(10 halvings), one `jbr.simulate` + `jbr.metrics` per evaluation.\n")
-    add(f"- **Timed on {n_sub} of the {npts} points** (a stride of {B_['idx'][1] - B_['idx'][0] if n_sub > 1 else 1} points through the "
-        f"flattened frequency × load grid, prime to the load count so the subset spans "
-        f"the loads and frequencies; fixed in advance, not picked from the map): {sub_pts}. "
-        f"{B_['sims']} simulations, {B_['steps'] / 1e6:.1f}×10^6 RK4 steps, "
-        f"**{B_['wall']:.1f} s** (CPU {B_['cpu']:.1f} s; load {B_['load_before']:.2f} → "
-        f"{B_['load_after']:.2f}) = {B_['s_per_step'] * 1e9:.0f} ns per RK4 step (one "
-        f"useful lane of an 8-lane block, one thread).")
-    add(f"- **All {npts} points, extrapolated**: the same decisions replayed in batched "
-        f"calls give the exact count, **{int(A['sims'].sum()):,} simulations** "
-        f"({A['steps'] / 1e6:.0f}×10^6 RK4 steps); at the subset's measured cost per step "
-        f"that is **≈ {A['extrapolated_wall']:.0f} s** "
-        f"({A['extrapolated_wall'] / 60:.1f} min), "
-        f"**{A['extrapolated_wall'] / d['wall']:.1f}× the `jbr map` time** "
-        f"({A['extrapolated_wall'] / float(ds.attrs['elapsed_s']):.1f}× its computation) "
-        f"for {int(A['sims'].sum()) / int(ds.attrs['n_simulations']):.2f}× its simulations. "
-        f"The batched replay itself took {A['wall']:.1f} s: the speed of `jbr map` comes "
-        f"from batching, not from the search; the scan is what its extra simulations "
-        f"buy, and it is what makes the answers right (below).")
-    add(f"- The scalar runs on the subset gave exactly the replay's answers and "
-        f"counts: **{'yes' if B_['same_as_batched'] else 'NO'}**.")
-    add(f"- **Wrong against the scan + bisection map** (differs by more than 0.1 psig or "
-        f"disagrees on whether a solution exists, and the map's answer is the lower one): "
-        f"**{count(B_['verdict'], 'naive')} of the {n_sub} timed points**, "
-        f"{count(A['verdict'], 'naive')} of all {npts} in the replay. Both methods only "
-        f"answer pressures where a_mix ≥ {A_TARGET:g} was simulated, so the higher of two "
-        f"differing answers is wrong; the other way round the naive bisection caught the "
-        f"map out at {count(B_['verdict'], 'map')} timed and {count(A['verdict'], 'map')} "
-        f"replayed points (good windows narrower than the "
-        f"{(P_HI - P_LO) / (int(ds.attrs['n_scan']) - 1) / psi:g}-psig scan spacing).")
-    if any(w for w, _ in A["verdict"]):
-        add("\n| frequency | load | naive p_min | map p_min | map n_crossings | wrong | why |")
-        add("|---:|---:|---:|---:|---:|---|---|")
-        pm = ds["p_feed_min"].values.reshape(-1)
-        nc = ds["n_crossings"].values.reshape(-1)
-        for i, (who, why) in enumerate(A["verdict"]):
-            if not who:
-                continue
-            f, m = A["points"][i]
-            pn = A["p_min"][i]
-            tag = " (timed)" if i in B_["idx"] else ""
-            add(f"| {f:g} Hz | {m:g} kg | "
-                + ("none" if np.isnan(pn) else f"{pn / psi:.2f} psig") + " | "
-                + ("none" if np.isnan(pm[i]) else f"{pm[i] / psi:.2f} psig")
-                + f" | {nc[i]} | {who}{tag} | {why} |")
+    add("### 2. What the resolution costs and buys\n")
+    add("The same map in process (`jbr.operating_map`) at each grid spacing; *moved*: "
+        "points whose answer differs from the finest grid's by more than that spacing, "
+        "or exists on one grid only.\n")
+    add("| resolution | grid pressures | simulations | wall | CPU | p_feed_min moved | "
+        "p_feed_robust moved |")
+    add("|---:|---:|---:|---:|---:|---:|---:|")
+    for r in R:
+        d = r["ds"].attrs
+        add(f"| {r['res']:g} psig | {d['n_scan']} | {d['n_simulations']:,} | "
+            f"{r['wall']:.1f} s | {r['cpu']:.1f} s | {r['moved_min']} of {npts} | "
+            f"{r['moved_robust']} of {npts} |")
     add("")
 
-    # 3. sweep
-    b, s = S["base"], S["sweep"]
-    n, st = S["n"], S["steps"]
-    ratio = b["wall"] / s["wall"]
-    ratio_cpu = b["cpu"] / s["cpu"]
-    outside = s["wall"] - s["kernel"]
-    add(f"### 3. A {n:,}-run sweep vs the engine's batch throughput\n")
-    add(f"`jbr.sweep({S['axes_text']})`, {st / 1e6:.0f}×10^6 RK4 steps, default chunks "
-        f"of {S['chunk_size']} runs ({s['chunks']} kernel calls); the baseline is "
-        f"`jbr.simulate_batch` on the same {n:,} parameter sets in one call (trajectories "
-        f"returned, no metrics).\n")
-    add("| | wall | runs/s | RK4 steps/s | CPU | cores got (CPU/wall) | load before → after |")
-    add("|---|---:|---:|---:|---:|---:|---|")
-    for label, r in (("engine: `simulate_batch`, one call", b), ("`jbr.sweep`", s)):
-        add(f"| {label} | {r['wall']:.1f} s | {n / r['wall']:.0f} | {fmt_e(st / r['wall'])} "
-            f"| {r['cpu']:.1f} s | {r['cpu'] / r['wall']:.2f} | {r['load_before']:.2f} → "
-            f"{r['load_after']:.2f} |")
-    add(f"\n**Throughput ratio sweep / engine: {ratio_cpu:.3f} by CPU time** (work done per "
-        f"CPU-second, the comparison the other jobs on the machine disturb least); "
-        f"{ratio:.3f} by wall time, which mostly says how many of the 2 cores the other "
-        f"jobs left to each run ({b['cpu'] / b['wall']:.2f} vs {s['cpu'] / s['wall']:.2f}). "
-        f"The split of the sweep's own wall time, measured inside the same run, does not "
-        f"depend on the load:\n")
+    add("### 3. What the default map says\n")
+    counts = [
+        ("have a p_feed_min", np.isfinite(ds["p_feed_min"].values)),
+        ("have a p_feed_robust", np.isfinite(ds["p_feed_robust"].values)),
+        ("p_feed_robust > p_feed_min (the least pressure is no operating point)",
+         ds["p_feed_robust"].values > ds["p_feed_min"].values + 1e-6),
+        ("no pressure in range reaches the target", ds["no_solution"].values),
+        ("no band in range holds", ds["no_robust"].values),
+        ("flagged isolated", ds["flag_isolated"].values),
+        ("flagged not periodic at the answer", ds["flag_not_periodic"].values),
+        ("flagged impact-driven at the answer", ds["flag_impact"].values),
+        ("flagged (any)", ds["flagged"].values),
+        ("a_mix crosses the target more than once along the grid",
+         ds["n_crossings"].values > 1),
+    ]
+    add("| points that … | count of " + str(npts) + " |")
+    add("|---|---:|")
+    for name, v in counts:
+        add(f"| {name} | {int(np.sum(v))} |")
+    st = ds["steady_at_robust"].values
+    has = np.isfinite(ds["p_feed_robust"].values)
+    classes = {c: int(np.sum(st[has] == c)) for c in ("periodic", "period-2", "unsettled")}
+    imp = np.maximum(ds["impact_speed_bottom_at_robust"].values,
+                     ds["impact_speed_top_at_robust"].values)[has]
+    air = ds["air_nlpm_at_robust"].values[has]
+    if has.any():
+        add(f"\nAt the {int(has.sum())} robust answers: steady state "
+            + ", ".join(f"{k} {v}" for k, v in classes.items())
+            + f"; largest impact speed median {np.median(imp):.2f} m/s (max {imp.max():.2f}); "
+            f"air consumption {air.min():.0f}–{air.max():.0f} NL/min (median "
+            f"{np.median(air):.0f}).")
+    rec = jbr.recommended(ds)
+    if len(rec):
+        add("\nRecommended operating point per load (least air at p_feed_robust):\n")
+        add("| load | frequency | p_feed_robust | air | largest impact speed | steady |")
+        add("|---:|---:|---:|---:|---:|---|")
+        for _, r in rec.iterrows():
+            add(f"| {r['load_kg']:g} kg | {r['frequency_hz']:g} Hz | "
+                f"{r['p_feed_robust_psig']:.1f} psig | {r['air_nlpm']:.0f} NL/min | "
+                f"{r['impact_speed_m_s']:.2f} m/s | {r['steady']} |")
+    add("")
+
+    b, s, n = S["base"], S["sweep"], S["n"]
+    add(f"### 4. A {n:,}-run sweep vs the engine's batch throughput\n")
+    add(f"`jbr.sweep({S['axes_text']})`, default chunks of {s['chunk_size']} runs "
+        f"({s['chunks']} kernel calls); the baseline is `jbr.simulate_batch` on the same "
+        f"{n:,} parameter sets in one call (trajectories returned, no metrics).\n")
+    add("| | wall | runs/s | CPU | CPU/wall | load before → after |")
+    add("|---|---:|---:|---:|---:|---|")
+    for name, r in (("engine: `simulate_batch`, one call", b), ("`jbr.sweep`", s)):
+        add(f"| {name} | {r['wall']:.1f} s | {n / r['wall']:.0f} | {r['cpu']:.1f} s | "
+            f"{r['cpu'] / r['wall']:.2f} | {r['load_before']:.2f} → {r['load_after']:.2f} |")
+    add(f"\nThroughput ratio sweep / engine: **{b['cpu'] / s['cpu']:.3f} by CPU time**, "
+        f"{b['wall'] / s['wall']:.3f} by wall time. The split of the sweep's wall time:\n")
     add("| part of the sweep | time | share |")
     add("|---|---:|---:|")
     parts = [
         ("kernel (`_core.run_batch`, summed over chunks)", s["kernel"]),
         ("engine Python layer (`simulate_batch` checks, packing, Trajectory objects)",
          s["simulate_batch"] - s["kernel"]),
-        ("metric reduction (`metrics_arrays`: resample, Savitzky–Golay, peaks)", s["metrics"]),
+        ("metric reduction (`metrics_arrays`: resample, Savitzky–Golay, peaks, impacts, air)",
+         s["metrics"]),
         ("rest of the chunk loop (per-run dt checks, grouping, storing)",
          s["elapsed_attr"] - s["simulate_batch"] - s["metrics"]),
         ("set-up and result (Params of the product, axis checks, Dataset)",
@@ -535,42 +427,32 @@ def render(M: dict, N: dict, S: dict, map_chk: list[dict], quick: bool, t_total:
     ]
     for name, t in parts:
         add(f"| {name} | {t:.2f} s | {100 * t / s['wall']:.1f}% |")
-    over = outside / s["wall"]
+    over = (s["wall"] - s["kernel"]) / s["wall"]
     add(f"\nPython overhead of the sweep (everything but the kernel): **{100 * over:.1f}%** "
         f"of its wall time (target < {100 * OVERHEAD_TARGET:g}%: "
-        f"**{'met' if over < OVERHEAD_TARGET else 'missed'}**); of that, the chunking and "
-        f"reduction proper (everything but the kernel and the engine's own Python layer, "
-        f"which the one-call baseline pays too): "
-        f"{100 * (outside - (s['simulate_batch'] - s['kernel'])) / s['wall']:.1f}%. "
-        f"For comparison the baseline spent {b['kernel']:.1f} s of its {b['wall']:.1f} s "
-        f"in the kernel ({100 * (1 - b['kernel'] / b['wall']):.1f}% Python). The sweep's "
-        f"{s['chunks']} kernel calls took {s['kernel'] / b['kernel']:.2f}× the one call's "
-        f"kernel time: the load of the other jobs, plus the tail of each chunk, where one "
-        f"thread waits for the other's last block.\n")
+        f"**{'met' if over < OVERHEAD_TARGET else 'missed'}**).\n")
 
-    # checks
     add("### Answer checks\n")
-    for c in map_chk:
+    for c in chk:
         if c["why"] == "no solution in range":
-            add(f"- Map, {c['why']} ({c['f']:g} Hz, {c['m']:g} kg): `jbr.simulate` at "
-                f"100 psig gives a_mix = {c['a']:.2f} m/s² < {A_TARGET:g}: "
+            add(f"- {c['why']} ({c['f']:g} Hz, {c['m']:g} kg): `jbr.simulate` at "
+                f"{c['p_psig']:g} psig gives a_mix = {c['a']:.2f} m/s² < {A_TARGET:g}: "
                 f"**{'pass' if c['ok'] else 'FAIL'}**.")
             continue
         below = ("" if c["below"] is None else
-                 f"; at p_feed_min − {c['width_psig']:.4f} psig (the lower end of the final "
-                 f"bracket) {c['below']:.2f} m/s² < {A_TARGET:g}")
-        add(f"- Map, {c['why']} ({c['f']:g} Hz, {c['m']:g} kg): `jbr.simulate` at "
-            f"p_feed_min = {c['p_psig']:.3f} psig gives a_mix = {c['a']:.3f} m/s² ≥ "
-            f"{A_TARGET:g} (map: {c['a_map']:.3f}){below}: **{'pass' if c['ok'] else 'FAIL'}**.")
+                 f"; at p_feed_robust − {c['width_psig']:.4f} psig (the lower end of the "
+                 f"final bracket) {c['below']:.2f} m/s² < {A_TARGET:g}")
+        band = ", ".join(f"{p:g}: {x:.1f}" for p, x in zip(c["band_psig"], c["a_band"]))
+        add(f"- {c['why']} ({c['f']:g} Hz, {c['m']:g} kg): `jbr.simulate` at p_feed_robust "
+            f"= {c['p_psig']:.3f} psig gives a_mix = {c['a']:.3f} m/s² (map: "
+            f"{c['a_map']:.3f}); over the band's grid pressures (psig: m/s²) {band}{below}: "
+            f"**{'pass' if c['ok'] else 'FAIL'}**.")
     worst = max(c["dev"] for c in S["checks"])
-    add(f"- Sweep, {len(S['checks'])} points (flat indices "
-        f"{', '.join(str(c['i']) for c in S['checks'])}): all five metrics against "
+    add(f"- Sweep, {len(S['checks'])} points: every scalar §9 metric against "
         f"`jbr.metrics(jbr.simulate(p))`, worst relative difference {worst:.1e}; the "
         f"baseline's trajectories give the same metrics exactly: "
         f"**{'pass' if all(c['ok'] for c in S['checks']) else 'FAIL'}**. Runs that "
-        f"integrated: sweep {s['ok']:,}/{n:,}, baseline {b['ok']:,}/{n:,}.")
-    add(f"- Naive scalar runs = batched replay on the timed subset: "
-        f"**{'pass' if N['sub']['same_as_batched'] else 'FAIL'}**.\n")
+        f"integrated: sweep {s['ok']:,}/{n:,}, baseline {b['ok']:,}/{n:,}.\n")
     add(f"Benchmark wall time {t_total:.0f} s" + (" (`--quick`)." if quick else "."))
     return "\n".join(L)
 
@@ -578,31 +460,32 @@ def render(M: dict, N: dict, S: dict, map_chk: list[dict], quick: bool, t_total:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true",
-                    help="3x3 map, 3 naive points, 10^3-run sweep; does not write RESULTS.md")
+                    help="3x3 map, two resolutions, 10^3-run sweep; does not write RESULTS.md")
     ap.add_argument("--no-write", action="store_true", help="print, do not write RESULTS.md")
+    ap.add_argument("--repeat", type=int, help="runs of the jbr map command (default 3)")
     args = ap.parse_args(argv)
-    cfg = QUICK if args.quick else FULL
+    cfg = dict(QUICK if args.quick else FULL)
+    if args.repeat:
+        cfg["repeat"] = args.repeat
     write = not (args.no_write or args.quick)
     t_start = time.perf_counter()
-
-    with tempfile.TemporaryDirectory(prefix="bench_map_") as tmp:
-        print(f"1/3 jbr map ({cfg['freq']} Hz x {cfg['load']} kg) ...", flush=True)
-        M = run_cli_map(cfg["freq"], cfg["load"], Path(tmp))
-    print(f"    {M['wall']:.1f} s, {int(M['ds'].attrs['n_simulations'])} simulations; "
-          "checking the map ...", flush=True)
-    map_chk = check_map(M["ds"])
-    print(f"2/3 naive bisection ({cfg['naive_points']} points scalar, all batched) ...",
-          flush=True)
-    N = run_naive(M["ds"], cfg["naive_points"])
-    print(f"    subset {N['sub']['wall']:.1f} s; extrapolated {N['all']['extrapolated_wall']:.0f} s",
-          flush=True)
+    maps = []
+    for k in range(cfg["repeat"]):
+        with tempfile.TemporaryDirectory(prefix="bench_map_") as tmp:
+            print(f"1/4 jbr map ({cfg['freq']} Hz x {cfg['load']} kg), run {k + 1} ...",
+                  flush=True)
+            maps.append(run_cli_map(cfg["freq"], cfg["load"], Path(tmp)))
+        print(f"    {maps[-1]['wall']:.1f} s", flush=True)
+    B = engine_baseline(maps[0]["ds"])
+    chk = check_map(maps[0]["ds"])
+    print("2/4 resolutions ...", flush=True)
+    R = run_resolutions(cfg["freq"], cfg["load"], cfg["resolutions"])
     n_sweep = math.prod(len(v) for v in cfg["sweep"].values())
-    print(f"3/3 {n_sweep}-run sweep and the engine baseline ...", flush=True)
+    print(f"3/4 {n_sweep}-run sweep and the engine baseline ...", flush=True)
     S = run_sweep(cfg["sweep"])
-    md = render(M, N, S, map_chk, args.quick, time.perf_counter() - t_start)
+    md = render(maps, B, R, S, chk, args.quick, time.perf_counter() - t_start)
     print(md)
-    ok = (all(c["ok"] for c in map_chk) and all(c["ok"] for c in S["checks"])
-          and N["sub"]["same_as_batched"])
+    ok = all(c["ok"] for c in chk) and all(c["ok"] for c in S["checks"])
     if write:
         from _results import write_section
 
