@@ -94,3 +94,34 @@ def test_unstable_dt_rejected_up_front():
 
 def test_empty_batch():
     assert len(jbr.simulate_batch([])) == 0
+
+
+def block_plan(n: int, threads: int) -> list[int]:
+    """The kernel's block widths for ``n`` runs on ``threads`` threads (batch.cpp: wide
+    blocks while every thread still gets one, then narrow ones)."""
+    wide, narrow = jbr._core.N_WIDE_LANES, jbr._core.N_LANES
+    out, k = [], 0
+    while k < n:
+        w = wide if n - k >= wide * threads else narrow
+        out.append(w)
+        k += w
+    return out
+
+
+def test_results_bit_identical_across_thread_counts():
+    # 61 runs of varied parameters, effects and lengths (the kernel sorts them longest
+    # first): the block plan differs between these thread counts (wide blocks but the
+    # tail at 1 thread, fewer wide ones at 2 and 3, all narrow at 5 and 8; the default
+    # is the core count) and the last block is padded
+    n = 61
+    t_end = list(0.06 + 0.1 * np.random.default_rng(4).random(n))
+    plans = {t: block_plan(n, t) for t in (1, 2, 3, 5, 8)}
+    assert len({tuple(p) for p in plans.values()}) >= 3, plans
+    assert all(sum(p) > n for p in plans.values())  # a padded last block everywhere
+    params = varied_params(n, seed=3)
+    ref = jbr.simulate_batch(params, t_end=t_end, threads=1)
+    assert ref.success.all()
+    for threads in (2, 3, 5, 8, None):
+        res = jbr.simulate_batch(params, t_end=t_end, threads=threads)
+        for i in range(n):
+            assert same(ref[i], res[i]), f"run {i} differs at threads={threads}"
