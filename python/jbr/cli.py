@@ -8,7 +8,7 @@ import importlib
 import sys
 import time
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from .params import FIELD_NAMES, FIELDS, Params, psig
 
@@ -318,7 +318,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         _confirm_cost(est, args, f"this sweep ({len(probe)} runs)")
     t0 = time.perf_counter()
     ds = sweep(base, threads=args.threads, executor=_executor(args),
-               progress=False if args.no_progress else None, n_cycles=args.cycles, **axes)
+               progress=False if args.no_progress else None, n_cycles=args.cycles,
+               n_measure=min(5, args.cycles), **axes)  # as simulate: the last 5 at most
     elapsed = time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -359,14 +360,42 @@ def _expand(paths: Sequence[str]) -> list[str]:
 
 
 def _seconds(text: str, what: str) -> float:
+    import math
+
     body, unit = _split_unit(text)
     factor = {"": 1.0, "s": 1.0, "ms": 1e-3}.get(unit)
+    allowed = "allowed: a time in s or ms, e.g. 2ms or 0.002"
     if factor is None:
-        raise ValueError(f"{what} {text!r}: use s or ms, e.g. 2ms")
+        raise ValueError(f"{what} {text!r}: unknown unit {unit!r}; {allowed}")
     try:
-        return float(body) * factor
+        v = float(body) * factor
     except ValueError:
-        raise ValueError(f"{what} {text!r}: not a time") from None
+        raise ValueError(f"{what} {text!r}: not a time; {allowed}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{what} {text!r}: not a finite time; {allowed}")
+    return v
+
+
+def _observation(text: str) -> Any:
+    """The Observation of ``--lag TEXT``, its range checked and named as --lag."""
+    from .observe import Observation
+
+    lag = _seconds(text, "--lag")
+    try:
+        return Observation(lag=lag)
+    except ValueError as exc:
+        raise ValueError(f"--lag {text!r}: {exc}") from None
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed: a whole number >= 1")
+    return v
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
@@ -374,13 +403,15 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
     from .fit import fit
     from .measure import read_measurement
-    from .observe import Observation
 
-    files = _expand(args.data)
-    runs = [read_measurement(f) for f in files]
+    obs = _observation(args.lag)
     base = params_from_args(args)
     free = tuple(x.strip() for x in args.free.split(",") if x.strip())
-    obs = Observation(lag=_seconds(args.lag, "--lag"))
+    if not free:
+        raise ValueError(f"--free {args.free!r}: no names; allowed: comma-separated Params "
+                         "fields or lag, time_offset, p_offset, e.g. cf,lv")
+    files = _expand(args.data)
+    runs = [read_measurement(f) for f in files]
     print(f"jbr fit: {len(runs)} runs, free {', '.join(free)}, transducer lag {obs.lag * 1e3:g} ms")
     t0 = time.perf_counter()
     res = fit(runs, free=free, base=base, observation=obs, n_starts=args.starts,
@@ -412,8 +443,8 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated names to fit (default the four empirical ones; "
                         "also lag, time_offset, p_offset)")
     p.add_argument("--lag", default="0", help="known pressure-transducer lag, e.g. 2ms")
-    p.add_argument("--starts", type=int, default=3, help="optimiser starts (3)")
-    p.add_argument("--threads", type=int, help="kernel threads (default: all cores)")
+    p.add_argument("--starts", type=_positive_int, default=3, help="optimiser starts (3)")
+    p.add_argument("--threads", type=_positive_int, help="kernel threads (default: all cores)")
     p.add_argument("--out", default="fit_out", help="output folder (default fit_out)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_params_options(p, operating_point=False)
@@ -423,19 +454,25 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
 # ------------------------------------------------------------------------- diagnose
 def _cmd_diagnose(args: argparse.Namespace) -> int:
     from .diagnose import diagnose
+    from .diagnose.candidates import CANDIDATES
     from .measure import read_measurement
-    from .observe import Observation
 
-    files = _expand(args.data)
-    runs = [read_measurement(f) for f in files]
+    obs = _observation(args.lag)
     base = params_from_args(args)
     cands = None
-    if args.candidates:
+    if args.candidates is not None:
         cands = [c.strip() for c in args.candidates.split(",") if c.strip()]
+        unknown = [c for c in cands if c not in CANDIDATES]
+        if unknown or not cands:
+            what = f"unknown effect {unknown[0]!r}" if unknown else "no effect ids"
+            raise ValueError(f"--candidates {args.candidates!r}: {what}; allowed: "
+                             f"comma-separated ids from {', '.join(CANDIDATES)}")
+    files = _expand(args.data)
+    runs = [read_measurement(f) for f in files]
     t0 = time.perf_counter()
     print(f"jbr diagnose: {len(runs)} runs, candidates: {', '.join(cands) if cands else 'all of §8'}")
     d = diagnose(runs, base=base, candidates=cands,
-                 observation=Observation(lag=_seconds(args.lag, "--lag")), fit_lag=args.fit_lag,
+                 observation=obs, fit_lag=args.fit_lag,
                  max_effects=args.max_effects, threads=args.threads,
                  progress=False if args.no_progress else None)
     print(d)
@@ -456,8 +493,9 @@ def _add_diagnose(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--candidates", help="comma-separated effect ids (default all)")
     p.add_argument("--lag", default="2ms", help="pressure-transducer lag (default 2ms)")
     p.add_argument("--fit-lag", action="store_true", help="fit the lag instead of fixing it")
-    p.add_argument("--max-effects", type=int, default=2, help="effects to add at most (2)")
-    p.add_argument("--threads", type=int, help="kernel threads (default: all cores)")
+    p.add_argument("--max-effects", type=_positive_int, default=2,
+                   help="effects to add at most (2)")
+    p.add_argument("--threads", type=_positive_int, help="kernel threads (default: all cores)")
     p.add_argument("--no-progress", action="store_true", help="no progress messages")
     add_params_options(p, operating_point=False)
     p.set_defaults(func=_cmd_diagnose)
@@ -495,7 +533,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ValueError as exc:
+    except (ValueError, FileNotFoundError) as exc:  # bad input: a message, not a traceback
         print(f"jbr {args.command}: error: {exc}", file=sys.stderr)
         return 2
 
