@@ -366,8 +366,9 @@ def test_moving_vessel_is_followed(how: str) -> None:
     np.testing.assert_array_equal(res.offset, dys - dys[0])
     np.testing.assert_array_equal(res.frame, _void().astype(float))
     assert_stats(res.average, closed(*NAMED["void"][3:]))
-    np.testing.assert_array_equal(mixing.track_vessel(frames, box, kw.get("marker", "wrap")),
-                                  dys - dys[0])
+    track = mixing.track_vessel(frames, box, kw.get("marker", "wrap"))
+    np.testing.assert_array_equal(track.offset, dys - dys[0])
+    assert track.min_score > 0.99 and np.all(res.match_score > 0.99)
 
 
 def test_fixed_box_without_tracking_smears_the_bed() -> None:
@@ -381,8 +382,12 @@ def test_marker_without_contrast_and_max_shift() -> None:
     frames, dys = _moving()
     with pytest.raises(ValueError, match="no vertical contrast"):
         analyse(frames, vessel=(50, 60, W, H), marker=(0, 0, 10, 10), fps=500.0)
-    res = analyse(frames, vessel="auto", margin=3, fps=500.0, max_shift=5)
-    assert np.abs(res.offset).max() <= 5
+    # motion of 30 px with max_shift=5: an error naming the frame, not a clamp to 5 px
+    with pytest.raises(mixing.TrackLostError, match=r"the vessel moved 19 px down at frame 1 "
+                       r".* more than max_shift=5; allowed: max_shift >= 19"):
+        analyse(frames, vessel="auto", margin=3, fps=500.0, max_shift=5)
+    res = analyse(frames, vessel="auto", margin=3, fps=500.0, max_shift=30)
+    np.testing.assert_array_equal(res.offset, dys - dys[0])
     with pytest.raises(ValueError, match="max_shift"):
         analyse(frames, vessel="auto", fps=500.0, max_shift=-1)
 
@@ -530,7 +535,8 @@ def test_result_converters_and_repr() -> None:
     r = repr(res)
     assert "9 frames at 500 fps" in r and "CV vertical" in r
     df = res.to_pandas()
-    assert list(df.columns) == ["offset_px", *KEYS] and df.index.name == "time_s"
+    assert list(df.columns) == ["offset_px", "match_score", *KEYS]
+    assert df.index.name == "time_s"
     np.testing.assert_array_equal(df.offset_px, dys - dys[0])
     assert df.attrs["average_cv_vertical"] == res.cv_vertical
     ds = res.to_xarray()

@@ -22,7 +22,8 @@ import numpy as np
 
 from .concentration import ConcentrationStats, _check_cell, cell_counts, histogram, \
     resolve_threshold, stats_from_sums
-from .vessel import Marker, VesselBox, VesselTracker, Wrap, find_wrap, resolve_marker
+from .vessel import MIN_SCORE, Marker, VesselBox, VesselTracker, Wrap, find_wrap, \
+    resolve_marker
 from .video import open_frames
 
 __all__ = ["analyse", "MixingResult"]
@@ -49,6 +50,9 @@ class MixingResult:
     offset : ndarray of int64, shape (T,)
         Vertical offset of the vessel against the first frame, pixels (+ = down in
         the image, i.e. the vessel moved down); zeros when not tracked.
+    match_score : ndarray, shape (T,)
+        Score of each frame's vessel match (normalised cross-correlation of the marker
+        profile with the first frame's, at most 1); NaN when not tracked.
     vessel : VesselBox
         The vessel region in the first frame (pixels).
     marker : Marker or None
@@ -75,6 +79,7 @@ class MixingResult:
     fps: float
     time: np.ndarray
     offset: np.ndarray
+    match_score: np.ndarray
     vessel: VesselBox
     marker: Marker | None
     cell: int
@@ -112,11 +117,17 @@ class MixingResult:
         a = self.average
         return (
             f"MixingResult({self.source!r}: {self.n_frames} frames at {self.fps:g} fps, "
-            f"vessel={self.vessel.as_tuple()}, tracked={self.marker is not None}, "
+            f"vessel={self.vessel.as_tuple()}, tracked={self.marker is not None}"
+            f"{self._score_text()}, "
             f"cell={self.cell}, threshold={self.threshold:g}; time-averaged frame "
             f"[{t0:.4g}, {t1:.4g}) s: mean {a.mean:.4g}, CV {a.cv:.4g}, "
             f"CV lateral {a.cv_lateral:.4g}, CV vertical {a.cv_vertical:.4g})"
         )
+
+    def _score_text(self) -> str:
+        if self.marker is None or self.match_score.size == 0:
+            return ""
+        return f" (least match score {float(np.min(self.match_score)):.3f})"
 
     # ------------------------------------------------------------------ windows
     def windowed(self, length: float, step: float | None = None) -> Any:
@@ -176,14 +187,14 @@ class MixingResult:
     def to_pandas(self) -> Any:
         """The per-frame series as a ``pandas.DataFrame`` indexed by time (s).
 
-        Columns: ``offset_px``, ``mean``, ``variance``, ``cv``, ``variance_lateral``,
+        Columns: ``offset_px``, ``match_score``, ``mean``, ``variance``, ``cv``, ``variance_lateral``,
         ``cv_lateral``, ``variance_vertical``, ``cv_vertical``. The time-averaged
         frame's statistics and the settings are in ``.attrs``.
         """
         import pandas as pd
 
         s = self.series
-        df = pd.DataFrame({"offset_px": self.offset,
+        df = pd.DataFrame({"offset_px": self.offset, "match_score": self.match_score,
                            **{k: np.asarray(getattr(s, k)) for k in s._VALUES}},
                           index=pd.Index(self.time, name="time_s"))
         df.attrs.update(self._attrs())
@@ -197,6 +208,9 @@ class MixingResult:
         r, c = self.frame.shape
         data = {k: ("time", np.asarray(getattr(s, k))) for k in s._VALUES}
         data["offset"] = ("time", self.offset, {"units": "px", "positive": "down"})
+        data["match_score"] = ("time", self.match_score, {
+            "units": "1", "long_name": "normalised cross-correlation of the vessel marker "
+                                       "with the first frame (NaN: not tracked)"})
         data["frame"] = (("row", "col"), self.frame, {"units": "1",
                          "long_name": "time-averaged sand concentration"})
         data["row_profile"] = (("time", "row"), self.row_profile, {"units": "1"})
@@ -300,6 +314,7 @@ def analyse(
     window: tuple[float, float] | None = None,
     margin: int = 0,
     max_shift: int | None = None,
+    min_score: float = MIN_SCORE,
     max_frames: int | None = None,
     check_fps: bool = True,
     progress: bool | None = None,
@@ -338,7 +353,12 @@ def analyse(
     margin : int
         With ``vessel="auto"``: pixels left out inside the wrap on each side.
     max_shift : int, optional
-        Largest vessel offset searched when tracking, pixels.
+        Largest vessel offset searched when tracking, pixels; a vessel that moves
+        further raises :class:`jbr.mixing.TrackLostError`.
+    min_score : float
+        Least match score (normalised cross-correlation) of the tracked marker in a
+        frame; a worse frame (the marker occluded, the vessel out of view) raises
+        :class:`jbr.mixing.TrackLostError` naming the frame.
     max_frames : int, optional
         Analyse only the first ``max_frames`` frames.
     check_fps : bool
@@ -391,12 +411,14 @@ def analyse(
     if isinstance(marker, str) and marker.lower() == "auto":
         marker = "wrap" if wrap is not None else None
     mk = None if marker is None else resolve_marker(marker, first, box, wrap)
-    tracker = VesselTracker(first, box, mk, max_shift) if mk is not None else None
+    tracker = (VesselTracker(first, box, mk, max_shift, min_score) if mk is not None
+               else None)
     cell = _check_cell(cell, (box.h, box.w))
 
     # ---- pass over the frames: follow, crop, keep
     blocks: list[np.ndarray] = []
     offsets: list[int] = []
+    scores: list[float] = []
     hist = np.zeros(256, dtype=np.int64)
     want_hist = isinstance(threshold, str)
     resolve_threshold(threshold, np.ones(256) if want_hist else None)  # validate early
@@ -409,8 +431,13 @@ def analyse(
             if g.shape != first.shape:
                 raise ValueError(f"frame {k} has shape {g.shape}; all frames must be "
                                  f"{first.shape} like the first")
-            dy = tracker(g) if tracker is not None else 0
+            if tracker is not None:
+                m = tracker.match(g, frame=k)
+                dy, sc = m.offset, m.score
+            else:
+                dy, sc = 0, math.nan
             offsets.append(dy)
+            scores.append(sc)
             buf[used] = g[box.y + dy: box.y + dy + box.h, x0:x1]
             used += 1
             if used == _CHUNK:
@@ -497,7 +524,8 @@ def analyse(
     )
     return MixingResult(
         source=src.name, fps=fps_, time=np.arange(n) / fps_,
-        offset=np.asarray(offsets, dtype=np.int64), vessel=box, marker=mk, cell=cell,
+        offset=np.asarray(offsets, dtype=np.int64),
+        match_score=np.asarray(scores, dtype=float), vessel=box, marker=mk, cell=cell,
         threshold=float(thr), window=(k0, k1), series=series,
         frame=acc / float(scale), average=average,
         row_profile=rows / float(c * per_cell), col_profile=cols / float(r * per_cell),

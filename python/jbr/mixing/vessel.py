@@ -22,6 +22,14 @@ Tracking
     averaged gray profile of the marker rows is compared, by zero-mean normalised
     cross-correlation, with the same profile shifted by every whole number of rows that
     keeps the vessel and the marker inside the frame. Offsets are whole pixels.
+
+    Each match has a quality score, the normalised cross-correlation of the marker
+    profile with the first frame's (1: the same up to brightness and contrast). A track
+    that is lost is an error, never a silent clamp to the nearest offset searched
+    (:class:`TrackLostError`): a best score below ``min_score`` (the marker occluded or
+    changed), or a best match beyond the offsets searched, found by matching the part
+    of the marker still in view at the offsets past the search range (the vessel left
+    the frame, or moved more than ``max_shift``).
 """
 
 from __future__ import annotations
@@ -35,9 +43,45 @@ from .concentration import classify
 from .video import to_gray
 
 __all__ = ["VesselBox", "Wrap", "Marker", "find_wrap", "find_vessel", "VesselTracker",
-           "track_vessel"]
+           "track_vessel", "TrackMatch", "VesselTrack", "TrackLostError", "MIN_SCORE"]
 
 _BOX_HELP = "allowed: four integers x,y,w,h (pixels) with x, y >= 0 and w, h >= 1"
+
+#: Default least match score (normalised cross-correlation) of a followed marker.
+MIN_SCORE = 0.8
+
+
+class TrackLostError(ValueError):
+    """The vessel could not be followed in a frame: the marker is occluded or changed
+    (its best match scores below ``min_score``), the vessel left the frame, or it moved
+    further than ``max_shift``. The message names the frame and what was found."""
+
+
+@dataclass(frozen=True)
+class TrackMatch:
+    """One frame's match: the offset (rows, + down) and its score (normalised
+    cross-correlation of the marker profile with the first frame's, at most 1)."""
+
+    offset: int
+    score: float
+
+
+@dataclass(frozen=True, eq=False)
+class VesselTrack:
+    """What :func:`track_vessel` found: per frame the offset (rows, + down, int64) and
+    the match score (1 for the first frame, which is the reference)."""
+
+    offset: np.ndarray
+    score: np.ndarray
+
+    @property
+    def min_score(self) -> float:
+        """The worst match of the track."""
+        return float(self.score.min())
+
+    def __repr__(self) -> str:
+        return (f"VesselTrack({self.offset.size} frames, offsets {int(self.offset.min())}.."
+                f"{int(self.offset.max())} px, least match score {self.min_score:.3f})")
 
 
 @dataclass(frozen=True)
@@ -274,16 +318,24 @@ class VesselTracker:
         The region matched from frame to frame.
     max_shift : int, optional
         Largest offset searched, pixels (default: any that keeps the boxes in frame).
+    min_score : float
+        Least match score (normalised cross-correlation, in (-1, 1)) of a frame; a worse
+        best match raises :class:`TrackLostError`.
     """
 
     def __init__(self, reference: np.ndarray, vessel: VesselBox, marker: Marker,
-                 max_shift: int | None = None) -> None:
+                 max_shift: int | None = None, min_score: float = MIN_SCORE) -> None:
         h = reference.shape[0]
         marker.check_inside(reference.shape)
         vessel.check_inside(reference.shape)
+        if (isinstance(min_score, bool) or not isinstance(min_score, (int, float, np.number))
+                or not -1.0 < float(min_score) < 1.0):
+            raise ValueError(f"min_score={min_score!r}; allowed: a number in (-1, 1), the "
+                             f"least normalised cross-correlation (default {MIN_SCORE})")
         r0, r1 = marker.rows
         lo = max(-r0, -vessel.y)
         hi = min(h - r1, h - vessel.y - vessel.h)
+        self.frame_lo, self.frame_hi = lo, hi  # the offsets that keep both in frame
         if max_shift is not None:
             if (isinstance(max_shift, bool) or not isinstance(max_shift, (int, np.integer))
                     or max_shift < 0):
@@ -291,6 +343,9 @@ class VesselTracker:
                                  "integer (pixels) or None")
             lo, hi = max(lo, -int(max_shift)), min(hi, int(max_shift))
         self.shape = reference.shape
+        self.vessel, self.marker = vessel, marker
+        self.max_shift = None if max_shift is None else int(max_shift)
+        self.min_score = float(min_score)
         self.columns = marker.columns
         self.n_cols = sum(c1 - c0 for c0, c1 in marker.columns)
         self.length = r1 - r0
@@ -306,6 +361,7 @@ class VesselTracker:
                 "the white wrap), or marker=None for a fixed vessel"
             )
         self.template = tmpl
+        self._tnorm = float(np.sqrt(tmpl @ tmpl))
 
     def _profile(self, gray: np.ndarray, a: int, b: int) -> np.ndarray:
         acc = np.zeros(b - a, dtype=np.int64)
@@ -313,23 +369,96 @@ class VesselTracker:
             acc += gray[a:b, c0:c1].sum(axis=1, dtype=np.int64)
         return acc / float(self.n_cols)
 
-    def __call__(self, gray: np.ndarray) -> int:
-        """The offset of ``gray`` (a frame of the reference's shape), whole rows."""
-        p = self._profile(gray, *self.rows)
+    def _scores(self, p: np.ndarray) -> np.ndarray:
+        """Normalised cross-correlation of the template with every full window of p."""
         n = self.length
         num = np.correlate(p, self.template, mode="valid")  # template is zero-mean
         cs = np.concatenate(([0.0], np.cumsum(p)))
         cs2 = np.concatenate(([0.0], np.cumsum(p * p)))
         s1 = cs[n:] - cs[:-n]
         ss = (cs2[n:] - cs2[:-n]) - s1 * s1 / n
-        den = np.sqrt(np.maximum(ss, 0.0))
+        den = np.sqrt(np.maximum(ss, 0.0)) * self._tnorm
         with np.errstate(divide="ignore", invalid="ignore"):
-            score = np.where(den > 1e-9 * n, num / den, -np.inf)
-        return self.lo + int(np.argmax(score))
+            return np.where(den > 1e-9 * n, num / den, -np.inf)
+
+    def _beyond(self, gray: np.ndarray) -> TrackMatch | None:
+        """The best match over every offset at which a quarter or more of the marker is
+        still in the frame (partial windows: the rows in view against the same rows of
+        the template), if it lies outside the offsets searched and beats them."""
+        h = self.shape[0]
+        r0, r1 = self.marker.rows
+        n = self.length
+        keep = max(3, n // 4)
+        full = self._profile(gray, 0, h)
+        best: TrackMatch | None = None
+        for s in range(-r0 - (n - keep), h - r1 + (n - keep) + 1):
+            if self.lo <= s <= self.hi:
+                continue
+            a, b = max(0, r0 + s), min(h, r1 + s)
+            t = self.template[a - (r0 + s): b - (r0 + s)]
+            p = full[a:b]
+            t, p = t - t.mean(), p - p.mean()
+            den = float(np.sqrt((t @ t) * (p @ p)))
+            if den <= 1e-9 * n:
+                continue
+            sc = float(t @ p) / den
+            if best is None or sc > best.score:
+                best = TrackMatch(s, sc)
+        return best
+
+    def match(self, gray: np.ndarray, frame: int | None = None) -> TrackMatch:
+        """The offset of ``gray`` (a frame of the reference's shape) and its score.
+
+        Raises
+        ------
+        TrackLostError
+            If the best match scores below ``min_score``, or lies beyond the offsets
+            searched (the vessel left the frame or moved more than ``max_shift``).
+        """
+        score = self._scores(self._profile(gray, *self.rows))
+        k = int(np.argmax(score))
+        m = TrackMatch(self.lo + k, float(score[k]))
+        where = "" if frame is None else f" at frame {frame}"
+        if m.offset in (self.lo, self.hi) or not m.score >= self.min_score:
+            # at the edge of the search, or no good match in it: look past it
+            out = self._beyond(gray)
+            if out is not None and out.score > m.score and out.score >= self.min_score:
+                self._raise_beyond(out, where)
+        if not m.score >= self.min_score:
+            raise TrackLostError(
+                f"lost the vessel{where}: the best match of the marker (columns "
+                f"{self.columns}, rows {self.marker.rows}) scores {m.score:.3f}, below "
+                f"min_score={self.min_score:g} (the marker occluded or changed); allowed: "
+                "frames in which the marker is in view and unchanged, or a lower min_score"
+            )
+        return m
+
+    def _raise_beyond(self, out: TrackMatch, where: str) -> None:
+        way = f"{abs(out.offset)} px {'down' if out.offset > 0 else 'up'}"
+        if not self.frame_lo <= out.offset <= self.frame_hi:
+            fh, fw = self.shape[:2]
+            raise TrackLostError(
+                f"the vessel left the frame{where}: it moved {way} (match score "
+                f"{out.score:.3f} on the part of the marker still in view), but only "
+                f"offsets {self.frame_lo}..{self.frame_hi} px keep the vessel box "
+                f"{self.vessel.as_tuple()} and the marker rows {self.marker.rows} inside "
+                f"the {fw} x {fh} px frame; allowed: frames in which the vessel and the "
+                "marker stay in view"
+            )
+        raise TrackLostError(
+            f"the vessel moved {way}{where} (match score {out.score:.3f}), more than "
+            f"max_shift={self.max_shift}; allowed: max_shift >= {abs(out.offset)}, or "
+            "max_shift=None"
+        )
+
+    def __call__(self, gray: np.ndarray) -> int:
+        """The offset of ``gray`` (a frame of the reference's shape), whole rows; see
+        :meth:`match`."""
+        return self.match(gray).offset
 
 
 def track_vessel(frames: Any, vessel: Any, marker: Any = "wrap", *,
-                 max_shift: int | None = None) -> np.ndarray:
+                 max_shift: int | None = None, min_score: float = MIN_SCORE) -> VesselTrack:
     """Vertical offset of the vessel in each frame against the first (pixels, + down).
 
     Parameters
@@ -343,11 +472,19 @@ def track_vessel(frames: Any, vessel: Any, marker: Any = "wrap", *,
         frame that moves with the vessel and has a horizontal edge.
     max_shift : int, optional
         Largest offset searched, pixels.
+    min_score : float
+        Least match score (normalised cross-correlation) accepted in a frame.
 
     Returns
     -------
-    ndarray of int64, shape (T,)
-        Row offsets; the vessel of frame k covers rows ``y + offset[k]`` onwards.
+    VesselTrack
+        ``offset``: row offsets, int64, shape (T,); the vessel of frame k covers rows
+        ``y + offset[k]`` onwards. ``score``: the match score of each frame.
+
+    Raises
+    ------
+    TrackLostError
+        If the track is lost in a frame (see :meth:`VesselTracker.match`).
     """
     it = iter(frames)
     try:
@@ -356,15 +493,18 @@ def track_vessel(frames: Any, vessel: Any, marker: Any = "wrap", *,
         raise ValueError("frames is empty; allowed: at least one frame") from None
     box = VesselBox.parse(vessel)
     box.check_inside(first.shape)
-    tracker = VesselTracker(first, box, resolve_marker(marker, first, box), max_shift)
-    out = [0]
+    tracker = VesselTracker(first, box, resolve_marker(marker, first, box), max_shift,
+                            min_score)
+    off, score = [0], [1.0]
     for k, f in enumerate(it, start=1):
         g = to_gray(f, name=f"frame {k}")
         if g.shape != first.shape:
             raise ValueError(f"frame {k} has shape {g.shape}; all frames must be "
                              f"{first.shape}")
-        out.append(tracker(g))
-    return np.asarray(out, dtype=np.int64)
+        m = tracker.match(g, frame=k)
+        off.append(m.offset)
+        score.append(m.score)
+    return VesselTrack(np.asarray(off, dtype=np.int64), np.asarray(score, dtype=float))
 
 
 def resolve_marker(marker: Any, first: np.ndarray, vessel: VesselBox,
