@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import jbr
+from _browser import check_page
 from synthetic import HIDDEN, TRUE_RIG, hidden_case, make_runs, OPERATING_POINTS
 
 _cache: dict = {}
@@ -75,6 +76,10 @@ def test_diagnosis_api_and_report(tmp_path):
     for _, v, se in idf.per_point["valve_dead_time"]:
         assert abs(v - 8e-3) < max(4 * se, 2e-4)
     assert "Identifiability of valve_dead_time: identifiable" in html
+    # the page as a reader opens it: no console errors, every figure loaded, not blank
+    page = check_page(path)
+    page.assert_ok(min_images=2 + len(d.measurements))
+    assert page.images_total == html.count("<img")
     loc = d.baseline_localisation
     assert loc.n_significant > 0 and loc.where(3)
     # measured pressures answer late at the edges relative to the baseline (which hides
