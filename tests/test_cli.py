@@ -196,9 +196,9 @@ def test_map_bad_input(argv, msg, tmp_path, capsys):
 
 # one small map: the CLI's arguments and the API call they stand for (keep in step)
 MAP_ARGV = ["--frequency", "4,7", "--load", "2,8", "--p-range", "5,30", "--tol", "2",
-            "--scan", "4", "--cycles", "6", "--set", "cf=0.75"]
+            "--resolution", "5", "--band", "5", "--cycles", "6", "--set", "cf=0.75"]
 MAP_API = dict(frequency=[4.0, 7.0], m_load=[2.0, 8.0], p_range=(jbr.psig(5), jbr.psig(30)),
-               tol=jbr.psig(2), n_scan=4, n_cycles=6)
+               tol=jbr.psig(2), resolution=jbr.psig(5), band=jbr.psig(5), n_cycles=6)
 
 
 def test_map_writes_what_the_api_finds(tmp_path, capsys):
@@ -210,15 +210,18 @@ def test_map_writes_what_the_api_finds(tmp_path, capsys):
     ref = jbr.operation_table(om)
     assert list(table.columns) == list(ref.columns)
     # the CSV keeps 4 significant digits
-    num = [c for c in ref.columns if c != "no_solution"]
+    num = [c for c in ref.columns if ref[c].dtype.kind == "f"]
     np.testing.assert_allclose(table[num].to_numpy(float), ref[num].to_numpy(float),
                                rtol=5e-4, equal_nan=True)
-    assert list(table["no_solution"]) == list(ref["no_solution"])
+    for c in ref.columns:
+        if c not in num:
+            assert [str(v) for v in table[c].fillna("")] == [str(v) for v in ref[c]], c
     with xr.open_dataset(tmp_path / "operating_map.nc") as f:
         nc = f.load()
     for v in om.data_vars:
         np.testing.assert_array_equal(nc[v].values, om[v].values, err_msg=v)
-    for k in ("n_simulations", "n_scan", "n_bisection_steps", "tol_pa", "a_target"):
+    for k in ("n_simulations", "n_scan", "n_bisection_steps", "tol_pa", "a_target",
+              "resolution_pa", "band_pa"):
         assert nc.attrs[k] == om.attrs[k], k
     assert jbr.Params.from_json(nc.attrs["base_params"]) == jbr.Params(cf=0.75)
     assert f"{om.attrs['n_simulations']} simulations" in out

@@ -54,7 +54,7 @@ def test_operating_map(tmp_path):
     # 2 x 2 points, a coarse search: cheap, but with a no-solution point (NaN pressure,
     # True flag) next to solved ones, and bool variables
     om = jbr.operating_map(frequency=[4.0, 7.0], m_load=[2.0, 8.0], p_range=(jbr.psig(5),
-                           jbr.psig(30)), tol=jbr.psig(2), n_scan=4, n_cycles=6,
+                           jbr.psig(30)), resolution=jbr.psig(25 / 3), tol=jbr.psig(2), n_cycles=6,
                            n_measure=3, progress=False)
     assert om["no_solution"].dtype == bool
     assert om["no_solution"].any() and not om["no_solution"].all(), om["no_solution"].values

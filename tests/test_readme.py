@@ -31,9 +31,9 @@ SUBSTITUTIONS: dict[str, tuple[str, str]] = {
         ("p_feed=jbr.psig(np.arange(15, 46, 6)), frequency=[4, 5.3, 7]", "cost"),
     # the 11 x 7 default map takes ~30 s on 2 cores: a 2 x 2 grid of the same range,
     # 6 cycles per run
-    "om = jbr.operating_map(frequency=np.linspace(3, 8, 11), m_load=np.linspace(2, 8, 7))":
+    "om = jbr.operating_map(frequency=np.linspace(3, 8, 11), m_load=np.linspace(2, 8, 7),":
         ("om = jbr.operating_map(frequency=np.linspace(3, 8, 2), m_load=np.linspace(2, 8, 2),"
-         " n_cycles=6)", "cost"),
+         " n_cycles=6,", "cost"),
     # no scheduler at that address here: an in-process local cluster instead (the
     # README's comment names this alternative)
     'client = Client("tcp://scheduler:8786")':

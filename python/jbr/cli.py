@@ -253,7 +253,8 @@ def _cmd_map(args: argparse.Namespace) -> int:
     ds = operating_map(base, frequency=freqs, m_load=loads, a_target=args.target,
                        p_range=(p_lo, p_hi), resolution=res, band=band, tol=tol,
                        threads=args.threads, executor=_executor(args),
-                       progress=False if args.no_progress else None, n_cycles=args.cycles)
+                       progress=False if args.no_progress else None, n_cycles=args.cycles,
+                       n_measure=min(5, args.cycles))  # as simulate: the last 5 at most
     elapsed = time.perf_counter() - t0
     import matplotlib
 
