@@ -13,7 +13,7 @@ from .observe import CHANNELS, OBSERVATION_BOUNDS, OBSERVATION_FIELDS, Observati
 from .params import FIELDS, Params
 from .simulate import simulate_batch
 
-__all__ = ["fit", "FitResult", "Problem", "DEFAULT_FREE", "DEFAULT_BOUNDS"]
+__all__ = ["fit", "FitResult", "Problem", "DEFAULT_FREE", "DEFAULT_BOUNDS", "PER_RUN_FIELDS"]
 
 DEFAULT_FREE = ("cf", "lv", "fric_beta", "fric_alpha")
 #: physical bounds of the empirical parameters (and a few others) used by default
@@ -32,6 +32,17 @@ _SCALE = {"cf": 0.8, "lv": 0.5, "fric_beta": 30.0, "fric_alpha": 1.0, "leak_cros
           "p_offset": 500.0, "k_in": 1.0, "k_out": 1.0, "k_vol": 1.0}
 FINE_DT = 2e-4  # s, simulated output grid (the lag filter needs it finer than 1 ms)
 HAC_LAG = 20  # samples, Newey–West bandwidth of the standard errors
+#: observation nuisances that can be fitted once per run (``per_run=``): each video has
+#: its own camera sync, and a transducer can drift between runs
+PER_RUN_FIELDS = ("time_offset", "p_offset")
+
+
+def _field_of(name: str) -> tuple[str, int | None]:
+    """``"time_offset[2]"`` -> ``("time_offset", 2)``; a shared name -> ``(name, None)``."""
+    if name.endswith("]") and "[" in name:
+        field_, idx = name[:-1].split("[", 1)
+        return field_, int(idx)
+    return name, None
 
 
 def _as_list(measurements: Any) -> list:
@@ -57,7 +68,8 @@ class Problem:
                  bounds: Mapping[str, tuple[float, float]] | None = None,
                  weights: Mapping[str, float] | None = None,
                  observation: Observation | None = None, dt: float = 2e-5,
-                 threads: int | None = None, channels: Sequence[str] = CHANNELS):
+                 threads: int | None = None, channels: Sequence[str] = CHANNELS,
+                 per_run: Sequence[str] = ()):
         self.ms = _as_list(measurements)
         if not isinstance(base, Params):
             raise TypeError(f"base must be jbr.Params, got {type(base).__name__}")
@@ -75,14 +87,28 @@ class Problem:
                                  "point, not of the rig")
         if len(set(free)) != len(free):
             raise ValueError(f"free repeats a name: {free}")
-        self.free = free
+        per_run = tuple(per_run)
+        for name in per_run:
+            if name not in PER_RUN_FIELDS:
+                raise ValueError(f"per_run name {name!r}: only {', '.join(PER_RUN_FIELDS)} "
+                                 "can be fitted per run")
+            if name in free:
+                raise ValueError(f"{name!r} is both in free (one value for all runs) and "
+                                 "in per_run (one per run)")
+        if len(set(per_run)) != len(per_run):
+            raise ValueError(f"per_run repeats a name: {per_run}")
+        self.per_run = per_run
+        #: the parameter vector: the shared names, then ``name[i]`` for each per-run
+        #: nuisance and run i
+        self.free = free + tuple(f"{n}[{i}]" for n in per_run for i in range(len(self.ms)))
         self.base = base
         self.obs0 = observation or Observation()
         self.dt = dt
         self.threads = threads
         self.channels = tuple(channels)
         self.lo, self.hi = self._bounds(bounds or {})
-        self.scale = np.array([_SCALE.get(n, max(abs(self.value0(n)), 1e-12)) for n in free])
+        self.scale = np.array([_SCALE.get(_field_of(n)[0], max(abs(self.value0(n)), 1e-12))
+                               for n in self.free])
         # per run, per channel: sample mask and noise level
         self.blocks: list[tuple[int, str, np.ndarray, float]] = []
         w = dict(weights or {})
@@ -103,12 +129,14 @@ class Problem:
                     sigma = max(noise_level(m.t, y), 1e-5 if c == "z" else 10.0)
                 self.blocks.append((i, c, mask, float(sigma)))
         self.n_res = sum(int(b[2].sum()) for b in self.blocks)
-        if self.n_res <= len(free):
-            raise ValueError(f"{self.n_res} residuals cannot determine {len(free)} parameters")
+        if self.n_res <= len(self.free):
+            raise ValueError(f"{self.n_res} residuals cannot determine {len(self.free)} "
+                             "parameters")
         self.n_sims = 0
 
     # ---------------------------------------------------------------- parameters
     def value0(self, name: str) -> float:
+        name = _field_of(name)[0]
         if name in OBSERVATION_FIELDS:
             return float(getattr(self.obs0, name))
         return float(getattr(self.base, name))
@@ -116,10 +144,13 @@ class Problem:
     def _bounds(self, user: Mapping[str, tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = [], []
         for k in user:
-            if k not in self.free:
+            if k not in self.free and k not in self.per_run:
                 raise ValueError(f"bounds given for {k!r}, which is not free ({self.free})")
-        for n in self.free:
-            if n in user:
+        for name in self.free:
+            n = _field_of(name)[0]  # a per-run nuisance takes its field's bounds
+            if name in user:
+                a, b = (float(v) for v in user[name])
+            elif n in user:
                 a, b = (float(v) for v in user[n])
             elif n in DEFAULT_BOUNDS:
                 a, b = DEFAULT_BOUNDS[n]
@@ -138,9 +169,24 @@ class Problem:
         return np.array(lo), np.array(hi)
 
     def split(self, theta: Sequence[float]) -> tuple[Params, Observation]:
+        """The rig and the shared observation (per-run nuisances: :meth:`observations`)."""
         pk = {n: float(v) for n, v in zip(self.free, theta) if n in FIELDS}
         ok = {n: float(v) for n, v in zip(self.free, theta) if n in OBSERVATION_FIELDS}
         return self.base.replace(**pk), self.obs0.replace(**ok)
+
+    def observations(self, theta: Sequence[float]) -> tuple[Observation, ...]:
+        """The observation of each run: the shared one with the run's own nuisances."""
+        obs = self.split(theta)[1]
+        per: list[dict[str, float]] = [{} for _ in self.ms]
+        for name, v in zip(self.free, theta):
+            n, i = _field_of(name)
+            if i is not None:
+                per[i][n] = float(v)
+        return tuple(obs.replace(**kw) for kw in per)
+
+    def _obs_of(self, theta: np.ndarray) -> Any:
+        """What ``_residual_of`` takes: one Observation, or one per run with per_run."""
+        return self.observations(theta) if self.per_run else self.split(theta)[1]
 
     def run_params(self, rig: Params) -> list[Params]:
         return [rig.replace(**m.operating_point) for m in self.ms]
@@ -149,9 +195,8 @@ class Problem:
     def _simulate(self, thetas: Sequence[np.ndarray]) -> list[tuple[list[Any], Observation]]:
         plist, obs = [], []
         for th in thetas:
-            rig, o = self.split(th)
-            plist.extend(self.run_params(rig))
-            obs.append(o)
+            plist.extend(self.run_params(self.split(th)[0]))
+            obs.append(self._obs_of(th))
         t_end = [max(float(m.t[-1]) + 0.01, 10 * FINE_DT) for m in self.ms] * len(thetas)
         try:
             res = simulate_batch(plist, t_end=t_end, dt=self.dt, sample_dt=FINE_DT,
@@ -170,7 +215,7 @@ class Problem:
             if not tr.success:
                 raise FloatingPointError(tr.message)
             if i not in preds:
-                preds[i] = observe(tr, self.ms[i].t, obs)
+                preds[i] = observe(tr, self.ms[i].t, obs[i] if isinstance(obs, tuple) else obs)
             y = getattr(self.ms[i], c)
             out.append((preds[i][c][mask] - y[mask]) / sigma)
         return np.concatenate(out)
@@ -181,7 +226,8 @@ class Problem:
 
     def residuals_and_jacobian(self, theta: np.ndarray, rel_step: float = 1e-3
                                ) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals and a forward-difference Jacobian from one batched call."""
+        """Residuals and a forward-difference Jacobian from one batched call (columns of
+        observation nuisances reuse the unperturbed simulation)."""
         theta = np.asarray(theta, float)
         h = rel_step * self.scale
         cols = []
@@ -190,10 +236,16 @@ class Problem:
             step = h[j] if theta[j] + h[j] <= self.hi[j] else -h[j]
             th[j] += step
             cols.append((th, step))
+        physical = [j for j, n in enumerate(self.free)
+                    if _field_of(n)[0] not in OBSERVATION_FIELDS]
         try:
-            sims = self._simulate([theta] + [c[0] for c in cols])
+            simulated = self._simulate([theta] + [cols[j][0] for j in physical])
         except FloatingPointError:  # one column cannot run: evaluate them one by one
             sims = None
+        else:
+            sims = [simulated[0]] + [(simulated[0][0], self._obs_of(th)) for th, _ in cols]
+            for k, j in enumerate(physical):
+                sims[1 + j] = simulated[1 + k]
         if sims is None:
             r0 = self.residuals(theta)
             jac = np.zeros((r0.size, len(theta)))
@@ -235,7 +287,9 @@ class FitResult:
     ``params`` is the rig with the fitted values; ``values``/``stderr`` map each free
     name to its estimate and standard error (Newey–West HAC from the Jacobian, honest
     under autocorrelated residuals); ``corr`` is their correlation matrix;
-    ``rmse_before``/``rmse_after`` are per (run, channel) in SI units.
+    ``rmse_before``/``rmse_after`` are per (run, channel) in SI units. With
+    ``per_run`` nuisances, ``free`` names them ``time_offset[i]`` (run i) and
+    ``run_observations`` holds each run's observation (``observation`` the shared part).
     """
 
     params: Params
@@ -254,6 +308,7 @@ class FitResult:
     measurements: tuple = field(default=())
     base: Params = field(default_factory=Params)
     start_costs: tuple[float, ...] = ()
+    run_observations: tuple[Observation, ...] = ()
 
     def __repr__(self) -> str:
         lines = [f"FitResult({'converged' if self.success else 'NOT converged'}: "
@@ -399,7 +454,7 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
         weights: Mapping[str, float] | None = None, observation: Observation | None = None,
         n_starts: int = 3, seed: int = 0, dt: float = 2e-5, threads: int | None = None,
         max_nfev: int = 60, starts: Iterable[Mapping[str, float]] | None = None,
-        progress: bool | None = None) -> FitResult:
+        progress: bool | None = None, per_run: Sequence[str] = ()) -> FitResult:
     """Fit parameters of the model to measured runs by output-error least squares.
 
     Simulated z and, where measured, both pressures are compared with the
@@ -426,18 +481,25 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
         record (robust high-pass MAD).
     observation : Observation, optional
         Known instrument nuisances (e.g. ``Observation(lag=2e-3)``), fixed unless named
-        in ``free``.
+        in ``free`` or ``per_run``.
     n_starts, seed, starts
         Number of starts, the random seed of the extra starts, or explicit start points.
     dt, threads, max_nfev
         RK4 step (s), kernel threads, evaluations per start.
+    per_run : sequence of str
+        Observation nuisances fitted once per run (:data:`PER_RUN_FIELDS`): e.g.
+        ``("time_offset",)`` when each run's video was synchronised on its own (a
+        camera offset shared by all runs cannot absorb sub-frame offsets that differ
+        between runs, and the physics parameters then absorb them instead). Started
+        from ``observation``'s value; results are named ``time_offset[i]``.
 
     Returns
     -------
     FitResult
     """
     base = Params() if base is None else base
-    prob = Problem(measurements, free, base, bounds, weights, observation, dt, threads)
+    prob = Problem(measurements, free, base, bounds, weights, observation, dt, threads,
+                   per_run=per_run)
     if int(n_starts) != n_starts or n_starts < 1:
         raise ValueError(f"n_starts={n_starts!r}: must be a positive integer")
     x0 = np.array([prob.value0(n) for n in prob.free])
@@ -465,7 +527,7 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
         x = s0
         for n_cyc in horizons:
             short = Problem([_truncate(m, n_cyc) for m in prob.ms], free, base, bounds,
-                            weights, observation, dt, threads)
+                            weights, observation, dt, threads, per_run=per_run)
             x = optimise(short, [x], max_nfev)[0]
             prob.n_sims += short.n_sims
         staged.append(x)
@@ -481,4 +543,4 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
         cost=cost, rmse_before=before, rmse_after=after,
         n_simulations=prob.n_sims, n_starts=len(start_list), success=ok,
         message=msg, measurements=tuple(prob.ms), base=base,
-        start_costs=tuple(costs))
+        start_costs=tuple(costs), run_observations=prob.observations(theta))
