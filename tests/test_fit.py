@@ -1,53 +1,160 @@
-"""jbr.fit: recovery of known parameters from corrupted synthetic runs, honest
-uncertainties, the batched residual evaluation and the error paths."""
+"""jbr.fit on measurements it did not make.
+
+Every recovery test fits data from ``tests/_refdata.py``: the SciPy reference model
+(not the RK4 kernel), its own transducer lag (lsim, not jbr.observe), 0.8 mm position
+quantisation, 0.5 kPa pressure noise and a camera offset per run within ±1 ms. The fit
+starts from jbr.Params' defaults, none equal to the rig (``_refdata.TRUE_RIG``), and is
+told neither the lag nor the offsets. Measured numbers quoted below are for seed 7
+(4 operating points, 3 cycles each) unless said otherwise.
+"""
+
+import importlib
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 import jbr
-import importlib
+import _refdata as rd
+from _refdata import EMPIRICAL, KNOWN_RIG, TRUE_LAG, TRUE_RIG, draw_runs
 from jbr.observe import Observation, noise_level, observe
-from synthetic import OPERATING_POINTS, TRUE_RIG, make_runs
 
 fitmod = importlib.import_module("jbr.fit")  # the module (jbr.fit is the function)
 
-FREE = ("cf", "lv", "fric_beta", "fric_alpha")
+FREE = EMPIRICAL + ("lag",)
+PER_RUN = ("time_offset",)
+FLOOR = {"z": rd.Z_STEP / np.sqrt(12), "p": rd.P_NOISE}  # m, Pa: the noise alone
+SEED = 7
+
+
+def _true(name, truth):
+    """The generator's value of a fitted name."""
+    field, i = fitmod._field_of(name)
+    if field == "lag":
+        return truth.lag
+    if field == "time_offset":
+        return truth.time_offsets[i] if i is not None else float(np.mean(truth.time_offsets))
+    return getattr(truth.rig, field)
+
+
+def _fit(runs, **kw):
+    kw = dict(free=FREE, per_run=PER_RUN, base=KNOWN_RIG, n_starts=1) | kw
+    return jbr.fit(runs, **kw)
 
 
 @pytest.fixture(scope="module")
-def runs():
-    return make_runs(seed=0)
+def data():
+    return draw_runs(SEED)  # ~1 s: four reference solutions, cached for the module
+
+
+@pytest.fixture(scope="module")
+def runs(data):
+    return data[0]
 
 
 @pytest.fixture(scope="module")
 def result(runs):
-    return jbr.fit(runs, observation=Observation(lag=2e-3), n_starts=2, seed=1)
+    return _fit(runs, n_starts=2, seed=1)
 
 
-def test_recovers_truth_within_uncertainty_and_5_percent(result):
-    for n in FREE:
-        true = getattr(TRUE_RIG, n)
-        err = result.values[n] - true
-        assert abs(err) <= 0.05 * abs(true), (n, result.values[n], true)
-        assert abs(err) <= 3.0 * result.stderr[n], (n, err, result.stderr[n])
+def test_truth_is_not_a_default():
+    p0 = jbr.Params()
+    for n in EMPIRICAL:
+        assert getattr(TRUE_RIG, n) != getattr(p0, n), n
+    assert TRUE_LAG != Observation().lag
+    for op in rd.POINTS:
+        assert any(op[k] != getattr(p0, k) for k in op), op
+
+
+def test_generator_agrees_with_kernel_and_observe():
+    """The two routes (reference + lsim + Hermite camera, kernel + jbr.observe) agree
+    far below the noise: measured 3.1e-6 m and 9.3 Pa."""
+    runs, truth = draw_runs(0, z_step=0.0, p_noise=0.0)
+    for m, op, off in zip(runs, rd.POINTS, truth.time_offsets):
+        tr = jbr.simulate(TRUE_RIG.replace(**op), t_end=m.t[-1] + 0.01, sample_dt=2e-4)
+        y = observe(tr, m.t, Observation(lag=TRUE_LAG, time_offset=off))
+        assert np.max(np.abs(y["z"] - m.z)) < 1e-5
+        for c in ("p_lower", "p_upper"):
+            assert np.max(np.abs(y[c] - getattr(m, c))) < 30.0, c
+
+
+def test_recovers_rig_lag_and_offsets(result, data):
+    """Measured: |relative error| ≤ 0.15 % for the rig, 0.34 % for the lag, ≤ 8 µs for
+    the offsets; |z| ≤ 2.2."""
+    truth = data[1]
+    assert set(result.free) == set(FREE) | {f"time_offset[{i}]" for i in range(4)}
+    for n in result.free:
+        true, got, se = _true(n, truth), result.values[n], result.stderr[n]
+        assert abs(got - true) <= 3.0 * se, (n, got, true, se)
+        if n.startswith("time_offset"):
+            assert abs(got - true) < 20e-6, (n, got, true)
+        else:
+            assert abs(got - true) <= 0.01 * abs(true), (n, got, true)
     assert result.params.cf == result.values["cf"]
     assert result.params.p_feed == jbr.Params().p_feed  # the rig, not an operating point
+    assert result.observation.lag == result.values["lag"]
+    assert [o.time_offset for o in result.run_observations] == [
+        result.values[f"time_offset[{i}]"] for i in range(4)]
 
 
 def test_errors_drop_to_the_noise(result):
+    """Measured after: z 0.208-0.234 mm (floor 0.231), p 0.47-0.53 kPa (0.5)."""
     for (i, c), after in result.rmse_after.items():
-        before = result.rmse_before[(i, c)]
-        assert after < before
-        noise = 0.8e-3 / np.sqrt(12) if c == "z" else 500.0
-        assert after < 1.3 * noise, (i, c, after)
+        assert after < result.rmse_before[(i, c)]
+        assert after < 1.1 * FLOOR["z" if c == "z" else "p"], (i, c, after)
+
+
+def test_one_shared_offset_cannot_absorb_per_run_offsets(runs, result):
+    """The reason for ``per_run``: with one camera offset for all runs (offsets drawn
+    0.25, 0.79, 0.55, -0.55 ms) the misfit stays: measured cost 8995 vs 3137 and a z
+    RMSE of 0.95 mm in run 3 (4.1x the floor); cf, fric_beta biased by 2 sigma."""
+    shared = _fit(runs, free=FREE + ("time_offset",), per_run=())
+    assert shared.cost > 2.0 * result.cost
+    worst = max(v for (i, c), v in shared.rmse_after.items() if c == "z")
+    assert worst > 3.0 * FLOOR["z"]
+
+
+@pytest.mark.parametrize("sign", [1, -1], ids=["lag+0.5ms", "lag-0.5ms"])
+def test_a_lag_wrong_by_half_a_millisecond(runs, data, result, sign):
+    """What the fit does when told a lag 0.5 ms off (measured +0.5 / -0.5 ms): the
+    cost doubles (x1.96 / x2.06); lv takes most of it, biased by -4.3 % / +4.4 %
+    (24 standard errors: the error bars do not cover it); the camera offsets move
+    by +0.31 / -0.31 ms on average, shifting z to match pressures that arrive late
+    (early); the worst pressure RMSE is 1.8x / 1.9x the noise, z up to 1.9x."""
+    truth = data[1]
+    wrong = _fit(runs, free=EMPIRICAL, observation=Observation(lag=TRUE_LAG + sign * 5e-4))
+    assert 1.5 * result.cost < wrong.cost < 3.0 * result.cost
+    bias = (wrong.values["lv"] - TRUE_RIG.lv) / TRUE_RIG.lv
+    assert 0.02 < -sign * bias < 0.08, bias
+    assert abs(wrong.values["lv"] - TRUE_RIG.lv) > 10 * wrong.stderr["lv"]
+    shift = np.mean([wrong.values[f"time_offset[{i}]"] - truth.time_offsets[i]
+                     for i in range(4)])
+    assert 0.15e-3 < sign * shift < 0.5e-3, shift
+    worst_p = max(v for (i, c), v in wrong.rmse_after.items() if c != "z")
+    assert 1.4 * FLOOR["p"] < worst_p < 2.5 * FLOOR["p"], worst_p
+
+
+def test_position_only_runs(runs, data):
+    """z alone (no pressures, so no lag) still fixes the rig: measured ≤ 0.19 %, |z| ≤
+    1.8, z RMSE 0.21-0.23 mm."""
+    zr = [jbr.Measurement(m.t, m.z, params=m.params, name=m.name) for m in runs]
+    res = _fit(zr, free=EMPIRICAL)
+    assert all(c == "z" for (_, c) in res.rmse_after)
+    for n in res.free:
+        true, got = _true(n, data[1]), res.values[n]
+        assert abs(got - true) <= 3.0 * res.stderr[n], (n, got, true)
+        if not n.startswith("time_offset"):
+            assert abs(got - true) <= 0.01 * abs(true), (n, got, true)
+    assert max(res.rmse_after.values()) < 1.1 * FLOOR["z"]
 
 
 def test_result_api(result):
     text = repr(result)
-    assert "cf" in text and "RMSE per run and channel" in text and "run0" in text
-    assert result.corr.shape == (4, 4)
+    assert "cf" in text and "RMSE per run and channel" in text and "ref0" in text
+    k = len(result.free)
+    assert result.corr.shape == (k, k)
     np.testing.assert_allclose(np.diag(result.corr), 1.0)
-    assert list(result.table().index) == list(FREE)
+    assert list(result.table().index) == list(result.free)
     assert set(result.rmse_table().columns) == {"run", "name", "channel", "before", "after"}
     fig = result.plot(runs=[0, 1])
     assert len(fig.axes) == 4
@@ -55,6 +162,8 @@ def test_result_api(result):
 
 
 def test_one_batched_kernel_call_per_residual_and_jacobian(runs, monkeypatch):
+    """One kernel call for the residual and every physical column; the lag and the
+    offsets only change the observation and reuse the unperturbed runs."""
     calls = []
     real = fitmod.simulate_batch
 
@@ -63,21 +172,17 @@ def test_one_batched_kernel_call_per_residual_and_jacobian(runs, monkeypatch):
         return real(plist, **kw)
 
     monkeypatch.setattr(fitmod, "simulate_batch", spy)
-    prob = fitmod.Problem(runs, FREE, jbr.Params(), observation=Observation(lag=2e-3))
-    r, jac = prob.residuals_and_jacobian(np.array([0.8, 0.5, 30.0, 1.0]))
-    assert calls == [len(runs) * (1 + len(FREE))]
-    assert jac.shape == (r.size, 4) and np.all(np.isfinite(jac))
-
-
-def test_position_only_runs_and_a_fitted_nuisance():
-    runs = make_runs(points=OPERATING_POINTS[:4], pressures=False, lag=0.0, seed=3)
-    res = jbr.fit(runs, free=("cf", "lv"), base=TRUE_RIG.replace(cf=0.8, lv=0.5), n_starts=1)
-    assert res.values["cf"] == pytest.approx(0.65, rel=0.02)
-    assert all(c == "z" for (_, c) in res.rmse_after)
-    lagged = make_runs(points=OPERATING_POINTS[:4], lag=3e-3, seed=4)
-    res = jbr.fit(lagged, free=("cf", "lag"), base=TRUE_RIG.replace(cf=0.7), n_starts=1)
-    assert res.values["lag"] == pytest.approx(3e-3, rel=0.1)
-    assert res.observation.lag == res.values["lag"]
+    prob = fitmod.Problem(runs, FREE, KNOWN_RIG, per_run=PER_RUN)
+    theta = np.array([0.8, 0.5, 30.0, 1.0, 2e-3, 0.0, 1e-4, -1e-4, 0.0])
+    r, jac = prob.residuals_and_jacobian(theta)
+    assert calls == [len(runs) * (1 + len(EMPIRICAL))]
+    assert jac.shape == (r.size, 9) and np.all(np.isfinite(jac))
+    # the reused columns equal a fresh simulation's
+    for j in (4, 6):
+        th = theta.copy()
+        th[j] += 1e-3 * prob.scale[j]
+        np.testing.assert_allclose(jac[:, j], (prob.residuals(th) - r) / (th[j] - theta[j]),
+                                   rtol=1e-9, atol=1e-9)
 
 
 def test_noise_level_estimator():
@@ -112,8 +217,13 @@ def test_observation_model():
     (dict(weights={"z": -1.0}), ValueError, r"weights\['z'\]=-1.0"),
     (dict(n_starts=0), ValueError, "n_starts=0"),
     (dict(measurements=[1, 2]), TypeError, "measurements\\[0\\] is a int"),
+    (dict(per_run=("lag",)), ValueError, "per_run name 'lag': only time_offset, p_offset"),
+    (dict(free=("cf", "time_offset"), per_run=("time_offset",)), ValueError,
+     "'time_offset' is both in free"),
+    (dict(per_run=("p_offset", "p_offset")), ValueError, "per_run repeats a name"),
 ], ids=["empty", "no-free", "unknown", "op-point", "bool", "repeat", "bounds-not-free",
-        "bounds-order", "weights-key", "weights-value", "starts", "type"])
+        "bounds-order", "weights-key", "weights-value", "starts", "type", "per-run-lag",
+        "per-run-and-free", "per-run-repeat"])
 def test_bad_input(runs, kw, exc, match):
     args = dict(measurements=runs[:1]) | kw
     ms = args.pop("measurements")
@@ -128,8 +238,8 @@ def test_cli_fit(tmp_path, capsys, runs):
         m.to_csv(tmp_path / f"{m.name}.csv")
     out = tmp_path / "out"
     rc = main(["fit", str(tmp_path / "*.csv"), "--free", "cf,lv", "--lag", "2ms",
-               "--set", "fric_beta=45", "--set", "fric_alpha=1.15", "--starts", "1",
-               "--out", str(out), "--no-progress"])
+               "--set", "tube_l=0.65", "--starts", "1", "--out", str(out),
+               "--no-progress"])
     assert rc == 0
     text = capsys.readouterr().out
     assert "FitResult" in text and "cf" in text
@@ -137,16 +247,43 @@ def test_cli_fit(tmp_path, capsys, runs):
     assert main(["fit", str(tmp_path / "nothing*.csv")]) == 2
 
 
-@pytest.mark.slow
+# ------------------------------------------------------------------ coverage
+def _z2(points, n_cycles, seeds):
+    """Per noise seed, δᵀΣ⁻¹δ over every fitted name (rig, lag, offsets), δ the error
+    and Σ the fit's covariance; ~ χ²(k) if the standard errors are right. One reference
+    trajectory set (cached) receives a fresh camera offset per run and fresh noise
+    (pressure noise, and quantisation through the offset) per seed."""
+    out = []
+    for s in seeds:
+        runs, truth = draw_runs(s, points=points, n_cycles=n_cycles)
+        res = _fit(runs)
+        d = np.array([res.values[n] - _true(n, truth) for n in res.free])
+        se = np.array([res.stderr[n] for n in res.free])
+        cov = res.corr * np.outer(se, se)
+        out.append(float(d @ np.linalg.solve(cov, d)))
+    return np.array(out), len(res.free)
+
+
+def _check_chi2(z2, k):
+    """Two-sided 99 % interval of Σ z² ~ χ²(N·k), and proof that it would reject
+    standard errors wrong by a factor 1.6 either way."""
+    dof = z2.size * k
+    lo, hi = chi2.ppf([0.005, 0.995], dof)
+    total = float(z2.sum())
+    assert lo < total < hi, (total / dof, lo / dof, hi / dof, z2)
+    assert total * 1.6**2 > hi and total / 1.6**2 < lo  # the check has the power
+
+
 def test_uncertainties_are_honest_over_seeds():
-    """Coverage: over 8 noise seeds, the standardised errors (fitted − true)/stderr of
-    the four parameters behave like standard normals (mean square near 1, few beyond
-    3σ)."""
-    zs = []
-    for seed in range(8):
-        runs = make_runs(seed=100 + seed, time_offset=0.0)
-        res = jbr.fit(runs, observation=Observation(lag=2e-3), n_starts=1)
-        zs += [(res.values[n] - getattr(TRUE_RIG, n)) / res.stderr[n] for n in FREE]
-    zs = np.array(zs)
-    assert 0.3 < np.mean(zs**2) < 2.5, zs
-    assert np.mean(np.abs(zs) > 3) <= 0.1, zs
+    """CI coverage: 20 noise seeds on 2 operating points x 3 cycles, 7 parameters
+    (4 rig, lag, 2 offsets): mean z²/k measured 1.00 (99 % interval 0.76-1.29);
+    with the previous Newey-West estimator at 20 lags it was 1.45."""
+    z2, k = _z2(rd.POINTS[2:], 3, range(2000, 2020))
+    _check_chi2(z2, k)
+
+
+@pytest.mark.slow
+def test_uncertainties_are_honest_over_seeds_long():
+    """The long version: 30 seeds on 4 operating points x 5 cycles (9 parameters)."""
+    z2, k = _z2(rd.POINTS, 5, range(3000, 3030))
+    _check_chi2(z2, k)

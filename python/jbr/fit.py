@@ -31,7 +31,6 @@ _SCALE = {"cf": 0.8, "lv": 0.5, "fric_beta": 30.0, "fric_alpha": 1.0, "leak_cros
           "supply_volume": 2e-4, "supply_area": 5e-6, "lag": 2e-3, "time_offset": 1e-3,
           "p_offset": 500.0, "k_in": 1.0, "k_out": 1.0, "k_vol": 1.0}
 FINE_DT = 2e-4  # s, simulated output grid (the lag filter needs it finer than 1 ms)
-HAC_LAG = 20  # samples, Newey–West bandwidth of the standard errors
 #: observation nuisances that can be fitted once per run (``per_run=``): each video has
 #: its own camera sync, and a transducer can drift between runs
 PER_RUN_FIELDS = ("time_offset", "p_offset")
@@ -285,8 +284,8 @@ class FitResult:
     """A fitted model: parameters, uncertainties, errors before and after.
 
     ``params`` is the rig with the fitted values; ``values``/``stderr`` map each free
-    name to its estimate and standard error (Newey–West HAC from the Jacobian, honest
-    under autocorrelated residuals); ``corr`` is their correlation matrix;
+    name to its estimate and standard error (sandwich with each run/channel's residual
+    autocorrelation, :func:`_hac_cov`, honest under autocorrelated residuals); ``corr`` is their correlation matrix;
     ``rmse_before``/``rmse_after`` are per (run, channel) in SI units. With
     ``per_run`` nuisances, ``free`` names them ``time_offset[i]`` (run i) and
     ``run_observations`` holds each run's observation (``observation`` the shared part).
@@ -359,21 +358,46 @@ def _jtj_inv(jac: np.ndarray) -> np.ndarray:
     return np.linalg.pinv(js.T @ js) / np.outer(norms, norms)
 
 
-def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int = HAC_LAG) -> np.ndarray:
-    """Newey–West covariance of the least-squares estimate: (JᵀJ)⁻¹ S (JᵀJ)⁻¹ with S the
-    Bartlett-weighted autocovariance of the scores J_t r_t within each run/channel."""
+def _bandwidth(r: np.ndarray) -> int:
+    """Andrews' (1991) AR(1) plug-in bandwidth of the Bartlett kernel for one block of
+    residuals: 1.1447·(α n)^(1/3), α = 4ρ²/((1 − ρ)²(1 + ρ)²), ρ the lag-1
+    autocorrelation (clipped to [0, 0.97]). White residuals get 0–3 lags, AR(1) noise
+    with ρ = 0.8 over 2000 samples about 40."""
+    den = float(r @ r)
+    if r.size < 3 or den <= 0:
+        return 0
+    rho = min(max(float(r[1:] @ r[:-1]) / den, 0.0), 0.97)
+    alpha = 4.0 * rho**2 / ((1.0 - rho) ** 2 * (1.0 + rho) ** 2)
+    return int(min(np.ceil(1.1447 * (alpha * r.size) ** (1.0 / 3.0)), r.size - 1))
+
+
+def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = None
+             ) -> np.ndarray:
+    """Autocorrelation-consistent covariance of the least-squares estimate,
+    (JᵀJ)⁻¹ S (JᵀJ)⁻¹ with S = Σ_blocks Σ_l w_l γ_l (Σ_t J_{t+l} J_tᵀ + transpose):
+    γ_l the residual autocovariance of each run/channel (assumed stationary within
+    it), w_l Bartlett weights over ``lag`` lags (default: :func:`_bandwidth` per
+    block).
+
+    Not the Newey–West estimator on the scores J_t r_t it replaces: on reference-model
+    data (3 cycles, 2 runs, 24 noise seeds) that one's S, dominated by the few
+    high-leverage samples at edges and impacts, was so noisy at 20 lags that the full
+    covariance was too small in its weak directions (mean δᵀΣ⁻¹δ/k = 1.60, outside the
+    99 % χ² interval [0.70, 1.36]; 1.2 at 0 lags). The residual autocovariance is
+    estimated from every sample of a block instead, and the bandwidth follows it."""
     jtj_inv = _jtj_inv(jac)
     s = np.zeros((jac.shape[1], jac.shape[1]))
     k = 0
     for _, _, mask, _ in blocks:
         n = int(mask.sum())
-        g = jac[k:k + n] * r[k:k + n, None]
-        s += g.T @ g
-        for l in range(1, min(lag, n - 1) + 1):
-            w = 1.0 - l / (lag + 1.0)
-            gl = g[l:].T @ g[:-l]
-            s += w * (gl + gl.T)
+        jb, rb = jac[k:k + n], r[k:k + n]
         k += n
+        nl = _bandwidth(rb) if lag is None else min(int(lag), n - 1)
+        s += (rb @ rb / n) * (jb.T @ jb)
+        for l in range(1, nl + 1):
+            w = (1.0 - l / (nl + 1.0)) * float(rb[l:] @ rb[:-l]) / n
+            m = jb[l:].T @ jb[:-l]
+            s += w * (m + m.T)
     dof = max(jac.shape[0] - jac.shape[1], 1)
     return jtj_inv @ s @ jtj_inv * (jac.shape[0] / dof)
 
@@ -440,7 +464,7 @@ def optimise(prob: Problem, starts: Iterable[np.ndarray], max_nfev: int = 60
 
 
 def uncertainty(prob: Problem, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Standard errors and correlation matrix at ``theta`` (Newey–West HAC)."""
+    """Standard errors and correlation matrix at ``theta`` (:func:`_hac_cov`)."""
     r, jmat = prob.residuals_and_jacobian(theta)
     cov = _hac_cov(jmat, r, prob.blocks)
     se = np.sqrt(np.clip(np.diag(cov), 0, None))
