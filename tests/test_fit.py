@@ -282,13 +282,16 @@ def test_uncertainties_are_honest_over_seeds():
     (interval 0.74-1.30). The remaining ~1.2-1.3 (also 1.19 / 1.30 / 1.29 with
     quantised, Gaussian and AR(1) noise on 2 other points) is mostly cf, whose
     empirical spread is 1.13-1.3x its standard error; its cause was not found (the
-    Jacobian is converged in step and the optimiser in its start)."""
+    Jacobian is converged in step and the optimiser in its start); it fades with
+    longer records (1.07 in the slow version)."""
     z2, k = _z2(rd.POINTS[2:], 2, range(2000, 2020))
     _check_chi2(z2, k)
 
 
 @pytest.mark.slow
 def test_uncertainties_are_honest_over_seeds_long():
-    """The long version: 30 seeds on 4 operating points x 5 cycles (9 parameters)."""
+    """The long version: 30 seeds on 4 operating points x 5 cycles (9 parameters).
+    Measured mean z²/k = 1.07 against the 99 % interval 0.79-1.24 (288 s on a shared
+    core): with longer records the short-record excess of the CI version fades."""
     z2, k = _z2(rd.POINTS, 5, range(3000, 3030))
     _check_chi2(z2, k)
