@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from .metrics import A_MIX_GOOD
 from .opmap import DEFAULT_BAND, DEFAULT_RESOLUTION
 from .params import FIELD_NAMES, FIELDS, PSI, Params, psig
 from .simulate import DEFAULT_DT
@@ -63,11 +64,27 @@ def add_params_options(p: argparse.ArgumentParser, *, operating_point: bool = Tr
         p.add_argument("--load", type=float, metavar="KG", dest="op_load",
                        help="weight load m_load, kg")
         p.add_argument("--duty", type=float, dest="op_duty", help="UP fraction of each period")
+    p.add_argument("--rig", metavar="RIG.toml",
+                   help="the rig: a TOML file of Params fields (jbr.Params.to_toml writes "
+                        "one); --set and the options above apply on top")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="any jbr.Params field in SI units, e.g. --set cf=0.75 (repeatable)")
 
 
+def rig_provenance(args: argparse.Namespace) -> dict[str, str]:
+    """The rig file's path and content, for the outputs' provenance (empty without
+    ``--rig``)."""
+    rig = getattr(args, "rig", None)
+    if not rig:
+        return {}
+    return {"rig_file": str(rig), "rig_toml": Path(rig).read_text(encoding="utf-8")}
+
+
 def params_from_args(args: argparse.Namespace, base: Params | None = None) -> Params:
+    """The Params of a command: ``--rig`` (or ``base``, or the defaults), then the
+    operating-point options and ``--set`` on top."""
+    if getattr(args, "rig", None):
+        base = Params.from_toml(args.rig)
     changes = parse_set(args.set)
     if getattr(args, "op_p_feed", None) is not None:
         changes["p_feed"] = psig(args.op_p_feed)
@@ -87,17 +104,23 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     tr = simulate(p, dt=args.dt, n_cycles=args.cycles, sample_dt=args.sample_dt)
     elapsed = time.perf_counter() - t0
-    m = metrics(tr, n_measure=min(args.measure, args.cycles))
+    m = metrics(tr, n_cycles=args.cycles, n_measure=min(args.measure, args.cycles))
     print(f"jbr simulate: p_feed={p.p_feed / psig(1):.4g} psig, frequency={p.frequency:g} Hz, "
-          f"m_load={p.m_load:g} kg, {args.cycles} cycles in {elapsed * 1e3:.1f} ms")
+          f"m_load={p.m_load:g} kg, {args.cycles} cycles (+1 unmeasured) in "
+          f"{elapsed * 1e3:.1f} ms")
     if p.effects:
         print(f"  effects on: {', '.join(p.effects)}")
     print(f"  a_up      = {m.a_up:8.2f} m/s^2")
     print(f"  a_down    = {m.a_down:8.2f} m/s^2")
     print(f"  a_mix     = {m.a_mix:8.2f} m/s^2  ({'good' if m.good_mixing else 'poor'} mixing, "
-          f"target 55)")
+          f"target {A_MIX_GOOD:g})")
     print(f"  amplitude = {m.amplitude * 1e3:8.2f} mm")
     print(f"  z_mean    = {m.z_mean * 1e3:8.2f} mm")
+    print(f"  steady    = {m.steady} (spread {m.spread:.1%} over cycles {m.cycles[0]}.."
+          f"{m.cycles[-1]})")
+    print(f"  impacts   = {m.impacts_bottom:.2g}/cycle bottom (max {m.impact_speed_bottom:.3g} "
+          f"m/s), {m.impacts_top:.2g}/cycle top (max {m.impact_speed_top:.3g} m/s)")
+    print(f"  air       = {m.air_mass * 1e3:8.3f} g/cycle = {m.air_nlpm:.4g} NL/min (ANR)")
     if args.csv:
         Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
         tr.to_pandas().to_csv(args.csv)
@@ -265,6 +288,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
     plot.operating_map(ds, air=True).savefig(png, dpi=130)
     table = operation_table(ds)
     table.to_csv(csv, index=False, float_format="%.4g")
+    ds.attrs.update(rig_provenance(args))
     ds.to_netcdf(nc)
     n_pts = len(probe)
     print(f"  {ds.attrs['n_simulations']} simulations in {elapsed:.1f} s "
@@ -297,7 +321,8 @@ def _add_map(sub: argparse._SubParsersAction) -> None:
                    help="frequencies, Hz (default 3:8:11)")
     p.add_argument("--load", default="2:8:7", metavar="START:STOP:N",
                    help="loads m_load, kg (default 2:8:7)")
-    p.add_argument("--target", type=float, default=55.0, help="a_mix target, m/s^2 (55)")
+    p.add_argument("--target", type=float, default=A_MIX_GOOD,
+                   help=f"a_mix target, m/s^2 ({A_MIX_GOOD:g})")
     p.add_argument("--p-range", default="5,100", metavar="LOW,HIGH",
                    help="feed pressures searched, psig, within 0-200 (default 5,100)")
     p.add_argument("--resolution", type=float, default=DEFAULT_RESOLUTION / PSI,
@@ -345,6 +370,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    ds.attrs.update(rig_provenance(args))
     ds.to_netcdf(out)
     print(f"jbr sweep: {len(probe)} runs in {elapsed:.1f} s "
           f"({int((~ds['success']).sum())} failed) -> {out}")
@@ -448,7 +474,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     res.plot().savefig(out / "fit.png", dpi=110)
     (out / "fit_params.json").write_text(json.dumps(
         {"params": res.params.to_dict(), "observation": res.observation.to_dict(),
-         "values": res.values, "stderr": res.stderr, "files": files}, indent=2))
+         "values": res.values, "stderr": res.stderr, "files": files,
+         **rig_provenance(args)}, indent=2))
     res.rmse_table().to_csv(out / "fit_rmse.csv", index=False)
     print(f"  plots: {out / 'fit.png'}\n  fitted parameters: {out / 'fit_params.json'}")
     return 0
@@ -499,6 +526,9 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
                  progress=False if args.no_progress else None)
     print(d)
     path = d.report(args.report)
+    prov = rig_provenance(args)
+    if prov:  # the rig the diagnosis started from, next to its report
+        (Path(args.report) / "rig.toml").write_text(prov["rig_toml"], encoding="utf-8")
     print(f"  report: {path} ({time.perf_counter() - t0:.0f} s)")
     return 0
 

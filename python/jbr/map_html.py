@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from .metrics import A_MIX_GOOD
 from .opmap import operation_table
 from .params import PSI
 
@@ -38,7 +39,7 @@ def scan_panels(ds: Any) -> Any:
 
     freqs, loads = ds["frequency"].values, ds["m_load"].values
     p = ds["p_scan"].values / PSI
-    target = ds.attrs.get("a_target", 55.0)
+    target = ds.attrs.get("a_target", A_MIX_GOOD)
     band = ds.attrs.get("band_pa", 0.0) / PSI
     fig, axes = plt.subplots(len(freqs), len(loads), figsize=(2.1 * len(loads) + 0.6,
                                                              1.55 * len(freqs) + 0.6),
@@ -104,7 +105,7 @@ def map_report(ds: Any, out_dir: str | Path) -> Path:
     map_png = _png(plot_map(ds, air=True))
     min_png = _png(plot_map(ds, which="min"))
     scan_png = _png(scan_panels(ds))
-    settings = (f"target a_mix ≥ {a.get('a_target', 55):g} m/s²; feed pressures "
+    settings = (f"target a_mix ≥ {a.get('a_target', A_MIX_GOOD):g} m/s²; feed pressures "
                 f"{a['p_range_pa'][0] / PSI:g}–{a['p_range_pa'][1] / PSI:g} psig on a grid of "
                 f"{a['resolution_pa'] / PSI:.4g} psig, refined to {a['tol_pa'] / PSI:.3g} psig; "
                 f"robust band {a['band_pa'] / PSI:g} psig; {a['n_cycles']} cycles per run, "

@@ -6,7 +6,10 @@ import dataclasses
 import json
 import math
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any, Mapping
+
+from ._rig import read_rig, rig_text
 
 __all__ = [
     "Params",
@@ -180,6 +183,25 @@ class Params:
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Params":
+        """A rig file: one key per field (SI; ``p_feed`` gauge), every field optional
+        (the default otherwise). A quantity may be a string with a unit, e.g.
+        ``p_feed = "25 psig"``, ``bore = "2 in"``, ``spool_time = "30 ms"``. Unknown keys
+        and bad values give the same errors as ``Params(...)``, with the file named."""
+        values, _ = read_rig(path, FIELDS)
+        try:
+            return cls.from_dict(values)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"rig file {str(path)!r}: {exc}") from None
+
+    def to_toml(self, path: str | Path) -> Path:
+        """Write every field as a rig file (SI, units and meanings as comments), readable
+        by :meth:`from_toml`; returns the path."""
+        out = Path(path)
+        out.write_text(rig_text(self), encoding="utf-8")
+        return out
 
     @classmethod
     def from_json(cls, s: str) -> "Params":

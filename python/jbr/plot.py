@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from .metrics import A_MIX_GOOD
 from .params import PSI
 
 __all__ = ["trajectory", "operating_map", "sweep", "fit_overlay"]
@@ -145,7 +146,7 @@ def operating_map(ds: Any, ax: Any = None, levels: Any = None, which: str = "rob
     if ax0.get_legend_handles_labels()[1]:
         ax0.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2,
                    fontsize="small", frameon=False)
-    target = ds.attrs.get("a_target", 55.0)
+    target = ds.attrs.get("a_target", A_MIX_GOOD)
     pr = ds.attrs.get("p_range_pa", [np.nan, np.nan])
     res = ds.attrs.get("resolution_pa", np.nan) / PSI
     rule = (f"a_mix ≥ {target:g} m/s² over a {ds.attrs.get('band_pa', np.nan) / PSI:g} psig "
@@ -221,7 +222,8 @@ def sweep(ds: Any, x: str, hue: str | None = None, var: str = "a_mix", ax: Any =
     ax.set_xlabel(f"{x} ({xu})")
     ax.set_ylabel(f"{var} ({units})")
     if var == "a_mix":
-        ax.axhline(55.0, color="grey", ls="--", lw=0.8, label="good mixing (55 m/s²)")
+        ax.axhline(A_MIX_GOOD, color="grey", ls="--", lw=0.8,
+                   label=f"good mixing ({A_MIX_GOOD:g} m/s²)")
     if hue or var == "a_mix":
         ax.legend(fontsize="small")
     return fig
