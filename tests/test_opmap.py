@@ -9,6 +9,7 @@ import pytest
 import jbr
 import jbr.opmap
 from jbr.metrics import METRIC_NAMES
+from _browser import check_page
 from jbr.map_html import scan_panels
 from jbr.params import PSI
 
@@ -242,6 +243,8 @@ def test_report_shows_every_point(small_map, tmp_path):
     text = path.read_text()
     assert path.name == "index.html"
     assert text.count("data:image/png;base64,") == 3
+    # as a reader's browser shows it: no console errors, every figure loaded, not blank
+    check_page(path).assert_ok(min_images=3)
     assert "Operation table" in text and "Recommended operating points" in text
     fig = scan_panels(small_map)
     assert len(fig.axes) == len(FREQS) * len(LOADS)

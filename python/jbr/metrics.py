@@ -109,6 +109,32 @@ class Metrics:
         d["steady"] = self.steady
         return d
 
+    def _repr_html_(self) -> str:
+        from ._repr_html import table
+
+        rows = [("a_up", self.a_up, "m/s²"), ("a_down", self.a_down, "m/s²"),
+                ("a_mix", self.a_mix, "m/s²"), ("amplitude", self.amplitude * 1e3, "mm"),
+                ("z_mean", self.z_mean * 1e3, "mm"),
+                ("steady state", f"{self.steady} (spread {self.spread:.1%})", ""),
+                ("impacts bottom", self.impacts_bottom, "per cycle"),
+                ("largest bottom impact", self.impact_speed_bottom, "m/s"),
+                ("impacts top", self.impacts_top, "per cycle"),
+                ("largest top impact", self.impact_speed_top, "m/s"),
+                ("UP peak impact-driven", self.a_up_impact, ""),
+                ("DOWN peak impact-driven", self.a_down_impact, ""),
+                ("air per cycle", self.air_mass * 1e3, "g"),
+                ("free-air consumption", self.air_nlpm, "NL/min")]
+        per_cycle = table("per measured cycle", [
+            (k, up, down, amp * 1e3) for k, up, down, amp in
+            zip(self.cycles, self.a_up_k, self.a_down_k, self.amplitude_k)],
+            header=("cycle", "a_up (m/s²)", "a_down (m/s²)", "amplitude (mm)"))
+        good = "good" if self.good_mixing else "poor"
+        return (table(f"Metrics (MODEL.md §9): {good} mixing", rows,
+                      header=("", "value", "unit"),
+                      note=f"cycles {self.n_cycles - self.n_measure}..{self.n_cycles - 1}"
+                           f" measured; good mixing needs a_mix ≥ {A_MIX_GOOD:g} m/s²")
+                + per_cycle)
+
     def __repr__(self) -> str:
         imp = ""
         if math.isfinite(self.impact_speed_bottom):

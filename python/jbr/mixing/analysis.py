@@ -124,6 +124,23 @@ class MixingResult:
             f"CV lateral {a.cv_lateral:.4g}, CV vertical {a.cv_vertical:.4g})"
         )
 
+    def _repr_html_(self) -> str:
+        from .._repr_html import table
+
+        a = self.average
+        t0, t1 = self.window_time
+        rows = [("frames", self.n_frames), ("fps", self.fps),
+                ("vessel box (x, y, w, h) px", str(self.vessel.as_tuple())),
+                ("tracked", self.marker is not None),
+                ("least match score", float(self.match_score.min())
+                 if self.marker is not None and self.match_score.size else None),
+                ("cell, px", self.cell), ("threshold", self.threshold),
+                ("averaging window, s", f"[{t0:.4g}, {t1:.4g})"),
+                ("mean concentration", float(a.mean)), ("CV", float(a.cv)),
+                ("CV lateral", float(a.cv_lateral)), ("CV vertical", float(a.cv_vertical))]
+        return table(f"MixingResult: {self.source}", rows, header=("", "value"),
+                     note="CV of the time-averaged concentration field (thesis 5.2.2)")
+
     def _score_text(self) -> str:
         if self.marker is None or self.match_score.size == 0:
             return ""
