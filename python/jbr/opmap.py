@@ -15,7 +15,7 @@ import numpy as np
 from .metrics import A_MIX_GOOD, METRIC_NAMES, STEADY_CLASSES
 from .params import PSI, Params, psig
 from .simulate import DEFAULT_DT
-from .sweep import _check_axes, _coord, metric_variables, provenance, run_grid
+from .sweep import axis_coord, check_axes, metric_variables, provenance, run_grid
 
 __all__ = ["operating_map", "operation_table", "recommended", "RATED_PRESSURE",
            "DEFAULT_RESOLUTION", "DEFAULT_BAND"]
@@ -165,7 +165,7 @@ def operating_map(
         the number of simulations and the wall time.
     """
     base = Params() if base is None else base
-    ax = _check_axes(base, {"frequency": frequency, "m_load": m_load})
+    ax = check_axes(base, {"frequency": frequency, "m_load": m_load})
     p_lo, p_hi = _check_search(base, a_target, p_range, resolution, band, tol)
     n_grid = int(math.ceil((p_hi - p_lo) / resolution - 1e-9)) + 1
     scan_p = np.linspace(p_lo, p_hi, n_grid)
@@ -304,7 +304,7 @@ def _dataset(base: Params, ax: dict[str, np.ndarray], scan_p: np.ndarray,
                            {"long_name": "a peak impact-driven, on the pressure grid"})
     data["steady_scan"] = (sdims, labels[grid_of["steady"]].astype(str).reshape(sshape),
                            {"long_name": "steady-state class on the pressure grid"})
-    coords = {n: _coord(n, v) for n, v in ax.items()}
+    coords = {n: axis_coord(n, v) for n, v in ax.items()}
     coords["p_scan"] = ("p_scan", scan_p, {"units": "Pa (gauge)",
                                            "long_name": "feed pressures of the grid"})
     return xr.Dataset(data, coords=coords, attrs=provenance(base, settings))

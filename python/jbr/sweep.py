@@ -8,13 +8,13 @@ import datetime as _dt
 import itertools
 import math
 import os
-import sys
 import time
 from concurrent.futures import Executor, Future, as_completed
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ._util import progress_bar
 from .metrics import METRIC_DOCS, METRIC_NAMES, METRIC_UNITS, STEADY_CLASSES, metrics_arrays
 from .params import FIELD_NAMES, FIELDS, PSI, Params
 from .simulate import DEFAULT_DT, simulate_batch
@@ -39,7 +39,10 @@ def lab_units(field: str) -> tuple[str, float]:
     return FIELDS[field].metadata.get("unit", "-"), 1.0
 
 
-def _check_axes(base: Params, axes: Mapping[str, Any]) -> dict[str, np.ndarray]:
+def check_axes(base: Params, axes: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """Sweep axes (field -> values) checked against ``base``: known fields, non-empty
+    1-D lists of distinct finite numbers, each value valid on the rig. ValueError names
+    the axis, the value and what is allowed."""
     if not isinstance(base, Params):
         raise TypeError(f"base must be jbr.Params, got {type(base).__name__}")
     if not axes:
@@ -158,12 +161,6 @@ def _resolve_executor(executor: Any) -> Executor | None:
                     f"{type(executor).__name__}")
 
 
-def _want_progress(progress: bool | None, est: float) -> bool:
-    if progress is not None:
-        return bool(progress)
-    return est > 2.0 and sys.stderr.isatty()
-
-
 def run_grid(params: list[Params], *, dt: float = DEFAULT_DT, sample_dt: float = 1e-3,
              n_cycles: int = 12, n_measure: int = 5, fps: float = 1000.0,
              threads: int | None = None, executor: Any = None, progress: bool | None = None,
@@ -190,10 +187,7 @@ def run_grid(params: list[Params], *, dt: float = DEFAULT_DT, sample_dt: float =
         return out
     chunks = [(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
     est = estimate_seconds(params, n_cycles + 1, dt, threads)
-    from tqdm.auto import tqdm
-
-    bar = tqdm(total=n, unit="run", desc=desc, disable=not _want_progress(progress, est),
-               leave=False)
+    bar = progress_bar(n, desc, "run", progress, long=est > 2.0)
     args = (dt, sample_dt, int(n_cycles), n_measure, fps)
     try:
         if ex is None:
@@ -254,7 +248,7 @@ def sweep(base: Params | None = None, *, threads: int | None = None, executor: A
         the integration settings are in ``attrs``.
     """
     base = Params() if base is None else base
-    ax = _check_axes(base, axes)
+    ax = check_axes(base, axes)
     names = list(ax)
     shape = tuple(len(v) for v in ax.values())
     combos = itertools.product(*(v.tolist() for v in ax.values()))
@@ -275,7 +269,8 @@ def sweep(base: Params | None = None, *, threads: int | None = None, executor: A
                                                 elapsed_s=elapsed, n_simulations=len(plist)))
 
 
-def _coord(name: str, values: np.ndarray) -> tuple[str, np.ndarray, dict[str, Any]]:
+def axis_coord(name: str, values: np.ndarray) -> tuple[str, np.ndarray, dict[str, Any]]:
+    """An xarray coordinate for a Params-field axis: SI values, units, lab units."""
     unit, factor = lab_units(name)
     attrs = {"units": FIELDS[name].metadata.get("unit", "-"), "lab_units": unit,
              "si_per_lab_unit": factor, "long_name": FIELDS[name].metadata.get("doc", name)}
@@ -302,7 +297,7 @@ def _dataset(base: Params, ax: Mapping[str, np.ndarray], shape: tuple[int, ...],
                        {"long_name": "run integrated without numerical failure"})
     data["message"] = (dims, res["message"].astype(str).reshape(shape),
                        {"long_name": "why the run failed (empty where it succeeded)"})
-    coords = {n: _coord(n, v) for n, v in ax.items()}
+    coords = {n: axis_coord(n, v) for n, v in ax.items()}
     return xr.Dataset(data, coords=coords, attrs=provenance(base, settings))
 
 

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..params import PSI
-from .measurement import _as_1d
+from .._util import as_1d
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -64,7 +64,7 @@ DEFAULT_MARGIN_FRACTION: float = 0.1
 
 
 def _vec(name: str, x: Any) -> np.ndarray:
-    a = _as_1d(name, x)
+    a = as_1d(x, name)
     bad = ~np.isfinite(a)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])

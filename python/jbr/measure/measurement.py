@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._util import as_1d
 from ..params import PSI, Params
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -48,18 +49,6 @@ _P_FEED_MIN = 1000.0  # Pa gauge: below this p_feed is surely psig or bar
 def _readonly(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=np.float64, copy=True)
     a.setflags(write=False)
-    return a
-
-
-def _as_1d(name: str, x: Any) -> np.ndarray:
-    try:
-        a = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(
-            f"{name}: must be a 1-D array of real numbers ({exc})"
-        ) from None
-    if a.ndim != 1:
-        raise ValueError(f"{name}: must be a 1-D array, got shape {a.shape}")
     return a
 
 
@@ -169,8 +158,8 @@ class Measurement:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"metadata: must be JSON-serialisable ({exc})") from None
 
-        ta = _as_1d("t", t)
-        za = _as_1d("z", z)
+        ta = as_1d(t, "t")
+        za = as_1d(z, "z")
         n = ta.size
         if n < 2:
             raise ValueError(f"t: needs at least 2 samples, got {n}")
@@ -183,7 +172,7 @@ class Measurement:
             if p is None:
                 pressures[key] = None
                 continue
-            pa = _as_1d(key, p)
+            pa = as_1d(p, key)
             if pa.size != n:
                 raise ValueError(
                     f"{key}: length {pa.size} does not match t (length {n})"

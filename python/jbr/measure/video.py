@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._util import show_progress
 from ..params import Params
 from .measurement import Measurement
 
@@ -375,13 +376,7 @@ def _frames_from(
 
 
 def _show_progress(progress: bool | None, count: int | None) -> bool:
-    if progress is not None:
-        return bool(progress)
-    try:
-        tty = sys.stderr.isatty()
-    except (AttributeError, ValueError):
-        tty = False
-    return tty and (count is None or count >= _AUTO_PROGRESS_FRAMES)
+    return show_progress(progress, long=count is None or count >= _AUTO_PROGRESS_FRAMES)
 
 
 def track_led(

@@ -14,12 +14,12 @@ floating-point rounding.
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from .._util import progress_bar
 from .concentration import ConcentrationStats, _check_cell, cell_counts, histogram, \
     resolve_threshold, stats_from_sums
 from .vessel import MIN_SCORE, Marker, VesselBox, VesselTracker, Wrap, find_wrap, \
@@ -314,10 +314,7 @@ def _window_frames(window: Any, fps: float, n: int) -> tuple[int, int]:
 
 
 def _progress(progress: bool | None, total: int | None, desc: str) -> Any:
-    from tqdm.auto import tqdm
-
-    disable = (not sys.stderr.isatty()) if progress is None else (not progress)
-    return tqdm(total=total, disable=disable, unit="frame", desc=desc, leave=False)
+    return progress_bar(total, desc, "frame", progress)
 
 
 def analyse(

@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from .._util import as_1d
+
 __all__ = ["threshold", "ThresholdResult"]
 
 _GRID = 256  # breakpoint candidates per fit
@@ -120,16 +122,6 @@ class ThresholdResult:
         from .plot import plot_threshold
 
         return plot_threshold(self, ax=ax)
-
-
-def _as_1d(x: Any, name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64)
-    if a.ndim != 1:
-        raise ValueError(f"{name} has shape {a.shape}; allowed: a 1-D sequence")
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        raise ValueError(f"{name}[{bad[0]}] = {a[bad[0]]}; allowed: finite values")
-    return a
 
 
 def _candidates(a_sorted_unique: np.ndarray, min_side: int, k: int) -> np.ndarray:
@@ -305,8 +297,8 @@ def threshold(
     under-cover a little in small samples: with 40 trials, noise 0.03 in CV and a
     slope of 0.01 per m/s², 92 of 100 nominal 95 % intervals held the planted 55 m/s².
     """
-    cv = _as_1d(cv_values, "cv_values")
-    a = _as_1d(a_mix_values, "a_mix_values")
+    cv = as_1d(cv_values, "cv_values", finite=True)
+    a = as_1d(a_mix_values, "a_mix_values", finite=True)
     if cv.size != a.size:
         raise ValueError(f"cv_values has {cv.size} values and a_mix_values {a.size}; "
                          "allowed: one CV per acceleration")
