@@ -157,6 +157,11 @@ def operating_map(ds: Any, ax: Any = None, levels: Any = None, which: str = "rob
                   f"{pr[0] / PSI:.0f}–{pr[1] / PSI:.0f} psig)", fontsize="medium")
     if air:
         q = ds[f"air_nlpm_at_{which}"].values.T
+        if nos.any() and grid2d:  # no answer, no air figure: hatched as on the map
+            from matplotlib.patches import Rectangle
+
+            axes[1].add_patch(Rectangle((f.min(), m.min()), np.ptp(f), np.ptp(m), fill=False,
+                                        hatch="//", edgecolor="0.25", linewidth=0, zorder=0))
         _contours(fig, axes[1], f, m, q, None, "magma_r",
                   "air consumption at the answer (NL/min, ANR)")
         axes[1].set_xlabel("frequency (Hz)")
