@@ -408,7 +408,52 @@ def analyse(
     except StopIteration:
         raise ValueError(f"video_or_frames {src.name!r} contains no frames; allowed: at "
                          "least one frame") from None
+    box, mk, tracker = _region(first, vessel, marker, margin, threshold, max_shift,
+                               min_score)
+    cell = _check_cell(cell, (box.h, box.w))
+    want_hist = isinstance(threshold, str)
+    resolve_threshold(threshold, np.ones(256) if want_hist else None)  # validate early
+    bar = _progress(progress, src.n_hint, "jbr mixing")
+    try:
+        frames = _read_vessel(_chain(first, it), first.shape, box, tracker, want_hist, bar)
+    finally:
+        bar.close()
+    n = len(frames.offsets)
+    thr = _threshold(threshold, frames.hist if want_hist else None, src.name, n, box)
+    k0, k1 = _window_frames(window, fps_, n)
+    counts = _cell_counts(frames.blocks, box, cell, thr, n, (k0, k1))
+    if not counts.s1.any():
+        raise ValueError(_all_black(src.name, n, box, f"no pixel is brighter than the "
+                                    f"threshold {thr:g}"))
+    r, c = box.h // cell, box.w // cell
+    per_cell = cell * cell
+    series = stats_from_sums(r, c, per_cell, counts.s1, counts.s2,
+                             np.einsum("ti,ti->t", counts.rows, counts.rows),
+                             np.einsum("tj,tj->t", counts.cols, counts.cols))
+    acc = counts.acc
+    scale = (k1 - k0) * per_cell
+    big = int(acc.max()) ** 2 * acc.size >= 2**62
+    a_obj = acc.astype(object) if big else acc
+    average = stats_from_sums(
+        r, c, scale, int(acc.sum()), int((a_obj * a_obj).sum()),
+        int((acc.sum(axis=1).astype(object) ** 2).sum()),
+        int((acc.sum(axis=0).astype(object) ** 2).sum()),
+    )
+    return MixingResult(
+        source=src.name, fps=fps_, time=np.arange(n) / fps_,
+        offset=np.asarray(frames.offsets, dtype=np.int64),
+        match_score=np.asarray(frames.scores, dtype=float), vessel=box, marker=mk,
+        cell=cell, threshold=float(thr), window=(k0, k1), series=series,
+        frame=acc / float(scale), average=average,
+        row_profile=counts.rows / float(c * per_cell),
+        col_profile=counts.cols / float(r * per_cell),
+    )
 
+
+def _region(first: np.ndarray, vessel: Any, marker: Any, margin: int, threshold: Any,
+            max_shift: int | None, min_score: float
+            ) -> tuple[VesselBox, Marker | None, VesselTracker | None]:
+    """The vessel box in the first frame, the marker followed and its tracker."""
     wrap: Wrap | None = None
     is_auto = isinstance(vessel, str) and vessel.strip().lower() == "auto"
     if margin != 0 and not is_auto:
@@ -427,57 +472,68 @@ def analyse(
     mk = None if marker is None else resolve_marker(marker, first, box, wrap)
     tracker = (VesselTracker(first, box, mk, max_shift, min_score) if mk is not None
                else None)
-    cell = _check_cell(cell, (box.h, box.w))
+    return box, mk, tracker
 
-    # ---- pass over the frames: follow, crop, keep
+
+@dataclass(frozen=True)
+class _Frames:
+    """The vessel region of every frame (in blocks), its offsets, match scores and
+    gray-level histogram."""
+
+    blocks: list[np.ndarray]
+    offsets: list[int]
+    scores: list[float]
+    hist: np.ndarray
+
+
+def _read_vessel(frames: Any, shape: tuple[int, ...], box: VesselBox,
+                 tracker: VesselTracker | None, want_hist: bool, bar: Any) -> _Frames:
+    """One pass over the frames: follow the vessel, crop its region, keep it."""
     blocks: list[np.ndarray] = []
     offsets: list[int] = []
     scores: list[float] = []
     hist = np.zeros(256, dtype=np.int64)
-    want_hist = isinstance(threshold, str)
-    resolve_threshold(threshold, np.ones(256) if want_hist else None)  # validate early
     x0, x1 = box.x, box.x + box.w
     buf = np.empty((_CHUNK, box.h, box.w), dtype=np.uint8)
     used = 0
-    bar = _progress(progress, src.n_hint, "jbr mixing")
-    try:
-        for k, g in enumerate(_chain(first, it)):
-            if g.shape != first.shape:
-                raise ValueError(f"frame {k} has shape {g.shape}; all frames must be "
-                                 f"{first.shape} like the first")
-            if tracker is not None:
-                m = tracker.match(g, frame=k)
-                dy, sc = m.offset, m.score
-            else:
-                dy, sc = 0, math.nan
-            offsets.append(dy)
-            scores.append(sc)
-            buf[used] = g[box.y + dy: box.y + dy + box.h, x0:x1]
-            used += 1
-            if used == _CHUNK:
-                blocks.append(buf)
-                if want_hist:
-                    hist += histogram(buf)
-                buf = np.empty_like(buf)
-                used = 0
-            bar.update(1)
-    finally:
-        bar.close()
+    for k, g in enumerate(frames):
+        if g.shape != shape:
+            raise ValueError(f"frame {k} has shape {g.shape}; all frames must be "
+                             f"{shape} like the first")
+        if tracker is not None:
+            m = tracker.match(g, frame=k)
+            dy, sc = m.offset, m.score
+        else:
+            dy, sc = 0, math.nan
+        offsets.append(dy)
+        scores.append(sc)
+        buf[used] = g[box.y + dy: box.y + dy + box.h, x0:x1]
+        used += 1
+        if used == _CHUNK:
+            blocks.append(buf)
+            if want_hist:
+                hist += histogram(buf)
+            buf = np.empty_like(buf)
+            used = 0
+        bar.update(1)
     if used:
         blocks.append(buf[:used])
         if want_hist:
             hist += histogram(buf[:used])
-    n = len(offsets)
+    return _Frames(blocks, offsets, scores, hist)
 
-    # ---- threshold
-    if want_hist and np.count_nonzero(hist) == 1 and hist[0] > 0:
-        raise ValueError(_all_black(src.name, n, box, "every pixel is gray level 0"))
+
+def _threshold(threshold: Any, hist: np.ndarray | None, name: str, n: int,
+               box: VesselBox) -> float:
+    """The gray level above which a pixel is sand; Otsu's with its contrast check."""
+    if hist is not None and np.count_nonzero(hist) == 1 and hist[0] > 0:
+        raise ValueError(_all_black(name, n, box, "every pixel is gray level 0"))
     try:
-        thr = resolve_threshold(threshold, hist if want_hist else None)
+        thr = resolve_threshold(threshold, hist)
     except ValueError as exc:
         raise ValueError(f"threshold={threshold!r}: {exc} in the vessel region "
                          f"{box.as_tuple()} of all {n} frames") from None
-    if want_hist:
+    if hist is not None:
         lv = np.arange(256)
         lo, hi = hist[: int(thr) + 1], hist[int(thr) + 1:]
         contrast = (lv[int(thr) + 1:] @ hi) / hi.sum() - (lv[: int(thr) + 1] @ lo) / lo.sum()
@@ -488,9 +544,25 @@ def analyse(
                 f"levels (< {MIN_CONTRAST}): no white sand against black (all-black or "
                 "all-white frames?); allowed: frames with contrast, or a numeric threshold"
             )
-    k0, k1 = _window_frames(window, fps_, n)
+    return thr
 
-    # ---- counts per cell, per frame
+
+@dataclass(frozen=True)
+class _Counts:
+    """Per frame: the sum and sum of squares of the sand counts per cell, and the row and
+    column sums; ``acc``: the counts per cell summed over the averaging window."""
+
+    s1: np.ndarray
+    s2: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    acc: np.ndarray
+
+
+def _cell_counts(blocks: list[np.ndarray], box: VesselBox, cell: int, thr: float, n: int,
+                 window: tuple[int, int]) -> _Counts:
+    """Sand counts per cell of every frame, reduced to the sums the statistics need."""
+    k0, k1 = window
     r, c = box.h // cell, box.w // cell
     s1 = np.empty(n, np.int64)
     s2 = np.empty(n, np.int64)
@@ -521,29 +593,7 @@ def analyse(
         if b > a:
             acc += cnt[a:b].sum(axis=0, dtype=np.uint16 if cell == 1 else np.int64)
         start += m
-    if not s1.any():
-        raise ValueError(_all_black(src.name, n, box, f"no pixel is brighter than the "
-                                    f"threshold {thr:g}"))
-
-    per_cell = cell * cell
-    series = stats_from_sums(r, c, per_cell, s1, s2, np.einsum("ti,ti->t", rows, rows),
-                             np.einsum("tj,tj->t", cols, cols))
-    scale = (k1 - k0) * per_cell
-    big = int(acc.max()) ** 2 * acc.size >= 2**62
-    a_obj = acc.astype(object) if big else acc
-    average = stats_from_sums(
-        r, c, scale, int(acc.sum()), int((a_obj * a_obj).sum()),
-        int((acc.sum(axis=1).astype(object) ** 2).sum()),
-        int((acc.sum(axis=0).astype(object) ** 2).sum()),
-    )
-    return MixingResult(
-        source=src.name, fps=fps_, time=np.arange(n) / fps_,
-        offset=np.asarray(offsets, dtype=np.int64),
-        match_score=np.asarray(scores, dtype=float), vessel=box, marker=mk, cell=cell,
-        threshold=float(thr), window=(k0, k1), series=series,
-        frame=acc / float(scale), average=average,
-        row_profile=rows / float(c * per_cell), col_profile=cols / float(r * per_cell),
-    )
+    return _Counts(s1, s2, rows, cols, acc)
 
 
 def _all_black(name: str, n: int, box: VesselBox, why: str) -> str:
