@@ -353,13 +353,49 @@ def fit_transducer(
         pressures outside ``sensor_pressures``, a line far from the nominal one, or
         a set that fails the linearity test.
     """
-    from scipy import stats
-
     v = _vec("volts", volts)
     p = _vec("reference_pressures", reference_pressures)
     res = _pos("resolution", resolution)
     if not (0.0 < float(alpha) < 1.0):
         raise ValueError(f"alpha={alpha!r}: must be in (0, 1)")
+    span_v = tuple(float(x) for x in sensor_volts)
+    span_p = tuple(float(x) for x in sensor_pressures)
+    _check_points(v, p, span_v, span_p, float(volt_margin))
+    fit = _line(v, p, res)
+    if check_nominal:
+        _check_nominal(fit.slope, fit.offset, span_v, span_p, nominal_tolerance)
+    if fit.rms > res:
+        i = fit.i_max
+        raise ValueError(
+            f"residual RMS {fit.rms:.4g} Pa exceeds the reference-gauge resolution "
+            f"{res:.4g} Pa (allowed <= resolution): not a linear set. Worst point "
+            f"{i}: {v[i]:g} V, {p[i]:g} Pa, residual {fit.resid[i]:+.4g} Pa. "
+            "Check the readings, or pass the gauge's real resolution="
+        )
+    curv, curv_p = _curvature(v, p, res, alpha)
+    return TransducerCalibration(
+        slope=fit.slope,
+        offset=fit.offset,
+        slope_se=math.sqrt(fit.var_slope),
+        offset_se=math.sqrt(fit.var_offset),
+        cov_offset_slope=fit.cov_offset_slope,
+        residual_rms=fit.rms,
+        max_residual=float(abs(fit.resid[fit.i_max])),
+        sigma=fit.sigma,
+        n_points=v.size,
+        volt_range=(float(v.min()), float(v.max())),
+        pressure_range=(float(p.min()), float(p.max())),
+        resolution=res,
+        curvature=curv,
+        curvature_p=curv_p,
+        name=str(name),
+    )
+
+
+def _check_points(v: np.ndarray, p: np.ndarray, sensor_volts: tuple[float, ...],
+                  sensor_pressures: tuple[float, ...], vm: float) -> None:
+    """The calibration points: as many volts as pressures, at least 3, volts spread
+    and inside the sensor's span (with the margin), pressures inside its range."""
     if v.size != p.size:
         raise ValueError(
             f"reference_pressures: length {p.size} does not match volts "
@@ -371,8 +407,8 @@ def fit_transducer(
             f"volts: {n} calibration point(s); need at least 3 (a line "
             "and its residual)"
         )
-    v0, v1 = (float(x) for x in sensor_volts)
-    p0, p1 = (float(x) for x in sensor_pressures)
+    v0, v1 = sensor_volts
+    p0, p1 = sensor_pressures
     if not (v0 < v1 and p0 < p1):
         raise ValueError(
             f"sensor_volts={sensor_volts!r}, sensor_pressures="
@@ -385,7 +421,6 @@ def fit_transducer(
             f"{v.min():.6g} V): the volts are (nearly) constant; allowed "
             ">= 0.01 V. Spread the reference pressures over the working range"
         )
-    vm = float(volt_margin)
     lo, hi = v0 - vm, v1 + vm
     out = (v < lo) | (v > hi)
     if out.any():
@@ -415,7 +450,26 @@ def fit_transducer(
             "must vary to fit a slope"
         )
 
-    # Linear fit on centred volts (stable), then back to slope and offset.
+
+@dataclass(frozen=True)
+class _Line:
+    """A least-squares line p = slope V + offset with its (co)variances."""
+
+    slope: float
+    offset: float
+    var_slope: float
+    var_offset: float
+    cov_offset_slope: float
+    resid: np.ndarray
+    rms: float
+    sigma: float
+    i_max: int
+
+
+def _line(v: np.ndarray, p: np.ndarray, res: float) -> _Line:
+    """Linear fit on centred volts (stable), then back to slope and offset; the scatter
+    is floored at the gauge's quantisation, resolution / sqrt(12)."""
+    n = v.size
     vbar = float(v.mean())
     u = v - vbar
     suu = float(u @ u)
@@ -423,81 +477,69 @@ def fit_transducer(
     a = float(p.mean())  # pressure at vbar
     resid = p - (a + b * u)
     ssr = float(resid @ resid)
-    rms = math.sqrt(ssr / n)
-    floor = res / math.sqrt(12.0)
-    sigma = max(math.sqrt(ssr / (n - 2)), floor)
+    sigma = max(math.sqrt(ssr / (n - 2)), res / math.sqrt(12.0))
     var_a, var_b = sigma**2 / n, sigma**2 / suu
-    slope, offset = b, a - b * vbar
-    var_offset = var_a + vbar**2 * var_b
-    cov_os = -vbar * var_b
-    i_max = int(np.argmax(np.abs(resid)))
+    return _Line(slope=b, offset=a - b * vbar, var_slope=var_b,
+                 var_offset=var_a + vbar**2 * var_b, cov_offset_slope=-vbar * var_b,
+                 resid=resid, rms=math.sqrt(ssr / n), sigma=sigma,
+                 i_max=int(np.argmax(np.abs(resid))))
 
-    if check_nominal:
-        nom = (p1 - p0) / (v1 - v0)
-        p_at_v0 = offset + slope * v0
-        ptol = nominal_tolerance * (p1 - p0)
-        if abs(slope / nom - 1.0) > nominal_tolerance:
-            raise ValueError(
-                f"slope={slope:.6g} Pa/V: the nominal sensor gives {nom:.6g} Pa/V "
-                f"({p1 - p0:g} Pa over {v1 - v0:g} V); allowed within "
-                f"{nominal_tolerance:.0%}. Are the reference pressures in psi, kPa or "
-                "bar? Give Pa absolute (or pass check_nominal=False / sensor_pressures "
-                "for another sensor)"
-            )
-        if abs(p_at_v0 - p0) > ptol:
-            raise ValueError(
-                f"offset={offset:.6g} Pa: the line gives {p_at_v0:.6g} Pa at {v0:g} V "
-                f"where the sensor reads {p0:g} Pa absolute; allowed within "
-                f"±{ptol:.6g} Pa. Are the reference pressures gauge? Add the "
-                "atmospheric pressure (or pass check_nominal=False)"
-            )
 
-    if rms > res:
+def _check_nominal(slope: float, offset: float, sensor_volts: tuple[float, ...],
+                   sensor_pressures: tuple[float, ...], nominal_tolerance: float) -> None:
+    """The fitted line agrees with the sensor's nominal one (catches psi/kPa/bar and
+    gauge-for-absolute mistakes)."""
+    v0, v1 = sensor_volts
+    p0, p1 = sensor_pressures
+    nom = (p1 - p0) / (v1 - v0)
+    p_at_v0 = offset + slope * v0
+    ptol = nominal_tolerance * (p1 - p0)
+    if abs(slope / nom - 1.0) > nominal_tolerance:
         raise ValueError(
-            f"residual RMS {rms:.4g} Pa exceeds the reference-gauge resolution "
-            f"{res:.4g} Pa (allowed <= resolution): not a linear set. Worst point "
-            f"{i_max}: {v[i_max]:g} V, {p[i_max]:g} Pa, residual "
-            f"{resid[i_max]:+.4g} Pa. "
-            "Check the readings, or pass the gauge's real resolution="
+            f"slope={slope:.6g} Pa/V: the nominal sensor gives {nom:.6g} Pa/V "
+            f"({p1 - p0:g} Pa over {v1 - v0:g} V); allowed within "
+            f"{nominal_tolerance:.0%}. Are the reference pressures in psi, kPa or "
+            "bar? Give Pa absolute (or pass check_nominal=False / sensor_pressures "
+            "for another sensor)"
+        )
+    if abs(p_at_v0 - p0) > ptol:
+        raise ValueError(
+            f"offset={offset:.6g} Pa: the line gives {p_at_v0:.6g} Pa at {v0:g} V "
+            f"where the sensor reads {p0:g} Pa absolute; allowed within "
+            f"±{ptol:.6g} Pa. Are the reference pressures gauge? Add the "
+            "atmospheric pressure (or pass check_nominal=False)"
         )
 
-    curv, curv_p = math.nan, math.nan
-    if n >= 4:
-        X = np.column_stack([np.ones(n), u, u**2])
-        coef, *_ = np.linalg.lstsq(X, p, rcond=None)
-        r3 = p - X @ coef
-        s3 = max(math.sqrt(float(r3 @ r3) / (n - 3)) if n > 3 else 0.0, floor)
-        cov3 = s3**2 * np.linalg.inv(X.T @ X)
-        curv = float(coef[2])
-        tstat = curv / math.sqrt(float(cov3[2, 2]))
-        curv_p = float(2.0 * stats.t.sf(abs(tstat), n - 3))
-        sagitta = abs(curv) * span**2 / 4.0
-        if curv_p < alpha and sagitta > res:
-            raise ValueError(
-                f"curvature {curv:.4g} Pa/V^2 is significant (p = {curv_p:.2g} < "
-                f"alpha = {alpha:g}) and its sagitta {sagitta:.4g} Pa over "
-                f"{v.min():.4g}..{v.max():.4g} V exceeds the gauge resolution "
-                f"{res:.4g} Pa (allowed <= resolution): not a linear set "
-                "(a saturating sensor or a pressure out of its range?)"
-            )
 
-    return TransducerCalibration(
-        slope=slope,
-        offset=offset,
-        slope_se=math.sqrt(var_b),
-        offset_se=math.sqrt(var_offset),
-        cov_offset_slope=cov_os,
-        residual_rms=rms,
-        max_residual=float(abs(resid[i_max])),
-        sigma=sigma,
-        n_points=n,
-        volt_range=(float(v.min()), float(v.max())),
-        pressure_range=(float(p.min()), float(p.max())),
-        resolution=res,
-        curvature=curv,
-        curvature_p=curv_p,
-        name=str(name),
-    )
+def _curvature(v: np.ndarray, p: np.ndarray, res: float, alpha: float
+               ) -> tuple[float, float]:
+    """The quadratic term and its p-value (with 4 or more points; NaN below); a
+    significant curvature whose sagitta exceeds the gauge resolution is refused."""
+    from scipy import stats
+
+    n = v.size
+    if n < 4:
+        return math.nan, math.nan
+    u = v - float(v.mean())
+    span = float(v.max() - v.min())
+    X = np.column_stack([np.ones(n), u, u**2])
+    coef, *_ = np.linalg.lstsq(X, p, rcond=None)
+    r3 = p - X @ coef
+    s3 = max(math.sqrt(float(r3 @ r3) / (n - 3)), res / math.sqrt(12.0))
+    cov3 = s3**2 * np.linalg.inv(X.T @ X)
+    curv = float(coef[2])
+    tstat = curv / math.sqrt(float(cov3[2, 2]))
+    curv_p = float(2.0 * stats.t.sf(abs(tstat), n - 3))
+    sagitta = abs(curv) * span**2 / 4.0
+    if curv_p < alpha and sagitta > res:
+        raise ValueError(
+            f"curvature {curv:.4g} Pa/V^2 is significant (p = {curv_p:.2g} < "
+            f"alpha = {alpha:g}) and its sagitta {sagitta:.4g} Pa over "
+            f"{v.min():.4g}..{v.max():.4g} V exceeds the gauge resolution "
+            f"{res:.4g} Pa (allowed <= resolution): not a linear set "
+            "(a saturating sensor or a pressure out of its range?)"
+        )
+    return curv, curv_p
 
 
 def _default_name(col: str) -> str:
