@@ -30,7 +30,7 @@ from .params import EFFECTS, Params, psig, to_psig
 from .simulate import BatchResult, SimulationError, Trajectory, simulate, simulate_batch
 from .sweep import sweep
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 __all__ = [
     "__version__",

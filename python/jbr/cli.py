@@ -565,7 +565,7 @@ def register(adder: Callable[[argparse._SubParsersAction], None]) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jbr", description="Jiggle Bed Reactor engine: simulate, sweep, map, fit, diagnose.")
-    from . import __version__
+    from ._version import __version__
 
     parser.add_argument("--version", action="version", version=f"jbr {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

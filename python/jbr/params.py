@@ -24,6 +24,7 @@ __all__ = [
     "G_ACC",
     "MU_AIR",
     "EFFECTS",
+    "lab_units",
 ]
 
 PSI = 6894.757293168361  # Pa per psi
@@ -266,3 +267,20 @@ def _check_field(f: dataclasses.Field, v: Any) -> None:
         rb = ")" if md["hi_open"] else "]"
         raise ValueError(f"{name}={v!r}: must be finite and in {lb}{lo:g}, {hi:g}{rb} "
                          f"{md['unit']} ({md['doc']})")
+
+
+# lab units for coordinates: field -> (unit name, SI value per lab unit)
+_LAB = {"p_feed": ("psig", PSI), "p_atm": ("kPa", 1e3), "m_load": ("kg", 1.0),
+        "m_piston": ("kg", 1.0), "frequency": ("Hz", 1.0)}
+for _name in ("bore", "stroke", "rod_d", "z0_lower", "z0_upper", "tube_d", "port_d", "valve_rh",
+              "spool_travel"):
+    _LAB[_name] = ("mm", 1e-3)
+for _name in ("spool_time", "valve_dead_time"):
+    _LAB[_name] = ("ms", 1e-3)
+
+
+def lab_units(field: str) -> tuple[str, float]:
+    """(lab unit, SI per lab unit) of a Params field, e.g. ("psig", 6894.76)."""
+    if field in _LAB:
+        return _LAB[field]
+    return FIELDS[field].metadata.get("unit", "-"), 1.0

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from .metrics import A_MIX_GOOD
-from .params import PSI
+from .params import PSI, lab_units
 
 __all__ = ["trajectory", "operating_map", "sweep", "fit_overlay"]
 
@@ -211,7 +211,6 @@ def sweep(ds: Any, x: str, hue: str | None = None, var: str = "a_mix", ax: Any =
         fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
     else:
         fig = ax.figure
-    from .sweep import lab_units
 
     xu, xf = lab_units(x)
     hues = da[hue].values if hue else [None]

@@ -16,27 +16,10 @@ import numpy as np
 
 from ._util import progress_bar
 from .metrics import METRIC_DOCS, METRIC_NAMES, METRIC_UNITS, STEADY_CLASSES, metrics_arrays
-from .params import FIELD_NAMES, FIELDS, PSI, Params
+from .params import FIELD_NAMES, FIELDS, Params, lab_units
 from .simulate import DEFAULT_DT, simulate_batch
 
 __all__ = ["sweep", "run_grid", "lab_units", "estimate_seconds", "lane_steps_per_second"]
-
-
-# lab units for coordinates: field -> (unit name, SI value per lab unit)
-_LAB = {"p_feed": ("psig", PSI), "p_atm": ("kPa", 1e3), "m_load": ("kg", 1.0),
-        "m_piston": ("kg", 1.0), "frequency": ("Hz", 1.0)}
-for _name in ("bore", "stroke", "rod_d", "z0_lower", "z0_upper", "tube_d", "port_d", "valve_rh",
-              "spool_travel"):
-    _LAB[_name] = ("mm", 1e-3)
-for _name in ("spool_time", "valve_dead_time"):
-    _LAB[_name] = ("ms", 1e-3)
-
-
-def lab_units(field: str) -> tuple[str, float]:
-    """(lab unit, SI per lab unit) of a Params field, e.g. ("psig", 6894.76)."""
-    if field in _LAB:
-        return _LAB[field]
-    return FIELDS[field].metadata.get("unit", "-"), 1.0
 
 
 def check_axes(base: Params, axes: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -278,7 +261,7 @@ def axis_coord(name: str, values: np.ndarray) -> tuple[str, np.ndarray, dict[str
 
 
 def provenance(base: Params, settings: Mapping[str, Any]) -> dict[str, Any]:
-    from . import __version__
+    from ._version import __version__
 
     attrs = {"jbr_version": __version__, "base_params": base.to_json(),
              "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
