@@ -19,6 +19,7 @@ except ImportError as exc:  # pragma: no cover - only without a build
     ) from exc
 
 from . import measure, mixing, plot
+from ._examples import example_data
 from .diagnose import Diagnosis, diagnose
 from .measure import Measurement, read_measurement, read_measurements
 from .fit import FitResult, fit
@@ -38,6 +39,7 @@ __all__ = [
     "BatchResult",
     "Diagnosis",
     "EFFECTS",
+    "example_data",
     "FitResult",
     "Observation",
     "Measurement",
