@@ -56,6 +56,8 @@ py::dict run_batch(const Params2D& params, double dt, long sample_every,
     out["event_speed"] = to_numpy(std::move(ev_v));
     out["event_kind"] = to_numpy(std::move(ev_k));
     out["event_offset"] = to_numpy(std::move(res.event_offset));
+    out["n_substeps"] = to_numpy(std::move(res.n_substeps));
+    out["n_contact_splits"] = to_numpy(std::move(res.n_contact_splits));
     return out;
 }
 

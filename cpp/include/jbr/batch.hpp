@@ -31,6 +31,8 @@ struct BatchResult {
     std::vector<std::string> message;
     std::vector<StopEvent> events;  // every run's end-stop events, run after run
     std::vector<long> event_offset;  // start of run i in events
+    std::vector<long> n_substeps;        // per run: sub-steps landing on valve kinks
+    std::vector<long> n_contact_splits;  // per run: steps split at a stop entry
 };
 
 // Validates the spec (std::invalid_argument) and allocates the result.

@@ -34,6 +34,8 @@ struct RunSink {
     double fail_time = 0.0;  // s
     std::string message;
     std::vector<StopEvent> events;
+    long n_substeps = 0;        // sub-steps of steps cut at valve kinks (§7 step plan)
+    long n_contact_splits = 0;  // (sub-)steps split at a stop entry
 };
 
 template <int W>
@@ -50,6 +52,13 @@ class BlockIntegrator {
             spool_[l] = Spool(r.period, r.duty, r.dead, r.travel, r.spool_time);
         }
         c_.finalise();
+        // §7: the instants the valve law has kinks, known in advance; steps land on them
+        for (int l = 0; l < W; ++l) {
+            const long n_end = sinks_[l] ? (sinks_[l]->n_samples - 1) * every_ : 0;
+            const RunConst& r = *runs[l];
+            kinks_[l] = valve_kink_times(spool_[l], valve_kink_positions(r.valve, r.travel),
+                                         static_cast<double>(n_end + 1) * dt_);
+        }
     }
 
     void run() {
@@ -97,7 +106,19 @@ class BlockIntegrator {
             valve_at(tn, vn);
             stages(y, k1, Vec<W>::Constant(dt_), Vec<W>::Constant(th), Vec<W>::Constant(tn),
                    vh, vn, auto_mode, yt);
-            split_contacts(t, tn, y, yt, spool_at_t, alive);
+            std::array<bool, W> kinked{}, plain{};
+            bool any_kink = false;
+            const double eps = 1e-6 * dt_;  // a kink this close to the grid is on it
+            for (int l = 0; l < W; ++l) {
+                const std::vector<double>& ks = kinks_[l];
+                size_t& i = kidx_[l];
+                while (i < ks.size() && ks[i] <= t + eps) ++i;
+                kinked[l] = alive[l] && i < ks.size() && ks[i] < tn - eps;
+                plain[l] = alive[l] && !kinked[l];
+                any_kink = any_kink || kinked[l];
+            }
+            split_contacts(y, Vec<W>::Constant(t), Vec<W>::Constant(tn), yt, spool_at_t, plain);
+            if (any_kink) segmented_step(t, tn, y, yt, spool_at_t, kinked);
             record_exits(t, y, yt, alive);
             bool any_alive = false;
             for (int l = 0; l < W; ++l) {
@@ -116,42 +137,118 @@ class BlockIntegrator {
     }
 
    private:
-    // Where a lane's piston enters an end stop during the step (the damping term makes
-    // the stop force jump there), redo that lane's step as two RK4 sub-steps split at
-    // the crossing (located by linear interpolation of z): free up to it, in contact
-    // after it. The result is then continuous in the parameters, and the integrator
-    // keeps its accuracy across impacts. Other lanes keep their step untouched.
-    void split_contacts(double t, double tn, const std::array<Vec<W>, kNumStates>& y,
-                        std::array<Vec<W>, kNumStates>& yt,
-                        const std::array<Spool, W>& spool_at_t, const std::array<bool, W>& alive) {
-        Vec<W> h1 = Vec<W>::Constant(dt_), mode1 = Vec<W>::Zero(), mode2 = Vec<W>::Zero();
+    // Where a lane's piston enters an end stop during its step from t0 to t1 (y0 → y1;
+    // the damping term makes the stop force jump there), redo that lane's step as two
+    // RK4 sub-steps split at the crossing (located by linear interpolation of z): free up
+    // to it, in contact after it. The result is then continuous in the parameters, and
+    // the integrator keeps its accuracy across impacts. Other lanes keep their step.
+    void split_contacts(const std::array<Vec<W>, kNumStates>& y0, const Vec<W>& t0,
+                        const Vec<W>& t1, std::array<Vec<W>, kNumStates>& y1,
+                        const std::array<Spool, W>& spool_at_t, const std::array<bool, W>& lanes) {
+        const Vec<W> h = t1 - t0;
+        Vec<W> h1 = h, mode1 = Vec<W>::Zero(), mode2 = Vec<W>::Zero();
         bool any = false;
         std::array<bool, W> split{};
         for (int l = 0; l < W; ++l) {
-            const double z0 = y[S_Z][l], z1 = yt[S_Z][l], top = c_.stroke[l];
+            const double z0 = y0[S_Z][l], z1 = y1[S_Z][l], top = c_.stroke[l];
             const bool bottom = z0 >= 0.0 && z1 < 0.0;
             const bool upper = z0 <= top && z1 > top;
-            if (!alive[l] || !(bottom || upper) || !std::isfinite(z1)) continue;
-            const double theta = bottom ? z0 / (z0 - z1) : (top - z0) / (z1 - z0);
-            h1[l] = std::clamp(theta, 0.0, 1.0) * dt_;
+            if (!lanes[l] || !(bottom || upper) || !std::isfinite(z1)) continue;
+            const double theta = crossing(z0, z1, y0[S_V][l] * h[l], y1[S_V][l] * h[l],
+                                          bottom ? 0.0 : top);
+            h1[l] = theta * h[l];
             mode1[l] = kContactFree;
             mode2[l] = bottom ? kContactBottom : kContactTop;
             split[l] = any = true;
+            if (sinks_[l]) ++sinks_[l]->n_contact_splits;
         }
         if (!any) return;
         spool_ = spool_at_t;  // the spool law is replayed from t, lane by lane
-        const Vec<W> t0 = Vec<W>::Constant(t);
-        const Vec<W> t1 = t0 + h1;
+        const Vec<W> tm = t0 + h1;
         std::array<Vec<W>, kNumStates> ya, yb;
-        substep(y, t0, h1, t1, mode1, ya);
-        substep(ya, t1, Vec<W>::Constant(dt_) - h1, Vec<W>::Constant(tn), mode2, yb);
+        substep(y0, t0, h1, tm, mode1, ya);
+        substep(ya, tm, h - h1, t1, mode2, yb);
         for (int l = 0; l < W; ++l) {
             if (!split[l]) continue;
-            for (int s = 0; s < kNumStates; ++s) yt[s][l] = yb[s][l];
+            for (int s = 0; s < kNumStates; ++s) y1[s][l] = yb[s][l];
             if (sinks_[l])  // §9 impact: the entry speed at the split instant
-                sinks_[l]->events.push_back({t1[l], std::abs(ya[S_V][l]),
+                sinks_[l]->events.push_back({tm[l], std::abs(ya[S_V][l]),
                                              mode2[l] == kContactBottom ? kBottomEntry
                                                                         : kTopEntry});
+        }
+    }
+
+    // Where the cubic Hermite interpolant of z over a step (ends z0, z1; slopes times the
+    // step d0 = v0·h, d1 = v1·h) crosses level c, as a fraction of the step: a
+    // safeguarded Newton iteration from the linear estimate. The interpolant is 4th-order
+    // accurate, so the contact split lands where RK4's own solution crosses, to O(h⁴);
+    // linear interpolation of z alone misplaces it by O(h²) and the damping force's jump
+    // c·|v| turns that into an error of the same order in v.
+    static double crossing(double z0, double z1, double d0, double d1, double c) {
+        auto f = [&](double s, double& df) {
+            const double s2 = s * s, s3 = s2 * s;
+            df = (6.0 * s2 - 6.0 * s) * z0 + (3.0 * s2 - 4.0 * s + 1.0) * d0 +
+                 (6.0 * s - 6.0 * s2) * z1 + (3.0 * s2 - 2.0 * s) * d1;
+            return (2.0 * s3 - 3.0 * s2 + 1.0) * z0 + (s3 - 2.0 * s2 + s) * d0 +
+                   (3.0 * s2 - 2.0 * s3) * z1 + (s3 - s2) * d1 - c;
+        };
+        double lo = 0.0, hi = 1.0;  // f(lo) and f(hi) have opposite signs (z0 - c, z1 - c)
+        const bool falling = z0 - c > z1 - c;
+        double s = std::clamp((z0 - c) / (z0 - z1), 0.0, 1.0);
+        for (int it = 0; it < 30; ++it) {
+            double df;
+            const double fs = f(s, df);
+            if (fs == 0.0) break;
+            ((fs > 0.0) == falling ? lo : hi) = s;
+            double sn = s - fs / df;
+            if (!(sn > lo && sn < hi)) sn = 0.5 * (lo + hi);
+            if (std::abs(sn - s) <= 1e-15) {
+                s = sn;
+                break;
+            }
+            s = sn;
+        }
+        return std::clamp(s, 0.0, 1.0);
+    }
+
+    // §7: a lane whose step from t to tn contains instants where the valve law has a
+    // kink (kinks_) takes it as a chain of RK4 sub-steps that land on each of them, each
+    // sub-step split again where the piston enters a stop. Other lanes keep their step.
+    void segmented_step(double t, double tn, const std::array<Vec<W>, kNumStates>& y,
+                        std::array<Vec<W>, kNumStates>& yt, const std::array<Spool, W>& spool_at_t,
+                        const std::array<bool, W>& lanes) {
+        spool_ = spool_at_t;
+        std::array<Vec<W>, kNumStates> cur = y, nxt;
+        std::array<size_t, W> i = kidx_;
+        std::array<bool, W> todo = lanes;
+        Vec<W> t0 = Vec<W>::Constant(t);
+        const double eps = 1e-6 * dt_;
+        for (bool more = true; more;) {
+            Vec<W> t1 = Vec<W>::Constant(tn);
+            for (int l = 0; l < W; ++l) {
+                if (!todo[l]) continue;
+                const std::vector<double>& ks = kinks_[l];
+                if (i[l] < ks.size() && ks[i[l]] < tn - eps) t1[l] = ks[i[l]++];
+            }
+            // lanes already done take a dummy full step that is thrown away
+            for (int l = 0; l < W; ++l)
+                if (!todo[l]) t0[l] = t;
+            substep(cur, t0, t1 - t0, t1, Vec<W>::Zero(), nxt);
+            // split_contacts replays the spool from spool_at_t (monotone in time per lane)
+            split_contacts(cur, t0, t1, nxt, spool_at_t, todo);
+            more = false;
+            for (int l = 0; l < W; ++l) {
+                if (!todo[l]) continue;
+                if (sinks_[l]) ++sinks_[l]->n_substeps;
+                for (int s = 0; s < kNumStates; ++s) cur[s][l] = nxt[s][l];
+                if (t1[l] >= tn) {
+                    todo[l] = false;
+                    for (int s = 0; s < kNumStates; ++s) yt[s][l] = cur[s][l];
+                } else {
+                    more = true;
+                }
+            }
+            t0 = t1;
         }
     }
 
@@ -285,6 +382,8 @@ class BlockIntegrator {
     std::array<bool, W> cached_{};
     std::array<ValveState, W> last_state_{};
     FlowHistory<W> hl_, hu_;
+    std::array<std::vector<double>, W> kinks_{};  // valve kink instants per lane, s
+    std::array<size_t, W> kidx_{};                // first kink not yet behind the step
 };
 
 }  // namespace jbr

@@ -3,6 +3,7 @@
 #pragma once
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "constants.hpp"
 
@@ -132,6 +133,82 @@ inline ValveState valve_state(double x, const ValveGeometry& g) {
         return g.cf * path_area(a_v, a_eq);
     };
     return {area(p.lower, g.a_eq_l), area(p.upper, g.a_eq_u), p.lower.mode, p.upper.mode};
+}
+
+// §7 (landing steps on known instants): the spool positions (m) at which the passage
+// areas of valve_state have a kink in x. The Table 3-2 breakpoints, and in every row
+// the displacement at which a passage's segment area reaches its cap min(A_t, πRh²)
+// (eq. 3-11/3-12 with A_v = min(A_seg, A_t)). Sorted, in (0, travel).
+inline std::vector<double> valve_kink_positions(const ValveGeometry& g, double travel) {
+    // rows of Table 3-2 in mm: [lo, hi), and per chamber h = c0 + s·x (s = 0: closed)
+    struct Row {
+        double lo, hi, cl, sl, cu, su;
+    };
+    static const Row rows[] = {{0.0, 1.0, 6.35, 1.0, 6.35, -1.0},
+                               {1.0, 6.35, 8.35, -1.0, 6.35, -1.0},
+                               {6.35, 8.35, 8.35, -1.0, 0.0, 0.0},
+                               {8.35, 8.65, 0.0, 0.0, 0.0, 0.0},
+                               {8.65, 10.65, 0.0, 0.0, -8.65, 1.0},
+                               {10.65, 16.0, -10.65, 1.0, -8.65, 1.0},
+                               {16.0, 1e9, -10.65, 1.0, 3.0 * 6.35 + 4.3, -1.0}};
+    // the displacement (mm) at which A_seg reaches its cap, by bisection on A_seg
+    const double cap = std::min(g.a_tube, kPi * g.rh * g.rh);
+    double lo = 0.0, hi = 2.0 * g.rh;
+    if (cap < kPi * g.rh * g.rh) {
+        for (int it = 0; it < 200 && hi - lo > 0.0; ++it) {
+            const double mid = 0.5 * (lo + hi);
+            if (mid <= lo || mid >= hi) break;
+            (segment_area(mid, g.rh) < cap ? lo : hi) = mid;
+        }
+    }
+    const double h_cap = hi * 1e3;  // mm
+    const double x_max = travel * 1e3;
+    std::vector<double> out;
+    for (const Row& r : rows) {
+        if (r.lo > 0.0 && r.lo < x_max) out.push_back(r.lo * 1e-3);
+        for (const auto& cs : {std::make_pair(r.cl, r.sl), std::make_pair(r.cu, r.su)}) {
+            if (cs.second == 0.0) continue;
+            const double x = (h_cap - cs.first) / cs.second;
+            if (x > r.lo && x < r.hi && x > 0.0 && x < x_max) out.push_back(x * 1e-3);
+        }
+    }
+    std::sort(out.begin(), out.end());
+    out.erase(std::unique(out.begin(), out.end()), out.end());
+    return out;
+}
+
+// §7: every instant in [0, t_end] at which the valve law of one run has a kink in time,
+// in closed form from the command timing and the dead time: each spool start (command
+// edge + dead time), each spool stop at 0 or travel, and each crossing of a kink
+// position (valve_kink_positions) while the spool moves. Sorted, unique. Uses the same
+// arithmetic as Spool::at for the start positions, so a restart mid-travel is exact.
+inline std::vector<double> valve_kink_times(const Spool& proto, const std::vector<double>& xk,
+                                            double t_end) {
+    std::vector<double> out;
+    Spool sp = proto;
+    if (!(sp.a_s > 0.0)) return out;
+    for (long k = 0;; ++k) {
+        const double s0 = sp.edge(k);
+        if (s0 > t_end) break;
+        sp.at(s0);  // advance the spool law to this motion: x0, dir, seg_t0 = s0
+        const double s1 = sp.edge(k + 1);
+        const double x0 = sp.x0, target = sp.dir > 0 ? sp.travel : 0.0;
+        out.push_back(s0);
+        const double dist = std::abs(target - x0);
+        if (dist == 0.0) continue;
+        const double t_stop = s0 + std::sqrt(2.0 * dist / sp.a_s);
+        if (t_stop < s1) out.push_back(t_stop);
+        for (double b : xk) {
+            const bool ahead = sp.dir > 0 ? (b > x0 && b < target) : (b < x0 && b > target);
+            if (!ahead) continue;
+            const double tb = s0 + std::sqrt(2.0 * std::abs(b - x0) / sp.a_s);
+            if (tb < s1 && tb < t_stop) out.push_back(tb);
+        }
+    }
+    std::sort(out.begin(), out.end());
+    out.erase(std::unique(out.begin(), out.end()), out.end());
+    while (!out.empty() && out.back() > t_end) out.pop_back();
+    return out;
 }
 
 }  // namespace jbr
