@@ -78,6 +78,7 @@ void bind_kernel(py::module_& m) {
     m.attr("PARAM_NAMES") = py::tuple(names);
     m.attr("N_LANES") = jbr::kLanes;
     m.attr("N_WIDE_LANES") = jbr::kWideLanes;
+    m.attr("N_SMALL_LANES") = jbr::kSmallLanes;
     m.def("run_batch", &run_batch, py::arg("params"), py::arg("dt"), py::arg("sample_every"),
           py::arg("n_samples"), py::arg("threads") = 0,
           "Integrate every parameter row with fixed-step RK4; flat channels + offsets.");

@@ -100,8 +100,14 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
         int width;
     };
     std::vector<Block> blocks;
+    // The last runs of a batch go to narrow blocks: 4 lanes for 3-4 runs, 2 for 1-2 runs
+    // (lanes.hpp), so small batches do not pay for 8 lanes.
     for (long k = 0; k < n;) {
-        const int w = n - k >= static_cast<long>(kWideLanes) * n_threads ? kWideLanes : kLanes;
+        const long left = n - k;
+        const int w = left >= static_cast<long>(kWideLanes) * n_threads ? kWideLanes
+                      : left > kSmallLanes                               ? kLanes
+                      : left > kSingleLane                               ? kSmallLanes
+                                                                         : kSingleLane;
         blocks.push_back({k, w});
         k += w;
     }
@@ -127,10 +133,19 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     std::atomic<long> next{0};
     auto worker = [&]() {
         for (long b = next++; b < n_blocks; b = next++) {
-            if (blocks[b].width == kWideLanes)
-                run_block(std::integral_constant<int, kWideLanes>{}, blocks[b]);
-            else
-                run_block(std::integral_constant<int, kLanes>{}, blocks[b]);
+            switch (blocks[b].width) {
+                case kWideLanes:
+                    run_block(std::integral_constant<int, kWideLanes>{}, blocks[b]);
+                    break;
+                case kLanes:
+                    run_block(std::integral_constant<int, kLanes>{}, blocks[b]);
+                    break;
+                case kSmallLanes:
+                    run_block(std::integral_constant<int, kSmallLanes>{}, blocks[b]);
+                    break;
+                default:
+                    run_block(std::integral_constant<int, kSingleLane>{}, blocks[b]);
+            }
         }
     };
     n_threads = std::min<int>(n_threads, static_cast<int>(n_blocks));

@@ -95,7 +95,7 @@ struct BlockConst {
     Vec<W> p_reg, p_atm, inv_sqrt_t, rt, a_l, a_u, a_r, inv_m, vd_l, vd_u, stroke;
     Vec<W> k_in, k_out, k_vol, beta, alpha, alpha_is_one, fc, inv_veps, stop_k, stop_c;
     Vec<W> leak_x, leak_r, rt_over_vs, sup_area, droop, delay, tau;
-    Vec<W> ka, lam, turb, re_k;
+    Vec<W> ka, lam, turb, re_k, inv_p_reg, inv_p_atm;
     TableLanes<W> tab;
     bool any_pow = false, any_leak_x = false, any_leak_r = false, any_droop = false,
          any_delay = false;
@@ -109,6 +109,8 @@ struct BlockConst {
         JBR_SET(stop_k) JBR_SET(stop_c) JBR_SET(leak_x) JBR_SET(leak_r)
         JBR_SET(rt_over_vs) JBR_SET(sup_area) JBR_SET(droop) JBR_SET(delay) JBR_SET(tau)
 #undef JBR_SET
+        inv_p_reg[l] = 1.0 / c.p_reg;
+        inv_p_atm[l] = 1.0 / c.p_atm;
         ka[l] = c.tube.ka;
         lam[l] = c.tube.lam;
         turb[l] = c.tube.turb;
@@ -169,11 +171,19 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     const Vec<W>& pu = y[S_PU];
     const Vec<W>& ps = y[S_PS];
 
+    // one division for both chamber pressures, reused by the flow ratios and the
+    // attenuation exponent, and one for the supply pressure only with supply droop
+    const Vec<W> inv_pp = (pl * pu).inverse();
+    const Vec<W> inv_pl = pu * inv_pp, inv_pu = pl * inv_pp;
+    const Vec<W> inv_ps = c.any_droop ? Vec<W>(ps.inverse()) : c.inv_p_reg;
+
     // §5 valve flow: inflow G(p_in → p_ch) = −G(p_ch → p_in), outflow −G(p_ch → p_atm)
     const Vec<W> far_l = vs.wl * ps + (1.0 - vs.wl) * c.p_atm;
     const Vec<W> far_u = vs.wu * ps + (1.0 - vs.wu) * c.p_atm;
-    out.gvl = -mass_flow_block<W>(pl, far_l, vs.cal, c.inv_sqrt_t, c.tab);
-    out.gvu = -mass_flow_block<W>(pu, far_u, vs.cau, c.inv_sqrt_t, c.tab);
+    const Vec<W> inv_far_l = vs.wl * inv_ps + (1.0 - vs.wl) * c.inv_p_atm;
+    const Vec<W> inv_far_u = vs.wu * inv_ps + (1.0 - vs.wu) * c.inv_p_atm;
+    out.gvl = -valve_flow_block<W>(pl, inv_pl, far_l, inv_far_l, vs.cal, c.inv_sqrt_t, c.tab);
+    out.gvu = -valve_flow_block<W>(pu, inv_pu, far_u, inv_far_u, vs.cau, c.inv_sqrt_t, c.tab);
 
     // §5 tube attenuation, §8 tube_delay: G_ch(t) = φ·G_v(t − τ)
     Vec<W> gl = out.gvl, gu = out.gvu;
@@ -185,8 +195,8 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
             }
         }
     }
-    Vec<W> g_l = attenuate<W>(gl, pl, c.ka, c.lam, c.turb, c.re_k);
-    Vec<W> g_u = attenuate<W>(gu, pu, c.ka, c.lam, c.turb, c.re_k);
+    Vec<W> g_l = attenuate<W>(gl, inv_pl, c.ka, c.lam, c.turb, c.re_k);
+    Vec<W> g_u = attenuate<W>(gu, inv_pu, c.ka, c.lam, c.turb, c.re_k);
 
     // §8 leakage
     if (c.any_leak_x) {
@@ -199,8 +209,11 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     // §6 chambers
     const Vec<W> vol_l = c.vd_l + c.a_l * z, vol_u = c.vd_u - c.a_u * z;  // m³
     const Vec<W> dvol_l = c.a_l * v, dvol_u = -c.a_u * v;                 // m³/s
-    out.dy[S_PL] = chamber_dpdt<W>(pl, vol_l, dvol_l, g_l, c.rt, c.k_in, c.k_out, c.k_vol);
-    out.dy[S_PU] = chamber_dpdt<W>(pu, vol_u, dvol_u, g_u, c.rt, c.k_in, c.k_out, c.k_vol);
+    const Vec<W> inv_vv = (vol_l * vol_u).inverse();  // one division for both volumes
+    out.dy[S_PL] = chamber_dpdt<W>(pl, vol_u * inv_vv, dvol_l, g_l, c.rt, c.k_in, c.k_out,
+                                   c.k_vol);
+    out.dy[S_PU] = chamber_dpdt<W>(pu, vol_l * inv_vv, dvol_u, g_u, c.rt, c.k_in, c.k_out,
+                                   c.k_vol);
 
     // §8 supply droop (the supply sees the flow at the valve, before the tube); §9 air
     // consumption: the feed delivers the inflow passages' G_v, or with supply droop the

@@ -16,11 +16,11 @@ inline Vec<W> friction(const Vec<W>& v, const Vec<W>& beta, const Vec<W>& alpha,
     const Vec<W> av = v.abs();
     Vec<W> pw = av;
     if (any_pow) {
-        const Vec<W> pa = (alpha * av.log()).exp();
+        const Vec<W> pa = vexp<W>(alpha * vlog<W>(av));
         for (int l = 0; l < W; ++l) pw[l] = alpha_is_one[l] != 0.0 ? av[l] : pa[l];
     }
     // tanh(x) = 1 − 2/(e^{2x} + 1): vectorised exp, exact ±1 limits, no NaN.
-    const Vec<W> th = 1.0 - 2.0 / ((2.0 * v * inv_veps).exp() + 1.0);
+    const Vec<W> th = 1.0 - 2.0 / (vexp<W>(2.0 * v * inv_veps) + 1.0);
     return (beta * pw + fc) * th;
 }
 

@@ -52,6 +52,15 @@ class BlockIntegrator {
             spool_[l] = Spool(r.period, r.duty, r.dead, r.travel, r.spool_time);
         }
         c_.finalise();
+        // lanes with the same command timing and valve geometry share one valve law
+        for (int l = 0; l < W; ++l) {
+            leader_[l] = l;
+            for (int m = 0; m < l; ++m)
+                if (same_valve(*runs[m], *runs[l])) {
+                    leader_[l] = m;
+                    break;
+                }
+        }
         // §7: the instants the valve law has kinks, known in advance; steps land on them
         for (int l = 0; l < W; ++l) {
             const long n_end = sinks_[l] ? (sinks_[l]->n_samples - 1) * every_ : 0;
@@ -121,8 +130,12 @@ class BlockIntegrator {
             if (any_kink) segmented_step(t, tn, y, yt, spool_at_t, kinked);
             record_exits(t, y, yt, alive);
             bool any_alive = false;
+            // x·0 is 0 for a finite x and NaN otherwise: one vector pass for all states
+            Vec<W> nonfinite = yt[0] * 0.0;
+            for (int s = 1; s < kNumStates; ++s) nonfinite += yt[s] * 0.0;
+            const Vec<W> p_min = yt[S_PL].min(yt[S_PU]).min(yt[S_PS]);
             for (int l = 0; l < W; ++l) {
-                if (alive[l] && !healthy(yt, l)) {
+                if (alive[l] && !(nonfinite[l] == 0.0 && p_min[l] > 0.0)) {
                     alive[l] = false;
                     fail(l, tn, y, yt);
                 }
@@ -145,6 +158,8 @@ class BlockIntegrator {
     void split_contacts(const std::array<Vec<W>, kNumStates>& y0, const Vec<W>& t0,
                         const Vec<W>& t1, std::array<Vec<W>, kNumStates>& y1,
                         const std::array<Spool, W>& spool_at_t, const std::array<bool, W>& lanes) {
+        // no lane ends the step beyond a stop: nothing can have entered one
+        if (y1[S_Z].minCoeff() >= 0.0 && (y1[S_Z] - c_.stroke).maxCoeff() <= 0.0) return;
         const Vec<W> h = t1 - t0;
         Vec<W> h1 = h, mode1 = Vec<W>::Zero(), mode2 = Vec<W>::Zero();
         bool any = false;
@@ -256,6 +271,8 @@ class BlockIntegrator {
     // split), its instant by linear interpolation of z, for the contact intervals of §9.
     void record_exits(double t, const std::array<Vec<W>, kNumStates>& y,
                       const std::array<Vec<W>, kNumStates>& yt, const std::array<bool, W>& alive) {
+        // no lane starts the step beyond a stop: nothing can leave one
+        if (y[S_Z].minCoeff() >= 0.0 && (y[S_Z] - c_.stroke).maxCoeff() <= 0.0) return;
         for (int l = 0; l < W; ++l) {
             const double z0 = y[S_Z][l], z1 = yt[S_Z][l], top = c_.stroke[l];
             const bool bottom = z0 < 0.0 && z1 >= 0.0;
@@ -276,16 +293,30 @@ class BlockIntegrator {
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
         Deriv<W> k2, k3, k4;
         std::array<Vec<W>, kNumStates> ys;
-        for (int s = 0; s < kNumStates; ++s) ys[s] = y[s] + (0.5 * h) * k1.dy[s];
+        // without supply droop in the block p_s stays at the regulated pressure (its
+        // derivative is an exact 0), so its updates are skipped
+        const bool ps = c_.any_droop;
+        auto upd = [&](const Vec<W>& f, const Deriv<W>& k) {
+            for (int s = 0; s < kNumStates; ++s)
+                if (s != S_PS || ps) ys[s] = y[s] + f * k.dy[s];
+        };
+        ys[S_PS] = y[S_PS];
+        upd(0.5 * h, k1);
         delayed_lanes(tb, gdl, gdu);
         rhs<W>(c_, ys, vb, gdl, gdu, mode, k2);
-        for (int s = 0; s < kNumStates; ++s) ys[s] = y[s] + (0.5 * h) * k2.dy[s];
+        upd(0.5 * h, k2);
         rhs<W>(c_, ys, vb, gdl, gdu, mode, k3);
-        for (int s = 0; s < kNumStates; ++s) ys[s] = y[s] + h * k3.dy[s];
+        upd(h, k3);
         delayed_lanes(tc, gdl, gdu);
         rhs<W>(c_, ys, vc, gdl, gdu, mode, k4);
-        for (int s = 0; s < kNumStates; ++s)
-            out[s] = y[s] + (h / 6.0) * (k1.dy[s] + 2.0 * k2.dy[s] + 2.0 * k3.dy[s] + k4.dy[s]);
+        const Vec<W> h6 = h / 6.0;
+        for (int s = 0; s < kNumStates; ++s) {
+            if (s == S_PS && !ps) {
+                out[s] = y[s];
+                continue;
+            }
+            out[s] = y[s] + h6 * (k1.dy[s] + 2.0 * k2.dy[s] + 2.0 * k3.dy[s] + k4.dy[s]);
+        }
     }
 
     // One RK4 step per lane from t0 with step h (per lane), ending at t_end (per lane).
@@ -315,12 +346,6 @@ class BlockIntegrator {
         }
     }
 
-    static bool healthy(const std::array<Vec<W>, kNumStates>& y, int l) {
-        for (int s = 0; s < kNumStates; ++s)
-            if (!std::isfinite(y[s][l])) return false;
-        return y[S_PL][l] > 0.0 && y[S_PU][l] > 0.0 && y[S_PS][l] > 0.0;
-    }
-
     void fail(int l, double t, const std::array<Vec<W>, kNumStates>& y_ok,
               const std::array<Vec<W>, kNumStates>& y_bad) {
         RunSink* s = sinks_[l];
@@ -337,8 +362,29 @@ class BlockIntegrator {
         s->message = m.str();
     }
 
+    // The valve of every lane at one instant: computed once per distinct valve law
+    // (leader_), copied to the lanes that share it (the same arithmetic, the same bits).
     void valve_at(double t, ValveLanes<W>& out) {
-        for (int l = 0; l < W; ++l) valve_lane(l, t, out);
+        for (int l = 0; l < W; ++l) {
+            const int m = leader_[l];
+            if (m == l) {
+                valve_lane(l, t, out);
+            } else {
+                out.cal[l] = out.cal[m];
+                out.cau[l] = out.cau[m];
+                out.wl[l] = out.wl[m];
+                out.wu[l] = out.wu[m];
+                out.x[l] = out.x[m];
+            }
+        }
+    }
+
+    static bool same_valve(const RunConst& a, const RunConst& b) {
+        return a.period == b.period && a.duty == b.duty && a.dead == b.dead &&
+               a.travel == b.travel && a.spool_time == b.spool_time &&
+               a.valve.rh == b.valve.rh && a.valve.a_tube == b.valve.a_tube &&
+               a.valve.a_eq_l == b.valve.a_eq_l && a.valve.a_eq_u == b.valve.a_eq_u &&
+               a.valve.cf == b.valve.cf;
     }
 
     void valve_lane(int l, double t, ValveLanes<W>& out) {
@@ -384,6 +430,7 @@ class BlockIntegrator {
     FlowHistory<W> hl_, hu_;
     std::array<std::vector<double>, W> kinks_{};  // valve kink instants per lane, s
     std::array<size_t, W> kidx_{};                // first kink not yet behind the step
+    std::array<int, W> leader_{};                 // first lane with the same valve law
 };
 
 }  // namespace jbr

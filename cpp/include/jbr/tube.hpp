@@ -22,9 +22,9 @@ struct TubeConst {
     }
 };
 
-// Flow reaching the chamber, φ·g, across a block of lanes (kg/s).
+// Flow reaching the chamber, φ·g, across a block of lanes (kg/s); inv_p = 1/p_ch.
 template <int W>
-inline Vec<W> attenuate(const Vec<W>& g, const Vec<W>& p_ch, const Vec<W>& ka,
+inline Vec<W> attenuate(const Vec<W>& g, const Vec<W>& inv_p, const Vec<W>& ka,
                         const Vec<W>& lam, const Vec<W>& turb, const Vec<W>& re_k) {
     Vec<W> rt;
     for (int l = 0; l < W; ++l) {
@@ -32,7 +32,7 @@ inline Vec<W> attenuate(const Vec<W>& g, const Vec<W>& p_ch, const Vec<W>& ka,
         const double q = std::sqrt(re);
         rt[l] = re < 2300.0 ? lam[l] : turb[l] * q * std::sqrt(q);  // Re^0.75 = √Re·√√Re
     }
-    return (-(rt * ka) / p_ch).exp() * g;
+    return vexp<W>(-(rt * ka) * inv_p) * g;
 }
 
 // History of the valve flow G_v at step starts, per lane, in a ring buffer; read back
