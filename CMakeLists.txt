@@ -43,6 +43,13 @@ if(NOT JBR_PORTABLE)
   check_cxx_compiler_flag("-march=native" _jbr_has_march_native)
   if(_jbr_has_march_native)
     target_compile_options(_core PRIVATE -march=native)
+    # GCC's tuning for recent Xeons auto-vectorises at 256 bits even with AVX-512; the
+    # kernel's per-lane loops (flow table, attenuation, stop force) gain 1.3x at 512
+    # (bench/RESULTS.md, engine). Eigen's own packets are 512-bit either way.
+    check_cxx_compiler_flag("-mprefer-vector-width=512" _jbr_has_prefer_512)
+    if(_jbr_has_prefer_512)
+      target_compile_options(_core PRIVATE -mprefer-vector-width=512)
+    endif()
   endif()
 endif()
 find_package(Threads REQUIRED)
