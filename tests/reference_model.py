@@ -801,3 +801,104 @@ def rk4_solve(p: Mapping[str, Any], t_end: float, dt: float = 2e-5,
         if (i + 1) % stride == 0:
             out[:, (i + 1) // stride] = y
     return _pack(m, np.arange(out.shape[1]) * sample_dt, out)
+
+
+def _hermite_crossing(z0: float, z1: float, d0: float, d1: float, c: float) -> float:
+    """Where the cubic Hermite interpolant of z over a step (ends z0, z1, slopes·h d0,
+    d1) crosses the level c, as a fraction of the step (brentq on the cubic)."""
+    def f(s: float) -> float:
+        s2, s3 = s * s, s * s * s
+        return ((2 * s3 - 3 * s2 + 1) * z0 + (s3 - 2 * s2 + s) * d0
+                + (3 * s2 - 2 * s3) * z1 + (s3 - s2) * d1 - c)
+    if f(0.0) * f(1.0) > 0.0:
+        return min(max((z0 - c) / (z0 - z1), 0.0), 1.0)
+    return float(brentq(f, 0.0, 1.0, xtol=1e-16, rtol=1e-15))
+
+
+def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 2.5e-5,
+                   sample_dt: float = 1e-3) -> dict[str, Any]:
+    """Fixed-step RK4 of this reference RHS in the kernel's v2 step plan (a diagnostic).
+
+    As :func:`rk4_solve`, but a grid step that contains an instant where the valve law
+    has a kink (a spool start, stop, Table 3-2 breakpoint or tube-cap crossing: the
+    ``SpoolSchedule.kinks`` minus command edges that start no motion, i.e. those only
+    shifted by the dead time) is taken as RK4 sub-steps that land on each of them
+    (kinks within 1e-6·dt of a grid point count as on it), and a (sub-)step in which z
+    enters an end stop is split where the cubic Hermite interpolant of z crosses it.
+    Tube delay: G_v stored at grid step starts, linearly interpolated.
+    """
+    m = _Model(p, t_end)
+    n = int(round(t_end / dt))
+    stride = int(round(sample_dt / dt))
+    if abs(stride * dt - sample_dt) > 1e-12 or n % stride:
+        raise ValueError("sample_dt must be a multiple of dt and divide t_end")
+    starts = set(m.sched.starts)
+    kinks = sorted(k for k in m.sched.kinks(p)
+                   if 0.0 <= k <= t_end + dt and not (k in set(m.sched.edges) and k not in starts))
+    y = np.array(m.y0())
+    out = np.empty((m.n, n // stride + 1))
+    out[:, 0] = y
+    hl: list[float] = []
+    hu: list[float] = []
+
+    def delayed(s: float) -> tuple[float, float]:
+        if s < 0.0:
+            return 0.0, 0.0
+        u = s / dt
+        i = min(int(u), len(hl) - 1)
+        w = u - i
+        if i + 1 < len(hl):
+            return hl[i] + w * (hl[i + 1] - hl[i]), hu[i] + w * (hu[i + 1] - hu[i])
+        return hl[i], hu[i]
+
+    def f(tt: float, yy: np.ndarray) -> np.ndarray:
+        gd = delayed(tt - m.tau) if m.delay else None
+        return np.array(m.f(tt, yy, gd))
+
+    def step(t0: float, h: float, yy: np.ndarray, t1: float) -> np.ndarray:
+        k1 = f(t0, yy)
+        k2 = f(t0 + h / 2, yy + h / 2 * k1)
+        k3 = f(t0 + h / 2, yy + h / 2 * k2)
+        k4 = f(t1, yy + h * k3)
+        return yy + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def split(t0: float, t1: float, y0: np.ndarray) -> np.ndarray:
+        h = t1 - t0
+        m.contact = (None, None)
+        y1 = step(t0, h, y0, t1)
+        bottom = y0[0] >= 0.0 and y1[0] < 0.0
+        top = y0[0] <= m.stroke and y1[0] > m.stroke
+        if bottom or top:
+            theta = _hermite_crossing(y0[0], y1[0], y0[1] * h, y1[1] * h,
+                                      0.0 if bottom else m.stroke)
+            h1 = theta * h
+            m.contact = (False, False)
+            y_mid = step(t0, h1, y0, t0 + h1)
+            m.contact = (True, False) if bottom else (False, True)
+            y1 = step(t0 + h1, h - h1, y_mid, t1)
+            m.contact = (None, None)
+        return y1
+
+    j = 0
+    for i in range(n):
+        t, tn = i * dt, (i + 1) * dt
+        if m.delay:
+            p_s = y[4] if m.droop else m.p_sup
+            g_l, g_u, _ = m.valve_flows(t, y[2], y[3], p_s)
+            hl.append(g_l)
+            hu.append(g_u)
+        eps = 1e-6 * dt
+        while j < len(kinks) and kinks[j] <= t + eps:
+            j += 1
+        cuts = []
+        k = j
+        while k < len(kinks) and kinks[k] < tn - eps:
+            cuts.append(kinks[k])
+            k += 1
+        t0 = t
+        for tc in cuts + [tn]:
+            y = split(t0, tc, y)
+            t0 = tc
+        if (i + 1) % stride == 0:
+            out[:, (i + 1) // stride] = y
+    return _pack(m, np.arange(out.shape[1]) * sample_dt, out)

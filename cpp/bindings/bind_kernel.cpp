@@ -70,6 +70,19 @@ py::array_t<double> rhs(const Params2D& params, const std::vector<double>& y, do
     return to_numpy(jbr::rhs_single(params.data(), y.data(), x, gdl, gdu));
 }
 
+// The valve-law kink instants in [0, t_end] that the kernel lands steps on (§7).
+py::array_t<double> valve_kink_times(const Params2D& params, double t_end) {
+    check_params(params);
+    if (params.shape(0) != 1) throw std::invalid_argument("valve_kink_times takes one row");
+    const double* p = params.data();
+    const jbr::FlowTable table = jbr::FlowTable::build(jbr::FlowLaw::Nozzle, p[jbr::P_r_lin],
+                                                       p[jbr::P_iso_b]);
+    const jbr::RunConst rc = jbr::RunConst::make(p, table, 0);
+    const jbr::Spool sp(rc.period, rc.duty, rc.dead, rc.travel, rc.spool_time);
+    return to_numpy(jbr::valve_kink_times(sp, jbr::valve_kink_positions(rc.valve, rc.travel),
+                                          t_end));
+}
+
 }  // namespace
 
 void bind_kernel(py::module_& m) {
@@ -86,6 +99,8 @@ void bind_kernel(py::module_& m) {
           py::arg("gv_upper_delayed") = 0.0,
           "Model RHS at state y=(z, v, p_L, p_U, p_s) and spool position x (m): "
           "(dz, dv, dp_L, dp_U, dp_s, G_v lower, G_v upper, feed mass flow).");
+    m.def("valve_kink_times", &valve_kink_times, py::arg("params"), py::arg("t_end"),
+          "Instants (s) in [0, t_end] where the valve law has a kink; steps land on them.");
 }
 
 }  // namespace jbr_py

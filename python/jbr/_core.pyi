@@ -9,6 +9,7 @@ __version__: str
 PARAM_NAMES: tuple[str, ...]
 N_LANES: int
 N_WIDE_LANES: int
+N_SMALL_LANES: int
 C1: float
 C2: float
 OMEGA: float
@@ -19,6 +20,7 @@ def run_batch(
     params: npt.ArrayLike, dt: float, sample_every: int, n_samples: npt.ArrayLike,
     threads: int = 0,
 ) -> dict[str, Any]: ...
+def valve_kink_times(params: npt.ArrayLike, t_end: float) -> np.ndarray: ...
 def rhs(
     params: npt.ArrayLike, y: list[float], x: float, gv_lower_delayed: float = 0.0,
     gv_upper_delayed: float = 0.0,

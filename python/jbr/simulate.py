@@ -29,7 +29,13 @@ __all__ = [
 ]
 
 #: The default RK4 step, s: every function that integrates takes its ``dt`` from here.
-DEFAULT_DT = 2e-5
+#: Chosen from the measured error against the independent reference (SciPy at rtol
+#: 1e-11, 13 cycles of every tests/test_independent.py case, steps landing on the valve
+#: law's kinks): at 2.5e-5 s the worst case is 3.2 µm / 26 Pa (Coulomb friction), no
+#: worse than 2e-5 s (4.4 µm / 19 Pa, all effects); at 3.125e-5 s it is 10 µm. Larger
+#: steps lose to the state-dependent kinks (r_lin tail, Re = 2300, stop exits),
+#: bench/RESULTS.md (engine).
+DEFAULT_DT = 2.5e-5
 
 #: A run blew up numerically (a non-finite or non-positive state); a RuntimeError.
 SimulationError = _core.SimulationError
@@ -125,6 +131,13 @@ class Trajectory:
     success: bool = True
     message: str = ""
     dt: float = float("nan")
+    #: RK4 steps of the fixed grid (t = 0 .. last sample), and what the kernel integrated:
+    #: ``step_plan`` = {"dt", "grid_steps", "kink_substeps" (sub-steps of the steps cut
+    #: at the valve law's known kinks, MODEL.md §7), "contact_splits" (steps split at a
+    #: stop entry)}; ``status`` 0 ok, 1 numerical blow-up (simulated runs only).
+    n_steps: int = 0
+    step_plan: dict | None = None
+    status: int = 0
 
     def __post_init__(self) -> None:
         for name in CHANNELS:
@@ -174,6 +187,9 @@ class Trajectory:
             ds["stop_event_kind"] = ("stop_event", ev.kind, {
                 "flag_values": list(range(4)), "flag_meanings": " ".join(
                     k.replace(" ", "_") for k in STOP_EVENT_KINDS)})
+        if self.step_plan is not None:
+            for k, v in self.step_plan.items():
+                ds.attrs[f"step_plan_{k}"] = v
         ds.attrs["success"] = int(self.success)
         ds.attrs["message"] = self.message
         return ds
@@ -301,7 +317,7 @@ def _check_common(dt: float, sample_dt: float, n_cycles: float) -> int:
             raise ValueError(f"{name}={v!r}: must be a finite positive number")
     if dt > 1e-3:
         raise ValueError(f"dt={dt!r}: must be at most 1e-3 s (the valve moves in "
-                         "milliseconds; the default is 2e-5 s)")
+                         f"milliseconds; the default is {DEFAULT_DT:g} s)")
     every = sample_dt / dt
     if abs(every - round(every)) > 1e-6 * every or round(every) < 1:
         raise ValueError(f"sample_dt={sample_dt!r}: must be a whole multiple of dt={dt!r}")
@@ -330,7 +346,8 @@ def simulate_batch(
         one cycle past the ``n_cycles`` whose metrics are taken, so the acceleration
         filter's edge fit never touches a measured cycle (MODEL.md §9).
     dt : float
-        RK4 step, s (default 2e-5).
+        RK4 step, s (default ``DEFAULT_DT`` = 2.5e-5; steps are cut at the valve law's
+        known kinks, MODEL.md §7).
     sample_dt : float
         Output interval, s; a whole multiple of ``dt`` (default 1e-3 = 1000 fps).
     n_cycles : float
@@ -399,13 +416,18 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
             keep = ev_t < raw["fail_time"][i]
             ev_t, ev_v, ev_k = ev_t[keep], ev_v[keep], ev_k[keep]
         order = np.argsort(ev_t, kind="stable")
+        n_grid = (n - 1) * int(round(sample_dt / dt))
+        plan = {"dt": dt, "grid_steps": n_grid,
+                "kink_substeps": int(raw["n_substeps"][i]),
+                "contact_splits": int(raw["n_contact_splits"][i])}
         droop = p.supply_volume > 0 and p.supply_area > 0
         runs.append(Trajectory(
             t=ch["t"], z=ch["z"], v=ch["v"], a=ch["a"], p_lower=ch["p_lower"],
             p_upper=ch["p_upper"], spool=ch["spool"], command=ch["command"],
             p_supply=ch["p_supply"] if droop else None, m_supply=ch["m_supply"],
             stop_events=StopEvents(ev_t[order], ev_v[order], ev_k[order]), params=p,
-            success=bool(ok), message=msg, dt=dt))
+            success=bool(ok), message=msg, dt=dt, n_steps=n_grid, step_plan=plan,
+            status=int(status[i])))
     return BatchResult(tuple(runs), status == 0, tuple(r.message for r in runs))
 
 
@@ -428,7 +450,8 @@ def simulate(
         Simulated time, s; default ``(n_cycles + 1) / params.frequency``: the cycles
         the metrics take and one more, unmeasured (MODEL.md §9).
     dt : float
-        RK4 step, s (default 2e-5; checked against a stability estimate).
+        RK4 step, s (default ``DEFAULT_DT`` = 2.5e-5; checked against a stability
+        estimate).
     sample_dt : float
         Output interval, s (a whole multiple of dt; default 1e-3).
     n_cycles : float
