@@ -98,11 +98,14 @@ def test_empty_batch():
 
 def block_plan(n: int, threads: int) -> list[int]:
     """The kernel's block widths for ``n`` runs on ``threads`` threads (batch.cpp: wide
-    blocks while every thread still gets one, then narrow ones)."""
-    wide, narrow = jbr._core.N_WIDE_LANES, jbr._core.N_LANES
+    blocks while every thread still gets one, then the narrowest of 8, 4 or 2 lanes that
+    still gives each thread one block)."""
+    wide, narrow, small = jbr._core.N_WIDE_LANES, jbr._core.N_LANES, jbr._core.N_SMALL_LANES
     out, k = [], 0
     while k < n:
-        w = wide if n - k >= wide * threads else narrow
+        per_thread = -(-(n - k) // threads)
+        w = (wide if n - k >= wide * threads else narrow if per_thread > small
+             else small if per_thread > 2 else 2)
         out.append(w)
         k += w
     return out
@@ -125,3 +128,28 @@ def test_results_bit_identical_across_thread_counts():
         res = jbr.simulate_batch(params, t_end=t_end, threads=threads)
         for i in range(n):
             assert same(ref[i], res[i]), f"run {i} differs at threads={threads}"
+
+
+def test_small_batches_use_narrow_blocks_with_the_same_bits(params64, batch64):
+    # 1-2 runs go to 2-lane blocks, 3-4 to 4-lane, then 8 and 16: every width must give a
+    # run the same bits (the tail of a batch of 5 and of 19 mixes the widths)
+    assert jbr._core.N_SMALL_LANES == 4
+    for n in (1, 2, 3, 4, 5, 19):
+        sub = jbr.simulate_batch(params64[:n], n_cycles=3, threads=1)
+        for i in range(n):
+            assert same(sub[i], batch64[i]), f"batch of {n}: run {i} differs"
+
+
+def test_trajectory_reports_dt_and_step_plan():
+    from jbr.simulate import DEFAULT_DT
+
+    tr = jbr.simulate(jbr.Params(), n_cycles=2)
+    assert tr.dt == DEFAULT_DT and tr.status == 0
+    plan = tr.step_plan
+    assert plan["dt"] == DEFAULT_DT
+    assert plan["grid_steps"] == tr.n_steps == (len(tr.t) - 1) * round(tr.sample_dt / DEFAULT_DT)
+    # two spool motions per cycle, each cut at its start, stop and ~8 kink crossings
+    assert plan["kink_substeps"] > 20 * 2
+    assert plan["contact_splits"] >= 1  # the first landing on the bottom stop
+    ds = tr.to_xarray()
+    assert ds.attrs["step_plan_dt"] == DEFAULT_DT

@@ -78,12 +78,26 @@ def test_closed_chambers_integrated_keep_pv_k():
         np.testing.assert_allclose(inv, inv[0], rtol=1e-8)
 
 
-def test_supply_droop_rhs_balances_refill_and_draw():
+@pytest.mark.parametrize("y", [(0.05, 0.0, 1.5e5, 1.5e5, 2.0e5),    # refill and draw
+                               (0.10, 0.8, 2.9e5, 1.2e5, 2.95e5),   # near the regulator
+                               (0.02, -1.0, 1.1e5, 3.2e5, 3.05e5)])  # back-flow, p_U > p_s
+def test_supply_droop_rhs_balances_refill_and_draw(y):
+    """dp_s/dt of the kernel against the independent reference's right-hand side
+    (tests/reference_model.py: its own flow law, passages and regulator refill), with
+    the spool resting at x = 0 (upper chamber fed from the supply, lower exhausting)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import reference_model as rm
+
     p = jbr.Params(supply_volume=2e-4, supply_area=5e-6)
-    # spool at x = 0: upper chamber fed from the supply, lower exhausting
-    y = (0.05, 0.0, 1.5e5, 1.5e5, 2.0e5)
-    d = rhs(p, y, 0.0)
-    g_refill = jbr._core.mass_flow(np.array([p.p_atm + p.p_feed]), np.array([y[4]]), 5e-6, p.T,
-                                   "nozzle", p.r_lin, p.iso_b)[0]
-    want = jbr.params.R_AIR * p.T / 2e-4 * (g_refill - d[6])
-    assert d[4] == pytest.approx(want, rel=1e-12)
+    # t = 0.15 s: DOWN since 0.094 s, the spool back at x = 0 since 0.124 s
+    t = 0.15
+    assert rm.spool_position(t, p.to_dict()) == 0.0
+    want = rm.rhs(t, y, p.to_dict())
+    got = rhs(p, y, 0.0)
+    # the kernel's ψ table is within 1e-6·C1 of the exact law the reference evaluates;
+    # measured: 2.8e-8 relative at most; 1e-7 allowed
+    assert got[4] == pytest.approx(want[4], rel=1e-7)
+    assert got[2:4] == pytest.approx(want[2:4], rel=1e-7)

@@ -3,6 +3,7 @@
 import numpy as np
 
 import jbr
+from jbr.simulate import DEFAULT_DT
 
 # A window in which the model's right-hand side is smooth: the spool rests at x = 0
 # (dead time), the upper chamber fills choked (p_U < Ω p_s at 100 psig), the lower
@@ -25,19 +26,22 @@ def test_rk4_is_fourth_order_where_the_model_is_smooth():
     assert all(12 < r < 21 for r in ratios), (errs, ratios)
 
 
-def test_default_dt_within_0p1_mm_of_dt_over_8_over_12_cycles():
+def test_default_dt_within_1p5_um_of_dt_over_8_over_13_cycles():
+    # measured 4.7e-7 m at DEFAULT_DT = 2.5e-5 s (steps on the valve kinks); 3x allowed
     p = jbr.Params()
-    tr = jbr.simulate(p, dt=2e-5)
-    ref = jbr.simulate(p, dt=2e-5 / 8)
+    tr = jbr.simulate(p)
+    assert tr.dt == DEFAULT_DT
+    ref = jbr.simulate(p, dt=DEFAULT_DT / 8)
     assert tr.t.shape == ref.t.shape
-    assert np.max(np.abs(tr.z - ref.z)) < 1e-4
+    assert np.max(np.abs(tr.z - ref.z)) < 1.5e-6
 
 
 def test_error_falls_at_least_second_order_on_the_full_model():
-    """On the full default rig the RHS keeps kinks and jumps (Re = 2300 in the tube law,
-    the r_lin tail, the G+/G- split, Table 3-2 breakpoints; end-stop entries are split
-    exactly by the kernel), so fixed-step RK4 is not fourth order there. Measured: the
-    RMS error of z over 12 cycles falls by a least-squares order of at least 1.8."""
+    """On the full default rig the RHS keeps state-dependent kinks and jumps (Re = 2300
+    in the tube law, the r_lin tail, the G+/G- split, stop exits; the valve law's kinks
+    in time are landed on and stop entries split by the kernel), so fixed-step RK4 is
+    not fourth order there. Measured: the RMS error of z over 13 cycles falls by a
+    least-squares order of 1.96 (2e-4 .. 1.25e-5 s), by 191x over the range."""
     p = jbr.Params()
     ref = jbr.simulate(p, dt=1e-4 / 128)
     dts = np.array([2e-4, 1e-4, 5e-5, 2.5e-5, 1.25e-5])

@@ -3,45 +3,33 @@
 The reference implements MODEL.md from the text alone, in Python: exact flow
 function, ``solve_ivp`` (DOP853, rtol 1e-10) split at every kink of the valve law,
 end-stop contacts located by events, the tube delay by the method of steps. Its own
-error here is below 1e-7 m and 1 Pa (test_reference_model.py::test_solve_is_converged),
+error is below 1e-7 m and 1 Pa (test_reference_model.py checks it, through impacts),
 so what these tests see is the kernel's error: physics mismatches plus the
-discretisation error of fixed-step RK4 at dt = 2e-5 s.
+discretisation error of fixed-step RK4 at the default dt (DEFAULT_DT = 2.5e-5 s, steps
+landing on the valve law's kinks, MODEL.md §7).
 
-Tolerances (``TOL``) come from that discretisation error, measured by running the
-same RK4 scheme on the reference right-hand side (``reference_model.rk4_solve``) for
-every case below. Its worst values over the cases were 4.1e-5 m in z, 0.026 m/s in
-v, 213 Pa in a chamber pressure and 15.9 m/s² in a, all in "10psig-8kg", all at
-end-stop impacts: the stop force jumps by stop_c·|v| (≈ 1000 N) when z crosses 0,
-between RK4 stages, which costs O(dt·jump) and does not shrink like dt⁴ (halving dt
-roughly halves it, erratically, with the phase of the crossing in the step). That
-case sits on the stop, bouncing, so it has most impacts, and its z error compresses
-the 81 cm³ lower dead volume: k_vol·p·A_L·Δz/V ≈ 1.2·2e5·2e-3·4e-5/8.1e-5 ≈ 240 Pa.
-Away from contact, RK4 errors are ~1e-9 m and < 0.1 Pa. So:
-
-* z: 1e-4 m (0.1 mm, 2.5x the worst measured);
-* v: 0.05 m/s (2x);
-* chamber and supply pressures: 500 Pa (2.3x);
-* a, samples off the stops: 0.5 m/s² — 500 Pa on A_L over M is 0.23 m/s²; measured
-  ≤ 0.05, except 0.22 in "all_effects", at a velocity reversal where the smoothed
-  Coulomb force turns a velocity error into Fc/(M·v_eps)·Δv ≈ 3400 s⁻¹·Δv;
-* a, samples in stop contact (z < 0 or z > stroke in either run): 50 m/s², the stop
-  spring stop_k/M ≈ 1.1e6 s⁻² times a 45 µm overlap error (measured 15.9).
+Tolerances are per case, 3x the error measured at this dt (``MEASURED``; issue 12):
+the worst cases are "all_effects" (1.7e-6 m) and "tube_delay" (1.2e-6 m, 5 Pa, 0.65
+m/s² in contact), whose delayed flow is read from a history stored at grid steps and
+interpolated linearly (O(dt²)); the others are 1e-9-5e-7 m, 0.01-1.7 Pa. The earlier
+tolerances (0.1 mm, 500 Pa, 50 m/s² in contact) dated from before stop entries were
+split and were about 100x too loose.
 
 ``test_same_scheme`` is a second, much sharper check: the kernel against the same
-RK4 scheme (dt = 2e-5, spool in closed form at the stage times, tube delay from G_v
-stored at step starts and linearly interpolated) applied to the reference RHS. The
-only allowed difference is then the flow table of MODEL.md §4.3 (|Δψ| ≤ 1e-6·C1),
-which moves the default run by 1.6e-7 m, 0.36 Pa and 0.012 m/s²; tolerances are 10x
-that. It separates physics mismatches from the RK4 error that the first tests allow
-(a 0.05 % change in one port's ζ moves z by 65 µm through the impact timing — inside
-the 0.1 mm of the first check, far outside this one). It relies on the kernel's
-documented scheme; if the kernel ever lands steps on the kink instants, it will need
-a matching change.
+RK4 step plan (reference_model.rk4_kink_solve: dt, sub-steps on the valve kinks, stop
+entries split on the Hermite interpolant of z, spool in closed form at the stage
+times, tube delay from G_v stored at step starts and linearly interpolated) applied to
+the reference RHS. The only allowed difference is then the flow table of MODEL.md §4.3
+(|Δψ| ≤ 1e-6·C1): measured ≤ 2.2e-9 m, 0.006 Pa, 6e-4 m/s² (``MEASURED_SAME``).
+
+``test_metrics_over_13_cycles`` compares the §9 metrics (12 cycles measured from, one
+more simulated) of the kernel's default run with the same metrics of the reference's
+trajectory (rtol 1e-11, its own stop events and feed mass).
 
 Effect magnitudes: leak areas 1e-6 m² (a 1.1 mm orifice), dead time 5 ms, Coulomb
 15 N (a third of M·g), supply 200 cm³ refilled through 5e-6 m², tube delay with 2 m
 tubes (τ = 5.8 ms, compared against 2 m tubes without delay). Each moves z by ≥ 9 mm
-within three cycles (``test_effect_is_visible`` asserts > 1 mm, 10x the z tolerance).
+within three cycles (``test_effect_is_visible`` asserts > 1 mm).
 """
 
 from __future__ import annotations
@@ -55,16 +43,77 @@ import numpy as np
 import pytest
 
 import jbr
+from jbr.simulate import DEFAULT_DT
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import reference_model as rm  # noqa: E402
 
-DT = 2e-5  # s, the kernel's default RK4 step
+DT = DEFAULT_DT  # s, the kernel's default RK4 step
 SAMPLE_DT = 1e-3  # s
 N_CYCLES = 3
 
-TOL = dict(z=1e-4, v=0.05, p=500.0, a_free=0.5, a_contact=50.0)  # m, m/s, Pa, m/s²
-TOL_SAME = dict(z=2e-6, v=2e-4, p=5.0, a=0.5)  # vs the same RK4 scheme
+#: Measured max |kernel − reference| over the N_CYCLES cycles of each case, at
+#: DEFAULT_DT = 2.5e-5 s with steps landing on the valve kinks (kernel of branch engine,
+#: "DEFAULT_DT 2.5e-5 s ..." commit): z (m), v (m/s), chamber/supply p (Pa), a off the
+#: stops and a in stop contact (m/s²). The tolerances are 3x these (TOL_FACTOR), floored
+#: at TOL_FLOOR where the measured value is at rounding level.
+MEASURED = {
+    "default": (2.12e-07, 9.01e-06, 0.332, 0.000231, 0.000702),
+    "8Hz-2kg": (2.14e-08, 7.84e-07, 0.109, 9.28e-05, 1.53e-06),
+    "10psig-8kg": (2.17e-07, 0.000139, 1.11, 0.000252, 0.0841),
+    "iso6358-b0.3": (1.82e-07, 8.39e-06, 0.333, 0.00022, 0.00467),
+    "cross_leakage": (4.59e-07, 5.21e-05, 0.97, 0.000613, 0.0394),
+    "rod_leakage": (1.37e-08, 1.7e-06, 0.035, 1.78e-05, 0.00265),
+    "valve_dead_time": (8.15e-08, 3.82e-06, 0.155, 0.0001, 0.00461),
+    "coulomb_friction": (1.4e-07, 6.54e-06, 0.254, 0.000168, 0.0107),
+    "supply_droop": (1.15e-07, 6.7e-06, 0.224, 0.000142, 0.00606),
+    "tube_delay": (1.19e-06, 0.000949, 5.17, 0.00294, 0.653),
+    "all_effects": (1.68e-06, 0.000682, 3.83, 0.0367, 0.505),
+    "duty0.65": (2.65e-08, 8.25e-07, 0.0445, 2.34e-05, 9.06e-06),
+    "fric_alpha0.7": (1.58e-07, 1.34e-05, 0.246, 0.00016, 0.0111),
+    "r_lin1": (2.12e-07, 5.72e-05, 0.993, 0.00038, 0.0408),
+    "iso6358-leaks": (2.59e-08, 2.84e-06, 0.052, 2.88e-05, 0.0025),
+    "geometry": (8.43e-09, 2.54e-07, 0.066, 4.65e-05, 7.73e-06),
+    "polytropic": (9.87e-08, 4.8e-06, 0.217, 0.000138, 0.00328),
+    "18Hz-restart": (1.31e-09, 1.35e-07, 0.00748, 1.19e-05, 2.46e-06),
+}
+#: The same against reference_model.rk4_kink_solve (the kernel's step plan on the
+#: reference RHS): z, v, p, a. What is left is the flow table of §4.3 (|Δψ| ≤ 1e-6·C1).
+MEASURED_SAME = {
+    "default": (8.41e-10, 1.54e-08, 0.00117, 1.52e-05),
+    "8Hz-2kg": (6.99e-10, 1.7e-08, 0.00103, 8.06e-07),
+    "10psig-8kg": (5.4e-10, 3.47e-07, 0.00295, 0.00021),
+    "iso6358-b0.3": (6.11e-10, 1.71e-07, 0.00247, 0.000165),
+    "cross_leakage": (8e-10, 1.09e-07, 0.00146, 8.21e-05),
+    "rod_leakage": (9.21e-10, 7.75e-08, 0.00163, 6.64e-05),
+    "valve_dead_time": (8.33e-10, 1.73e-08, 0.00111, 1.61e-05),
+    "coulomb_friction": (7.9e-10, 1.77e-07, 0.00236, 0.000131),
+    "supply_droop": (7.4e-10, 7.49e-08, 0.00143, 6.35e-05),
+    "tube_delay": (7.86e-10, 4.76e-07, 0.00219, 0.000326),
+    "all_effects": (5.33e-10, 7.06e-08, 0.000746, 5.26e-05),
+    "duty0.65": (2.15e-09, 1.59e-08, 0.00157, 7.12e-07),
+    "fric_alpha0.7": (8.84e-10, 3.55e-08, 0.00122, 3.03e-05),
+    "r_lin1": (9.16e-10, 2.06e-08, 0.00128, 1.76e-05),
+    "iso6358-leaks": (7.8e-10, 1.53e-07, 0.00317, 0.000105),
+    "geometry": (1.03e-09, 1.75e-08, 0.00187, 1.16e-06),
+    "polytropic": (8.51e-10, 5.71e-08, 0.00118, 5.55e-05),
+    "18Hz-restart": (6.08e-11, 5.47e-09, 0.000406, 4.56e-07),
+}
+TOL_FACTOR = 3.0
+TOL_FLOOR = dict(z=1e-9, v=1e-6, p=0.01, a_free=1e-4, a_contact=1e-4)
+TOL_FLOOR_SAME = dict(z=1e-10, v=1e-8, p=1e-3, a=1e-6)
+
+
+def tol(name: str) -> dict[str, float]:
+    """Per-case tolerances against the reference: 3x the measured error."""
+    keys = ("z", "v", "p", "a_free", "a_contact")
+    return {k: max(TOL_FACTOR * m, TOL_FLOOR[k]) for k, m in zip(keys, MEASURED[name])}
+
+
+def tol_same(name: str) -> dict[str, float]:
+    keys = ("z", "v", "p", "a")
+    return {k: max(TOL_FACTOR * m, TOL_FLOOR_SAME[k]) for k, m in zip(keys, MEASURED_SAME[name])}
+
 
 #: name -> (Params changes, the changes that switch the case's effect off or None)
 CASES: dict[str, tuple[dict, dict | None]] = {
@@ -86,6 +135,21 @@ CASES: dict[str, tuple[dict, dict | None]] = {
                          coulomb_force=0.0, supply_volume=0.0, supply_area=0.0,
                          tube_delay=False)),
 }
+# cases the kernel was never compared on before (issue 12): the duty, a spool that
+# restarts mid-travel (f above 1/(2 spool_time) = 16.7 Hz), the friction power law, no
+# linear flow tail (r_lin = 1), ISO 6358 with both leaks, a different rig geometry and
+# other polytropic exponents
+CASES.update({
+    "duty0.65": (dict(duty=0.65), None),
+    "18Hz-restart": (dict(frequency=18.0, m_load=1.0, p_feed=jbr.psig(60)), None),
+    "fric_alpha0.7": (dict(fric_alpha=0.7), None),
+    "r_lin1": (dict(r_lin=1.0), None),
+    "iso6358-leaks": (dict(flow_law="iso6358", iso_b=0.35, leak_cross_area=1e-6,
+                           leak_rod_area=8e-7), None),
+    "geometry": (dict(bore=0.0635, n_rods=1, rod_d=0.0127, stroke=0.25, tube_d=0.0078,
+                      tube_l=1.0, port_d=0.005, z0_lower=0.008, z0_upper=0.004), None),
+    "polytropic": (dict(k_in=1.3, k_out=1.1, k_vol=1.35), None),
+})
 EFFECT_CASES = [k for k, (_, off) in CASES.items() if off is not None]
 
 
@@ -113,7 +177,7 @@ def _reference(name: str) -> dict:
 @functools.lru_cache(maxsize=None)
 def _reference_rk4(name: str) -> dict:
     p = _params(name)
-    return rm.rk4_solve(p.to_dict(), _t_end(p), dt=DT, sample_dt=SAMPLE_DT)
+    return rm.rk4_kink_solve(p.to_dict(), _t_end(p), dt=DT, sample_dt=SAMPLE_DT)
 
 
 def _contact(p: jbr.Params, *zs: np.ndarray) -> np.ndarray:
@@ -175,9 +239,9 @@ def test_spool_and_command(name):
 
 @cases
 def test_position_and_velocity(name):
-    k, r = _kernel(name), _reference(name)
-    assert np.abs(k.z - r["z"]).max() <= TOL["z"], _worst(name, "z", k.z, r["z"], k.t)
-    assert np.abs(k.v - r["v"]).max() <= TOL["v"], _worst(name, "v", k.v, r["v"], k.t)
+    k, r, tl = _kernel(name), _reference(name), tol(name)
+    assert np.abs(k.z - r["z"]).max() <= tl["z"], _worst(name, "z", k.z, r["z"], k.t)
+    assert np.abs(k.v - r["v"]).max() <= tl["v"], _worst(name, "v", k.v, r["v"], k.t)
 
 
 @cases
@@ -187,7 +251,7 @@ def test_pressures(name):
     if r["p_supply"] is not None:
         pairs.append(("p_supply", k.p_supply, r["p_supply"]))
     for key, a, b in pairs:
-        assert np.abs(a - b).max() <= TOL["p"], _worst(name, key, a, b, k.t)
+        assert np.abs(a - b).max() <= tol(name)["p"], _worst(name, key, a, b, k.t)
 
 
 @cases
@@ -196,25 +260,27 @@ def test_acceleration(name):
     k, r = _kernel(name), _reference(name)
     contact = _contact(p, k.z, r["z"])
     d = np.abs(k.a - r["a"])
-    for where, mask, tol in (("off the stops", ~contact, TOL["a_free"]),
-                             ("in stop contact", contact, TOL["a_contact"])):
+    tl = tol(name)
+    for where, mask, t_ in (("off the stops", ~contact, tl["a_free"]),
+                            ("in stop contact", contact, tl["a_contact"])):
         dm = np.where(mask, d, 0.0)
-        assert dm.max() <= tol, _worst(name, f"a {where}", dm, 0 * dm, k.t)
+        assert dm.max() <= t_, _worst(name, f"a {where}", dm, 0 * dm, k.t)
     # and the peaks the mixing metrics are built from
-    assert k.a.max() == pytest.approx(r["a"].max(), abs=TOL["a_contact"])
-    assert k.a.min() == pytest.approx(r["a"].min(), abs=TOL["a_contact"])
+    t_peak = max(tl["a_free"], tl["a_contact"])
+    assert k.a.max() == pytest.approx(r["a"].max(), abs=t_peak)
+    assert k.a.min() == pytest.approx(r["a"].min(), abs=t_peak)
 
 
 @cases
 def test_same_scheme(name):
     """Kernel vs the same fixed-step RK4 on the reference RHS: physics only."""
-    k, q = _kernel(name), _reference_rk4(name)
-    checks = [("z", k.z, q["z"], TOL_SAME["z"]), ("v", k.v, q["v"], TOL_SAME["v"]),
-              ("p_lower", k.p_lower, q["p_lower"], TOL_SAME["p"]),
-              ("p_upper", k.p_upper, q["p_upper"], TOL_SAME["p"]),
-              ("a", k.a, q["a"], TOL_SAME["a"])]
+    k, q, ts = _kernel(name), _reference_rk4(name), tol_same(name)
+    checks = [("z", k.z, q["z"], ts["z"]), ("v", k.v, q["v"], ts["v"]),
+              ("p_lower", k.p_lower, q["p_lower"], ts["p"]),
+              ("p_upper", k.p_upper, q["p_upper"], ts["p"]),
+              ("a", k.a, q["a"], ts["a"])]
     if q["p_supply"] is not None:
-        checks.append(("p_supply", k.p_supply, q["p_supply"], TOL_SAME["p"]))
+        checks.append(("p_supply", k.p_supply, q["p_supply"], ts["p"]))
     bad = [_worst(name, key, a, b, k.t) for key, a, b, tol in checks
            if not np.abs(a - b).max() <= tol]
     assert not bad, "; ".join(bad)
@@ -226,7 +292,81 @@ def test_effect_is_visible(name):
     on, off = CASES[name]
     p_off = _params(name).replace(**off)
     base = rm.solve(p_off.to_dict(), _t_end(p_off), sample_dt=SAMPLE_DT)
-    assert np.abs(_reference(name)["z"] - base["z"]).max() > 10 * TOL["z"]
+    # (1 mm: far above the old 0.1 mm tolerance, let alone the µm ones now)
+    assert np.abs(_reference(name)["z"] - base["z"]).max() > 1e-3
     # ... and the kernel sees it too, not only the reference
     k_off = jbr.simulate(p_off, t_end=_t_end(p_off), dt=DT, sample_dt=SAMPLE_DT)
-    assert np.abs(_kernel(name).z - k_off.z).max() > 10 * TOL["z"]
+    assert np.abs(_kernel(name).z - k_off.z).max() > 1e-3
+
+
+# ----------------------------------------------------------------- §9 metrics, 13 cycles
+N_CYCLES_METRICS = 12  # the metrics' cycles; the runs go one cycle further (§9)
+_STOP_KIND = {"bottom": 0, "bottom exit": 1, "top": 2, "top exit": 3}
+
+
+@functools.lru_cache(maxsize=None)
+def _metrics_pair(name: str) -> tuple[jbr.Metrics, jbr.Metrics]:
+    """§9 metrics of the kernel's default run and of the reference's, 13 cycles each."""
+    p = _params(name)
+    t_end = round((N_CYCLES_METRICS + 1) / p.frequency / SAMPLE_DT) * SAMPLE_DT
+    k = jbr.simulate(p, t_end=t_end)
+    r = rm.solve(p.to_dict(), t_end, sample_dt=SAMPLE_DT, rtol=1e-11, supply_mass=True)
+    ev = r["stop_events"]
+    tr = jbr.Trajectory(
+        t=r["t"], z=r["z"], v=r["v"], a=r["a"], p_lower=r["p_lower"], p_upper=r["p_upper"],
+        spool=r["spool"], command=r["command"], params=p, p_supply=r["p_supply"],
+        m_supply=r["m_supply"],
+        stop_events=_stop_events(ev))
+    return (jbr.metrics(k, n_cycles=N_CYCLES_METRICS),
+            jbr.metrics(tr, n_cycles=N_CYCLES_METRICS))
+
+
+def _stop_events(ev: list) -> Any:
+    from jbr.simulate import StopEvents
+
+    return StopEvents([e[0] for e in ev], [e[1] for e in ev], [_STOP_KIND[e[2]] for e in ev])
+
+
+#: §9 metrics over 12 measured-from cycles (13 simulated), kernel at DEFAULT_DT vs the
+#: reference at rtol 1e-11: 3x the worst difference over all CASES (measured, same
+#: revision as MEASURED): a_up 1.9e-3 m/s² (cross_leakage), a_down and a_mix 1.0e-3
+#: (coulomb_friction), amplitude 6.6e-7 m and z_mean 5.3e-7 m (coulomb_friction), impact
+#: counts equal everywhere, impact speeds 9.7e-6 m/s (r_lin1), air mass 4.0e-6 relative
+#: (coulomb_friction), spread 4.0e-5 (coulomb_friction); the steady class agrees in all.
+METRIC_TOL = dict(a_up=6e-3, a_down=6e-3, a_mix=6e-3, amplitude=2e-6, z_mean=2e-6,
+                  impact_speed_bottom=3e-5, impact_speed_top=3e-5, spread=1.2e-4)
+METRIC_TOL_AIR_REL = 1.2e-5
+
+
+@cases
+def test_metrics_over_13_cycles(name):
+    k, r = _metrics_pair(name)
+    bad = [f"{f}: kernel {getattr(k, f):.6g}, reference {getattr(r, f):.6g}"
+           for f, t_ in METRIC_TOL.items() if not abs(getattr(k, f) - getattr(r, f)) <= t_]
+    for f in ("impacts_bottom", "impacts_top", "steady"):
+        if getattr(k, f) != getattr(r, f):
+            bad.append(f"{f}: kernel {getattr(k, f)}, reference {getattr(r, f)}")
+    if not abs(k.air_mass - r.air_mass) <= METRIC_TOL_AIR_REL * abs(r.air_mass):
+        bad.append(f"air_mass: kernel {k.air_mass:.6g}, reference {r.air_mass:.6g}")
+    assert not bad, f"{name}: " + "; ".join(bad)
+
+
+@pytest.mark.parametrize("name", ["default", "valve_dead_time", "18Hz-restart", "geometry",
+                                  "duty0.65"])
+def test_kernel_lands_on_the_reference_kinks(name):
+    """The instants the kernel cuts steps at (MODEL.md §7) are the reference's valve-law
+    kinks, found independently (SpoolSchedule.kinks), less the command edges that only
+    the dead time separates from a spool start."""
+    from jbr.simulate import pack_params
+
+    p = _params(name)
+    t_end = 1.0
+    got = jbr._core.valve_kink_times(pack_params([p]), t_end)
+    m = rm._Model(p.to_dict(), t_end)
+    starts = set(m.sched.starts)
+    want = np.array(sorted({k for k in m.sched.kinks(p.to_dict())
+                            if 0.0 <= k <= t_end and (k in starts or k not in set(m.sched.edges))}))
+    # the reference's set can hold one instant twice, in two roundings
+    want = want[np.append(True, np.diff(want) > 1e-12)]
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)

@@ -482,6 +482,45 @@ def test_solve_is_converged():
     assert np.abs(a["a"] - b["a"]).max() < 0.05
 
 
+ALL_EFFECTS = dict(leak_cross_area=1e-6, leak_rod_area=1e-6, valve_dead_time=5e-3,
+                   coulomb_force=15.0, supply_volume=2e-4, supply_area=5e-6,
+                   tube_delay=True, tube_l=2.0)
+#: max |default solve − other| over 3 cycles (each with its bottom-stop impacts), measured:
+#: default rig z 1.8e-8 m, v 7.4e-6 m/s, p 0.093 Pa, a 5.3e-3 m/s², stop-event times
+#: 5.3e-9 s (the same against DOP853 at rtol 1e-12 and against Radau at rtol 1e-10);
+#: all effects on z 1.5e-9, v 5.6e-7, p 3.8e-3, a 4.2e-4, events 1.3e-9. Allowed: 3x.
+CONVERGED_TOL = {
+    "default": dict(z=5e-8, v=2.2e-5, p=0.28, a=0.016, t_event=1.6e-8),
+    "all_effects": dict(z=4.6e-9, v=1.7e-6, p=0.012, a=1.3e-3, t_event=4e-9),
+}
+
+
+@pytest.mark.parametrize("case", list(CONVERGED_TOL))
+@pytest.mark.parametrize("other", ["DOP853 rtol 1e-12", "Radau rtol 1e-10"])
+def test_solve_is_converged_through_impacts(case, other):
+    """Through 3 cycles (the stop impacts, contact events and, with all effects, the
+    delay's method of steps), the default solve against a 100x tighter one and against
+    a different method: the reference's own error is far below the kernel's tolerances
+    of test_independent.py (1e-9 .. 5e-6 m there)."""
+    p = P0 if case == "default" else params(**ALL_EFFECTS)
+    t_end = round(3 / p["frequency"], 3)
+    a = rm.solve(p, t_end)
+    if other.startswith("DOP853"):
+        n_p = 3 if case == "all_effects" else 2
+        b = rm.solve(p, t_end, rtol=1e-12, atol=[1e-14, 1e-12] + [1e-8] * n_p)
+    else:
+        b = rm.solve(p, t_end, method="Radau", rtol=1e-10)
+    tl = CONVERGED_TOL[case]
+    assert np.abs(a["z"] - b["z"]).max() < tl["z"]
+    assert np.abs(a["v"] - b["v"]).max() < tl["v"]
+    for k in ("p_lower", "p_upper"):
+        assert np.abs(a[k] - b[k]).max() < tl["p"], k
+    assert np.abs(a["a"] - b["a"]).max() < tl["a"]
+    ea, eb = a["stop_events"], b["stop_events"]
+    assert len(ea) == len(eb) >= 3 and [e[2] for e in ea] == [e[2] for e in eb]
+    assert max(abs(x[0] - y[0]) for x, y in zip(ea, eb)) < tl["t_event"]
+
+
 def test_solve_output_layout():
     r = rm.solve(params(supply_volume=2e-4, supply_area=5e-6), 0.05, sample_dt=1e-3)
     assert r["t"].shape == (51,) and r["t"][0] == 0.0
