@@ -34,6 +34,7 @@ import numba
 import numpy as np
 
 import jbr
+from jbr.simulate import DEFAULT_DT
 
 sys.path.insert(0, str(Path(__file__).parent))
 import baselines as B  # noqa: E402
@@ -163,7 +164,7 @@ def reference_check(ref: jbr.Trajectory, numba_run: dict, rel: float = 1e-9) -> 
     exact = B.simulate_scipy(P0, sample_dt=SAMPLE_DT, n_cycles=N_CYCLES, rtol=SCIPY_REF,
                              atol=SCIPY_REF)
     pp = P0.replace(p_feed=P0.p_feed * (1.0 + rel))
-    k2, n2 = jbr.simulate(pp), B.simulate_numba(pp)
+    k2, n2 = jbr.simulate(pp, dt=DT, t_end=N_CYCLES / pp.frequency), B.simulate_numba(pp)
     return dict(
         rel=rel,
         kernel=(float(np.max(np.abs(ref.z - exact["z"]))),
@@ -178,10 +179,10 @@ def reference_check(ref: jbr.Trajectory, numba_run: dict, rel: float = 1e-9) -> 
 def accuracy() -> dict:
     """z error over the first EARLY_CYCLES cycles against the kernel at dt/8 (before the
     stop impacts amplify differences): the kernel at dt and 5·dt, SciPy at two rtols."""
-    ref = jbr.simulate(P0, n_cycles=EARLY_CYCLES, dt=DT / 8)
+    ref = jbr.simulate(P0, t_end=EARLY_CYCLES / P0.frequency, dt=DT / 8)
     out = {}
     for dt in (DT, 5 * DT):
-        tr = jbr.simulate(P0, n_cycles=EARLY_CYCLES, dt=dt)
+        tr = jbr.simulate(P0, t_end=EARLY_CYCLES / P0.frequency, dt=dt)
         out[f"jbr RK4, dt = {dt:g} s"] = (float(np.max(np.abs(tr.z - ref.z))),
                                           4 * steps_per_run(dt=dt, n_cycles=EARLY_CYCLES))
     for tol in (SCIPY_RTOL, SCIPY_TIGHT):
@@ -195,8 +196,9 @@ def accuracy() -> dict:
 def time_jbr(quick: bool) -> dict:
     s = steps_per_run()
     res = {"steps": s}
-    jbr.simulate(P0)  # warm up
-    res["single"] = timeit(lambda: jbr.simulate(P0), 5 if quick else 15)
+    jbr.simulate(P0, dt=DT, t_end=N_CYCLES / P0.frequency)  # warm up
+    res["single"] = timeit(lambda: jbr.simulate(P0, dt=DT, t_end=N_CYCLES / P0.frequency),
+                           5 if quick else 15)
     res["batch"] = {}
     for n in BATCH_SIZES:
         if quick and n > 64:
@@ -204,11 +206,11 @@ def time_jbr(quick: bool) -> dict:
         ps = batch(n)
         for th in THREADS:
             t0 = time.perf_counter()
-            jbr.simulate_batch(ps, dt=DT, sample_dt=SAMPLE_DT, n_cycles=N_CYCLES, threads=th)
+            jbr.simulate_batch(ps, dt=DT, sample_dt=SAMPLE_DT, t_end=N_CYCLES / P0.frequency, threads=th)
             first = time.perf_counter() - t0
             reps = reps_for(first, 2.0 if quick else 6.0, hi=3 if quick else 5)
-            best, med, cpu = timeit(lambda: jbr.simulate_batch(ps, dt=DT, sample_dt=SAMPLE_DT,
-                                                               n_cycles=N_CYCLES, threads=th),
+            best, med, cpu = timeit(lambda: jbr.simulate_batch(
+                ps, dt=DT, sample_dt=SAMPLE_DT, t_end=N_CYCLES / P0.frequency, threads=th),
                                     reps)
             best = min(best, first)
             res["batch"][(n, th)] = dict(best=best, median=med, reps=reps + 1,
@@ -261,6 +263,191 @@ def time_scipy(quick: bool) -> dict:
         res[label] = dict(best=best, median=med, cpu=cpu, nfev=int(box["r"]["nfev"]), rtol=tol,
                           atol=atol)
     return res
+
+
+# ----------------------------------------------------------------------------- issue 11
+N_CYCLES_STD = 12  # a standard run: 12 measured-from cycles + 1 (MODEL.md §9)
+DT_OLD = 2e-5  # the old default, and the fixed dt of target 3
+T11_RUN_CPU_MS = 1.5
+T11_X_NUMBA = 20.0
+T11_SINGLE_MS = 5.0
+T11_STEPS = 1.2e7
+T11_DZ, T11_DP = 1e-6, 50.0  # equal accuracy: m, Pa over 13 cycles of each case
+
+
+def _ref13(name: str) -> dict:
+    """The tight reference (rtol 1e-11) over 13 cycles of one test_independent case."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import reference_model as rm
+    import test_independent as ti
+
+    p = ti._params(name)
+    t_end = round((N_CYCLES_STD + 1) / p.frequency / SAMPLE_DT) * SAMPLE_DT
+    t0 = time.process_time()
+    r = rm.solve(p.to_dict(), t_end, sample_dt=SAMPLE_DT, rtol=1e-11)
+    return dict(name=name, t_end=t_end, cpu=time.process_time() - t0,
+                **{k: r[k] for k in ("z", "p_lower", "p_upper")},
+                p_supply=r["p_supply"])
+
+
+def equal_accuracy(workers: int = 2) -> dict:
+    """Kernel (default dt, and 2e-5) against the tight reference over 13 cycles of every
+    tests/test_independent.py case: max |Δz| and max |Δp| (chambers and supply)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import test_independent as ti
+
+    names = list(ti.CASES)
+    with ProcessPoolExecutor(workers) as ex:
+        refs = list(ex.map(_ref13, names))
+    out = {}
+    for r in refs:
+        p = ti._params(r["name"])
+        row = {"ref_cpu": r["cpu"]}
+        for dt in (DEFAULT_DT, DT_OLD):
+            k = jbr.simulate(p, t_end=r["t_end"], dt=dt)
+            dp = max(np.abs(k.p_lower - r["p_lower"]).max(),
+                     np.abs(k.p_upper - r["p_upper"]).max(),
+                     np.abs(k.p_supply - r["p_supply"]).max() if r["p_supply"] is not None
+                     else 0.0)
+            row[dt] = (float(np.abs(k.z - r["z"]).max()), float(dp))
+        out[r["name"]] = row
+    return out
+
+
+def issue11_timings(quick: bool) -> dict:
+    """The three targets of issue 11, each with its numba baseline timed in the same run."""
+    R: dict = {}
+    big = 128 if quick else 512
+    ps_big = batch(big)
+    reps = 2 if quick else 5
+    kw = dict(n_cycles=N_CYCLES_STD)
+    jbr.simulate_batch(ps_big[:16], **kw)  # warm up
+    # (1) a standard run in a large batch at the default settings
+    cpu, wall = [], []
+    for _ in range(reps):
+        c0, w0 = time.process_time(), time.perf_counter()
+        res = jbr.simulate_batch(ps_big, **kw)
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+    assert all(res.success)
+    R["std"] = dict(n=big, cpu_ms=np.median(cpu) / big * 1e3, cpu_ms_best=min(cpu) / big * 1e3,
+                    wall_s=np.median(wall), steps=res[0].n_steps,
+                    kink=res[0].step_plan["kink_substeps"])
+    # the numba loop at dt = 2e-5, one run of the same length (CPU per run)
+    B.simulate_numba(P0, n_cycles=N_CYCLES_STD + 1)  # compile
+    nb = [timeit(lambda: B.simulate_numba(P0, n_cycles=N_CYCLES_STD + 1), 1)[2]
+          for _ in range(reps)]
+    R["numba_run_ms"] = float(np.median(nb)) * 1e3
+    R["numba_run_ms_best"] = float(min(nb)) * 1e3
+    # (2) a single run, and batches of 1..8 against the numba loop (wall, default threads)
+    jbr.simulate(P0)
+    R["single"] = timeit(lambda: jbr.simulate(P0), 5 if quick else 21)
+    B.simulate_numba_batch(batch(2), n_cycles=N_CYCLES_STD + 1)
+    R["small"] = {}
+    for n in range(1, 9):
+        ps = batch(n)
+        j = timeit(lambda: jbr.simulate_batch(ps, **kw), 3 if quick else 7)
+        m = timeit(lambda: B.simulate_numba_batch(ps, n_cycles=N_CYCLES_STD + 1),
+                   2 if quick else 3)
+        R["small"][n] = (j, m)
+    # (3) steps per second per core at the fixed dt = 2e-5, large batch, 1 and 2 threads
+    every = int(round(SAMPLE_DT / DT_OLD))
+    R["fixed"] = {}
+    for th in (1, 2):
+        t = timeit(lambda: jbr.simulate_batch(ps_big, dt=DT_OLD, threads=th, **kw),
+                   2 if quick else 3)
+        res = jbr.simulate_batch(ps_big[:1], dt=DT_OLD, **kw)
+        steps = res[0].n_steps
+        assert steps == (len(res[0].t) - 1) * every
+        R["fixed"][th] = dict(best=t[0], median=t[1], cpu=t[2], steps=steps,
+                              per_core=big * steps / (t[0] * th),
+                              per_core_med=big * steps / (t[1] * th),
+                              per_cpu=big * steps / t[2])
+    return R
+
+
+def render_issue11(R: dict, A: dict, load: tuple) -> str:
+    L: list[str] = []
+    add = L.append
+    add("## Engine: issue 11 targets (steps on the valve kinks, dt 2.5e-5, narrow blocks)
+")
+    add(f"Kernel: `{kernel_revision()}`. DEFAULT_DT = {DEFAULT_DT:g} s. Default rig, a "
+        f"standard run = {N_CYCLES_STD}+1 cycles at {P0.frequency:g} Hz "
+        f"({R['std']['steps']:,} grid steps at the default dt, {R['std']['kink']} of them "
+        f"cut at valve kinks into sub-steps). Load average {load[0]:.2f} at start, "
+        f"{load[1]:.2f} at end, 2 cores shared with other jobs; medians of the repeats "
+        f"(best in brackets).
+")
+    # accuracy
+    ok_all = True
+    add(f"**Equal accuracy** (checked in this run): every tests/test_independent.py case "
+        f"over 13 cycles, against `reference_model.solve` at rtol 1e-11; target max |Δz| ≤ "
+        f"{T11_DZ * 1e6:g} µm and max |Δp| ≤ {T11_DP:g} Pa.
+")
+    add(f"| case | dt = {DEFAULT_DT:g}: max abs dz | max abs dp | dt = {DT_OLD:g}: max abs dz | "
+        f"max abs dp | meets at {DEFAULT_DT:g} |")
+    add("|---|---:|---:|---:|---:|---|")
+    worst = (0.0, 0.0)
+    for name, row in A.items():
+        dz, dp = row[DEFAULT_DT]
+        dz2, dp2 = row[DT_OLD]
+        ok = dz <= T11_DZ and dp <= T11_DP
+        ok_all &= ok
+        worst = (max(worst[0], dz), max(worst[1], dp))
+        add(f"| {name} | {dz * 1e6:.3f} µm | {dp:.2f} Pa | {dz2 * 1e6:.3f} µm | {dp2:.2f} Pa | "
+            f"{'yes' if ok else '**no**'} |")
+    n_ok = sum(1 for r in A.values() if r[DEFAULT_DT][0] <= T11_DZ and r[DEFAULT_DT][1] <= T11_DP)
+    n_ok2 = sum(1 for r in A.values() if r[DT_OLD][0] <= T11_DZ and r[DT_OLD][1] <= T11_DP)
+    worst2 = (max(r[DT_OLD][0] for r in A.values()), max(r[DT_OLD][1] for r in A.values()))
+    add(f"
+{n_ok}/{len(A)} cases meet it at {DEFAULT_DT:g} s (worst {worst[0] * 1e6:.2f} µm, "
+        f"{worst[1]:.1f} Pa), {n_ok2}/{len(A)} at {DT_OLD:g} s (worst {worst2[0] * 1e6:.2f} µm, "
+        f"{worst2[1]:.1f} Pa).
+")
+    # (1)
+    s = R["std"]
+    x = R["numba_run_ms"] / s["cpu_ms"]
+    add(f"**(1) A standard run in a batch of {s['n']}** (`jbr.simulate_batch`, default dt "
+        f"and threads, feed spread 24-26 psig): **{s['cpu_ms']:.2f} ms CPU per run** "
+        f"[{s['cpu_ms_best']:.2f}]; the numba `@njit` loop at dt = {DT_OLD:g} takes "
+        f"{R['numba_run_ms']:.1f} ms CPU per run [{R['numba_run_ms_best']:.1f}] → "
+        f"**{x:.1f}×**. Targets ≤ {T11_RUN_CPU_MS} ms and ≥ {T11_X_NUMBA:g}×: "
+        f"**{'met' if s['cpu_ms'] <= T11_RUN_CPU_MS and x >= T11_X_NUMBA else 'missed'}** "
+        f"({s['cpu_ms'] / T11_RUN_CPU_MS:.1f}× the CPU target).
+")
+    # (2)
+    b, m, c = R["single"]
+    add(f"**(2) Single run** `jbr.simulate(jbr.Params())`: **{m * 1e3:.1f} ms wall** "
+        f"[{b * 1e3:.1f}], {c * 1e3:.1f} ms CPU (a 2-lane block); target ≤ {T11_SINGLE_MS:g} "
+        f"ms: **{'met' if m * 1e3 <= T11_SINGLE_MS else 'missed'}** "
+        f"({m * 1e3 / T11_SINGLE_MS:.1f}× the target). Against the numba loop (dt = "
+        f"{DT_OLD:g}, `prange` batch, default threads), wall per call:
+")
+    add("| runs | jbr | numba | numba / jbr |")
+    add("|---:|---:|---:|---:|")
+    never_slower = True
+    for n, (j, nb) in R["small"].items():
+        never_slower &= j[1] <= nb[1]
+        add(f"| {n} | {j[1] * 1e3:.1f} ms [{j[0] * 1e3:.1f}] | {nb[1] * 1e3:.1f} ms "
+            f"[{nb[0] * 1e3:.1f}] | {nb[1] / j[1]:.1f}× |")
+    add(f"
+Never slower than numba at 1..8 runs (medians): "
+        f"**{'met' if never_slower else 'missed'}**.
+")
+    # (3)
+    f1, f2 = R["fixed"][1], R["fixed"][2]
+    best = max(f1["per_core"], f2["per_core"])
+    add(f"**(3) Fixed dt = {DT_OLD:g}** (grid steps counted; the sub-steps at kinks come on "
+        f"top), batch of {s['n']}: 1 thread {fmt_e(f1['per_core'])} steps/s "
+        f"[median {fmt_e(f1['per_core_med'])}, {fmt_e(f1['per_cpu'])} per CPU-s]; 2 threads "
+        f"{fmt_e(f2['per_core'])} per core [median {fmt_e(f2['per_core_med'])}, "
+        f"{fmt_e(f2['per_cpu'])} per CPU-s]. Target ≥ {fmt_e(T11_STEPS)}: "
+        f"**{'met' if best >= T11_STEPS else 'missed'}** ({best / T11_STEPS:.2f}×).
+")
+    return "
+".join(L)
 
 
 # ----------------------------------------------------------------------------- report
@@ -527,13 +714,28 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, no 512 batch")
     ap.add_argument("--no-write", action="store_true", help="print, do not write RESULTS.md")
+    ap.add_argument("--issue11-only", action="store_true",
+                    help="only the issue 11 targets (accuracy, standard run, single, fixed dt)")
     args = ap.parse_args(argv)
     write = not (args.no_write or args.quick)
     t_start = time.perf_counter()
     load0 = os.getloadavg()[0]
 
+    print("issue 11: equal accuracy (13 cycles of every test_independent case) ...", flush=True)
+    A = equal_accuracy()
+    print("issue 11: timings ...", flush=True)
+    R = issue11_timings(args.quick)
+    md11 = render_issue11(R, A, (load0, os.getloadavg()[0]))
+    print(md11, flush=True)
+    if args.issue11_only:
+        if write:
+            from _results import write_section
+
+            write_section("engine", md11 + f"\n\nBenchmark wall time "
+                                           f"{time.perf_counter() - t_start:.0f} s.")
+        return 0
     print("checking answers ...", flush=True)
-    ref = jbr.simulate(P0)
+    ref = jbr.simulate(P0, dt=DT, t_end=N_CYCLES / P0.frequency)
     chk = dict(ref=ref, numba=check_numba(ref), scipy=check_scipy(ref))
     chk["exact"] = reference_check(ref, chk["numba"]["run"])
     acc = accuracy()
@@ -543,7 +745,7 @@ def main(argv: list[str] | None = None) -> int:
     N = time_numba(args.quick)
     print("timing scipy ...", flush=True)
     S = time_scipy(args.quick)
-    md = render(J, N, S, chk, acc, (load0, os.getloadavg()[0]))
+    md = md11 + "\n\n" + render(J, N, S, chk, acc, (load0, os.getloadavg()[0]))
     md += "\n\n" + ANALYSIS
     md += f"\n\nBenchmark wall time {time.perf_counter() - t_start:.0f} s."
     print(md)
