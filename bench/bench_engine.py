@@ -371,21 +371,18 @@ def issue11_timings(quick: bool) -> dict:
 def render_issue11(R: dict, A: dict, load: tuple) -> str:
     L: list[str] = []
     add = L.append
-    add("## Engine: issue 11 targets (steps on the valve kinks, dt 2.5e-5, narrow blocks)
-")
+    add("## Engine: issue 11 targets (steps on the valve kinks, dt 2.5e-5, narrow blocks)\n")
     add(f"Kernel: `{kernel_revision()}`. DEFAULT_DT = {DEFAULT_DT:g} s. Default rig, a "
         f"standard run = {N_CYCLES_STD}+1 cycles at {P0.frequency:g} Hz "
         f"({R['std']['steps']:,} grid steps at the default dt, {R['std']['kink']} of them "
         f"cut at valve kinks into sub-steps). Load average {load[0]:.2f} at start, "
         f"{load[1]:.2f} at end, 2 cores shared with other jobs; medians of the repeats "
-        f"(best in brackets).
-")
+        f"(best in brackets).\n")
     # accuracy
     ok_all = True
     add(f"**Equal accuracy** (checked in this run): every tests/test_independent.py case "
         f"over 13 cycles, against `reference_model.solve` at rtol 1e-11; target max |Δz| ≤ "
-        f"{T11_DZ * 1e6:g} µm and max |Δp| ≤ {T11_DP:g} Pa.
-")
+        f"{T11_DZ * 1e6:g} µm and max |Δp| ≤ {T11_DP:g} Pa.\n")
     add(f"| case | dt = {DEFAULT_DT:g}: max abs dz | max abs dp | dt = {DT_OLD:g}: max abs dz | "
         f"max abs dp | meets at {DEFAULT_DT:g} |")
     add("|---|---:|---:|---:|---:|---|")
@@ -401,11 +398,9 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
     n_ok = sum(1 for r in A.values() if r[DEFAULT_DT][0] <= T11_DZ and r[DEFAULT_DT][1] <= T11_DP)
     n_ok2 = sum(1 for r in A.values() if r[DT_OLD][0] <= T11_DZ and r[DT_OLD][1] <= T11_DP)
     worst2 = (max(r[DT_OLD][0] for r in A.values()), max(r[DT_OLD][1] for r in A.values()))
-    add(f"
-{n_ok}/{len(A)} cases meet it at {DEFAULT_DT:g} s (worst {worst[0] * 1e6:.2f} µm, "
+    add(f"\n{n_ok}/{len(A)} cases meet it at {DEFAULT_DT:g} s (worst {worst[0] * 1e6:.2f} µm, "
         f"{worst[1]:.1f} Pa), {n_ok2}/{len(A)} at {DT_OLD:g} s (worst {worst2[0] * 1e6:.2f} µm, "
-        f"{worst2[1]:.1f} Pa).
-")
+        f"{worst2[1]:.1f} Pa).\n")
     # (1)
     s = R["std"]
     x = R["numba_run_ms"] / s["cpu_ms"]
@@ -415,16 +410,14 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
         f"{R['numba_run_ms']:.1f} ms CPU per run [{R['numba_run_ms_best']:.1f}] → "
         f"**{x:.1f}×**. Targets ≤ {T11_RUN_CPU_MS} ms and ≥ {T11_X_NUMBA:g}×: "
         f"**{'met' if s['cpu_ms'] <= T11_RUN_CPU_MS and x >= T11_X_NUMBA else 'missed'}** "
-        f"({s['cpu_ms'] / T11_RUN_CPU_MS:.1f}× the CPU target).
-")
+        f"({s['cpu_ms'] / T11_RUN_CPU_MS:.1f}× the CPU target).\n")
     # (2)
     b, m, c = R["single"]
     add(f"**(2) Single run** `jbr.simulate(jbr.Params())`: **{m * 1e3:.1f} ms wall** "
         f"[{b * 1e3:.1f}], {c * 1e3:.1f} ms CPU (a 2-lane block); target ≤ {T11_SINGLE_MS:g} "
         f"ms: **{'met' if m * 1e3 <= T11_SINGLE_MS else 'missed'}** "
         f"({m * 1e3 / T11_SINGLE_MS:.1f}× the target). Against the numba loop (dt = "
-        f"{DT_OLD:g}, `prange` batch, default threads), wall per call:
-")
+        f"{DT_OLD:g}, `prange` batch, default threads), wall per call:\n")
     add("| runs | jbr | numba | numba / jbr |")
     add("|---:|---:|---:|---:|")
     never_slower = True
@@ -432,10 +425,8 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
         never_slower &= j[1] <= nb[1]
         add(f"| {n} | {j[1] * 1e3:.1f} ms [{j[0] * 1e3:.1f}] | {nb[1] * 1e3:.1f} ms "
             f"[{nb[0] * 1e3:.1f}] | {nb[1] / j[1]:.1f}× |")
-    add(f"
-Never slower than numba at 1..8 runs (medians): "
-        f"**{'met' if never_slower else 'missed'}**.
-")
+    add(f"\nNever slower than numba at 1..8 runs (medians): "
+        f"**{'met' if never_slower else 'missed'}**.\n")
     # (3)
     f1, f2 = R["fixed"][1], R["fixed"][2]
     best = max(f1["per_core"], f2["per_core"])
@@ -444,10 +435,8 @@ Never slower than numba at 1..8 runs (medians): "
         f"[median {fmt_e(f1['per_core_med'])}, {fmt_e(f1['per_cpu'])} per CPU-s]; 2 threads "
         f"{fmt_e(f2['per_core'])} per core [median {fmt_e(f2['per_core_med'])}, "
         f"{fmt_e(f2['per_cpu'])} per CPU-s]. Target ≥ {fmt_e(T11_STEPS)}: "
-        f"**{'met' if best >= T11_STEPS else 'missed'}** ({best / T11_STEPS:.2f}×).
-")
-    return "
-".join(L)
+        f"**{'met' if best >= T11_STEPS else 'missed'}** ({best / T11_STEPS:.2f}×).\n")
+    return "\n".join(L)
 
 
 # ----------------------------------------------------------------------------- report
@@ -773,10 +762,12 @@ if pytest is not None:
 
     @pytest.fixture(scope="module")
     def reference() -> jbr.Trajectory:
-        return jbr.simulate(P0)
+        return jbr.simulate(P0, dt=DT, t_end=N_CYCLES / P0.frequency)
 
     def test_jbr_single_run(benchmark, reference):
-        tr = benchmark.pedantic(jbr.simulate, args=(P0,), rounds=10, warmup_rounds=1)
+        tr = benchmark.pedantic(jbr.simulate, args=(P0,),
+                                kwargs=dict(dt=DT, t_end=N_CYCLES / P0.frequency),
+                                rounds=10, warmup_rounds=1)
         assert np.array_equal(tr.z, reference.z)
         _info(benchmark, steps_per_run())
 
@@ -785,8 +776,8 @@ if pytest is not None:
     def test_jbr_batch(benchmark, reference, n, threads):
         ps = batch(n)
         res = benchmark.pedantic(jbr.simulate_batch, args=(ps,),
-                                 kwargs=dict(dt=DT, sample_dt=SAMPLE_DT, n_cycles=N_CYCLES,
-                                             threads=threads),
+                                 kwargs=dict(dt=DT, sample_dt=SAMPLE_DT,
+                                             t_end=N_CYCLES / P0.frequency, threads=threads),
                                  rounds=1 if n >= 512 else 3, warmup_rounds=0)
         assert all(res.success)
         if n == 1:

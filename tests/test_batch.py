@@ -88,7 +88,10 @@ def test_failure_is_reported_per_run_and_does_not_disturb_others():
 def test_unstable_dt_rejected_up_front():
     with pytest.raises(ValueError, match=r"run 1: dt=0.0001 s cannot be stable .* end-stop"):
         jbr.simulate_batch([jbr.Params(), jbr.Params(stop_k=1e10)], dt=1e-4)
-    with pytest.raises(ValueError, match=r"run 0: dt=2e-05 s cannot be stable .* chamber pressure"):
+    from jbr.simulate import DEFAULT_DT
+
+    with pytest.raises(ValueError, match=rf"run 0: dt={DEFAULT_DT:g} s cannot be stable .* "
+                                         r"chamber pressure"):
         jbr.simulate_batch([jbr.Params(z0_lower=1e-6, tube_l=0.0, lv=0.0)])
 
 

@@ -100,13 +100,15 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
         int width;
     };
     std::vector<Block> blocks;
-    // The last runs of a batch go to narrow blocks: 4 lanes for 3-4 runs, 2 for 1-2 runs
-    // (lanes.hpp), so small batches do not pay for 8 lanes.
+    // Below that, the narrowest of 8, 4 or 2 lanes (lanes.hpp) that still covers the
+    // remaining runs with one block per thread: small batches neither pay for 8 lanes
+    // nor leave a thread idle (5 runs on 2 threads: 4 + 2 lanes side by side).
     for (long k = 0; k < n;) {
         const long left = n - k;
+        const long per_thread = (left + n_threads - 1) / n_threads;
         const int w = left >= static_cast<long>(kWideLanes) * n_threads ? kWideLanes
-                      : left > kSmallLanes                               ? kLanes
-                      : left > kSingleLane                               ? kSmallLanes
+                      : per_thread > kSmallLanes                         ? kLanes
+                      : per_thread > kSingleLane                         ? kSmallLanes
                                                                          : kSingleLane;
         blocks.push_back({k, w});
         k += w;
