@@ -1,23 +1,31 @@
-"""Engine benchmark of issue 2: the compiled RK4 kernel against two Python baselines.
+"""Engine benchmark: the issue 11 targets, then the issue 2 tables, with baselines.
 
-For the default rig (``jbr.Params()``) simulated for 12 cycles at dt = 2e-5 s it
-reports the single-run time, the batch throughput in RK4 steps per second per core for
-batch sizes 1, 8, 64, 512 and 1 and 2 threads, and, in the same run, the ratio to the
-two baselines of ``baselines.py`` (numba ``@njit`` RK4, single and ``prange`` batch;
-SciPy ``solve_ivp`` on a Python RHS), each of which is first checked against
-``jbr.simulate``. The figures and the machine go to the ``engine`` section of
-``bench/RESULTS.md``.
+Issue 11 (first, ``--issue11-only`` for just these): the kernel at its default dt
+(``DEFAULT_DT``, steps landing on the valve law's kinks) is checked against the tight
+independent reference (``tests/reference_model.solve`` at rtol 1e-11) over 13 cycles of
+every ``tests/test_independent.py`` case (target max |Δz| ≤ 1 µm, |Δp| ≤ 50 Pa), and in
+the same run: (1) the CPU cost of a standard run (default rig, 12+1 cycles) in a batch of
+512 against the numba ``@njit`` loop at dt = 2e-5 (target ≤ 1.5 ms, ≥ 20×); (2) a single
+``jbr.simulate(jbr.Params())`` (target ≤ 5 ms wall) and batches of 1..8 against the numba
+``prange`` loop (never slower); (3) grid steps per second per core at the fixed dt = 2e-5
+(target ≥ 1.2×10^7).
 
-    python bench/bench_engine.py            # full run (~2-4 min), writes RESULTS.md
-    python bench/bench_engine.py --quick    # fewer repeats, no batch of 512, no write
+Issue 2 (after): for the default rig simulated for 12 cycles at dt = 2e-5 s, the
+single-run time, the batch throughput for batch sizes 1, 8, 64, 512 and 1 and 2 threads,
+and the ratio to the two baselines of ``baselines.py`` (numba, SciPy ``solve_ivp`` on a
+Python RHS), each first checked against ``jbr.simulate``. Everything goes to the
+``engine`` section of ``bench/RESULTS.md``.
+
+    python bench/bench_engine.py                  # full run (~6-10 min), writes RESULTS.md
+    python bench/bench_engine.py --issue11-only   # the issue 11 part only
+    python bench/bench_engine.py --quick          # fewer repeats, batch of 128, no write
     pytest bench/bench_engine.py --benchmark-only
 
-Timings are wall-clock, best of several repeats (the machine is shared; the median is
-given too). "Per core" divides by the threads *given* to the call, so a batch that
-cannot keep both threads busy is charged for both. The kernel integrates blocks of
-``jbr._core.N_WIDE_LANES`` = 16 runs while every thread still gets one, then blocks of
-``jbr._core.N_LANES`` = 8; a batch of 1 still computes 8 lanes and is counted as the
-one useful run it is.
+Timings are wall-clock and CPU (``time.process_time``, all threads), medians and best
+of several repeats (the machine is shared). The kernel integrates blocks of
+``jbr._core.N_WIDE_LANES`` = 16 runs while every thread still gets one, then the
+narrowest of 8, 4 or 2 lanes that still gives each thread a block; a single run is a
+2-lane block (a 1-lane one would not be bit-identical, lanes.hpp).
 """
 
 from __future__ import annotations
@@ -372,7 +380,10 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
     L: list[str] = []
     add = L.append
     add("## Engine: issue 11 targets (steps on the valve kinks, dt 2.5e-5, narrow blocks)\n")
-    add(f"Kernel: `{kernel_revision()}`. DEFAULT_DT = {DEFAULT_DT:g} s. Default rig, a "
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                          text=True, cwd=Path(__file__).resolve().parents[1]).stdout.strip()
+    add(f"Code revision `{head}` (kernel: `{kernel_revision()}`). DEFAULT_DT = "
+        f"{DEFAULT_DT:g} s. Default rig, a "
         f"standard run = {N_CYCLES_STD}+1 cycles at {P0.frequency:g} Hz "
         f"({R['std']['steps']:,} grid steps at the default dt, {R['std']['kink']} of them "
         f"cut at valve kinks into sub-steps). Load average {load[0]:.2f} at start, "
@@ -460,7 +471,7 @@ def render(J: dict, N: dict, S: dict, chk: dict, acc: dict, load: tuple) -> str:
         f"{load[1]:.2f} at end on 2 cores shared with other jobs, so medians can be "
         f"far above the best.\n")
     b1, m1, b1c = J["single"]
-    add(f"**Single run** (`jbr.simulate(jbr.Params())`, one thread, one 8-lane block "
+    add(f"**Single run** (`jbr.simulate(jbr.Params())`, one thread, one 2-lane block "
         f"carrying 1 useful run): **{b1 * 1e3:.1f} ms** wall [{m1 * 1e3:.1f} ms], "
         f"{b1c * 1e3:.1f} ms CPU = {s / b1c:.3g} useful steps per CPU-s "
         f"({s * jbr._core.N_LANES / b1c:.3g} lane-steps).\n")
@@ -655,6 +666,15 @@ def render(J: dict, N: dict, S: dict, chk: dict, acc: dict, load: tuple) -> str:
 
 
 ANALYSIS = """\
+*Status of the suggestions below (issue 11, branch engine):* (1) valve state shared
+between lanes with the same timing and geometry — done; the tabulated S(u) — not done;
+(2) divisions 7 → 3 (one reciprocal for both volumes, one for both pressures reused by r
+and the attenuation exponent, 1/p_in and 1/p_atm per-run constants) — done; (4) narrow
+blocks — done (2 and 4 lanes; 1 lane is not bit-identical); (5) vectorised health and
+contact pre-checks, no p_s updates without droop — done; steps on the valve kinks —
+done. Also: GCC auto-vectorised the lane loops at 256 bits until `-mprefer-vector-width
+=512` (1.3x). The profile below predates all of that.
+
 **Where the kernel's time goes** (kernel `6906d84`; re-measure if the revision above
 differs). This VM exposes no hardware counters (`perf stat`: instructions and cycles
 "not supported"), so time is `perf record -e cpu-clock` on a private `-O3 -march=native
