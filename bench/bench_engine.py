@@ -63,8 +63,11 @@ SCIPY_REF = 1e-11  # rtol = atol of the "exact" reference of the answer checks
 
 # Agreement tolerances (see the section text for why they are what they are)
 EARLY_CYCLES = 2  # before the stop impacts amplify rounding-level differences
-TOL_EARLY_Z = 1e-8  # m, numba vs kernel: same RK4, same dt; the ψ table is 1e-6·C1
-TOL_EARLY_P = 1e-7  # relative to p_in
+# m, numba vs kernel, same dt: the kernel lands steps on the valve law's kinks and numba
+# straddles them (O(dt²) there), so this is numba's kink error: measured 7.7e-6 m and
+# 9.8e-5 of p_in on 5e33593 (it was 1e-8 / 1e-7 when both straddled them)
+TOL_EARLY_Z = 2.5e-5
+TOL_EARLY_P = 3e-4  # relative to p_in
 TOL_FINAL_Z = 1e-4  # m, final z (the 0.1 mm accuracy bound)
 TOL_MAX_Z = 2e-4  # m, anywhere in the 12 cycles
 TOL_METRIC = 5e-3  # relative, a_up, a_down, a_mix, amplitude (numba)
@@ -474,7 +477,7 @@ def render(J: dict, N: dict, S: dict, chk: dict, acc: dict, load: tuple) -> str:
     add(f"**Single run** (`jbr.simulate(jbr.Params())`, one thread, one 2-lane block "
         f"carrying 1 useful run): **{b1 * 1e3:.1f} ms** wall [{m1 * 1e3:.1f} ms], "
         f"{b1c * 1e3:.1f} ms CPU = {s / b1c:.3g} useful steps per CPU-s "
-        f"({s * jbr._core.N_LANES / b1c:.3g} lane-steps).\n")
+        f"({s * 2 / b1c:.3g} lane-steps).\n")
     add("**Batch throughput**, `jbr.simulate_batch` (Python packing and Trajectory "
         "objects included), useful RK4 steps per second per core given:\n")
     add("| runs | lanes computed | 1 thread: time | steps/s/core | per CPU-s | 2 threads: "
@@ -570,7 +573,7 @@ def render(J: dict, N: dict, S: dict, chk: dict, acc: dict, load: tuple) -> str:
     # count, so give it its best per-CPU-second figure from any of its measurements
     nb_best = max([s / nb1c] + [e["per_cpu"] for e in N["batch"].values()])
     x_head = best_cpu / nb_best
-    add(f"\nSingle run: {nb1c / b1c:.1f}× numba by CPU time (`jbr.simulate` computes 8 lanes "
+    add(f"\nSingle run: {nb1c / b1c:.1f}× numba by CPU time (`jbr.simulate` computes 2 lanes "
         f"for one run). Batch mode: the table's best is {best_x_cpu:.1f}× by CPU time "
         f"({best_x_wall:.1f}× by wall time), but single cells carry the noise of a shared "
         f"machine; the kernel's best batch throughput over numba's best figure from any of "
