@@ -63,10 +63,8 @@ class BlockIntegrator {
         }
         // §7: the instants the valve law has kinks, known in advance; steps land on them
         for (int l = 0; l < W; ++l) {
-            const long n_end = sinks_[l] ? (sinks_[l]->n_samples - 1) * every_ : 0;
             const RunConst& r = *runs[l];
-            kinks_[l] = valve_kink_times(spool_[l], valve_kink_positions(r.valve, r.travel),
-                                         static_cast<double>(n_end + 1) * dt_);
+            kinks_[l] = KinkStream(spool_[l], valve_kink_positions(r.valve, r.travel));
         }
     }
 
@@ -119,10 +117,9 @@ class BlockIntegrator {
             bool any_kink = false;
             const double eps = 1e-6 * dt_;  // a kink this close to the grid is on it
             for (int l = 0; l < W; ++l) {
-                const std::vector<double>& ks = kinks_[l];
-                size_t& i = kidx_[l];
-                while (i < ks.size() && ks[i] <= t + eps) ++i;
-                kinked[l] = alive[l] && i < ks.size() && ks[i] < tn - eps;
+                KinkStream& ks = kinks_[l];
+                while (ks.peek() <= t + eps) ks.pop();
+                kinked[l] = alive[l] && ks.peek() < tn - eps;
                 plain[l] = alive[l] && !kinked[l];
                 any_kink = any_kink || kinked[l];
             }
@@ -234,7 +231,6 @@ class BlockIntegrator {
                         const std::array<bool, W>& lanes) {
         spool_ = spool_at_t;
         std::array<Vec<W>, kNumStates> cur = y, nxt;
-        std::array<size_t, W> i = kidx_;
         std::array<bool, W> todo = lanes;
         Vec<W> t0 = Vec<W>::Constant(t);
         const double eps = 1e-6 * dt_;
@@ -242,8 +238,11 @@ class BlockIntegrator {
             Vec<W> t1 = Vec<W>::Constant(tn);
             for (int l = 0; l < W; ++l) {
                 if (!todo[l]) continue;
-                const std::vector<double>& ks = kinks_[l];
-                if (i[l] < ks.size() && ks[i[l]] < tn - eps) t1[l] = ks[i[l]++];
+                KinkStream& ks = kinks_[l];  // the kinks inside the step are used up here
+                if (ks.peek() < tn - eps) {
+                    t1[l] = ks.peek();
+                    ks.pop();
+                }
             }
             // lanes already done take a dummy full step that is thrown away
             for (int l = 0; l < W; ++l)
@@ -428,8 +427,7 @@ class BlockIntegrator {
     std::array<bool, W> cached_{};
     std::array<ValveState, W> last_state_{};
     FlowHistory<W> hl_, hu_;
-    std::array<std::vector<double>, W> kinks_{};  // valve kink instants per lane, s
-    std::array<size_t, W> kidx_{};                // first kink not yet behind the step
+    std::array<KinkStream, W> kinks_{};           // valve kink instants per lane, s
     std::array<int, W> leader_{};                 // first lane with the same valve law
 };
 

@@ -3,6 +3,8 @@
 #pragma once
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <utility>
 #include <vector>
 
 #include "constants.hpp"
@@ -177,37 +179,64 @@ inline std::vector<double> valve_kink_positions(const ValveGeometry& g, double t
     return out;
 }
 
-// §7: every instant in [0, t_end] at which the valve law of one run has a kink in time,
-// in closed form from the command timing and the dead time: each spool start (command
-// edge + dead time), each spool stop at 0 or travel, and each crossing of a kink
-// position (valve_kink_positions) while the spool moves. Sorted, unique. Uses the same
-// arithmetic as Spool::at for the start positions, so a restart mid-travel is exact.
+// §7: the instants at which the valve law of one run has a kink in time, in closed form
+// from the command timing and the dead time, as a stream in time order: each spool start
+// (command edge + dead time), each spool stop at 0 or travel, and each crossing of a kink
+// position (valve_kink_positions) while the spool moves. Generated one spool motion at a
+// time, so memory does not grow with the length of the run. Uses the same arithmetic as
+// Spool::at for the start positions, so a restart mid-travel is exact.
+class KinkStream {
+   public:
+    KinkStream() = default;
+    KinkStream(const Spool& proto, std::vector<double> positions)
+        : sp_(proto), xk_(std::move(positions)) {
+        if (!(sp_.a_s > 0.0)) k_ = -1;  // no motion law: no kinks
+        refill();
+    }
+    // the next kink instant not yet popped (s), +inf when there is none
+    double peek() const { return i_ < buf_.size() ? buf_[i_] : kInf; }
+    void pop() {
+        if (++i_ >= buf_.size()) refill();
+    }
+
+   private:
+    static constexpr double kInf = std::numeric_limits<double>::infinity();
+    void refill() {
+        buf_.clear();
+        i_ = 0;
+        if (k_ < 0) return;
+        const double s0 = sp_.edge(k_);
+        sp_.at(s0);  // advance the spool law to this motion: x0, dir, seg_t0 = s0
+        const double s1 = sp_.edge(k_ + 1);
+        ++k_;
+        const double x0 = sp_.x0, target = sp_.dir > 0 ? sp_.travel : 0.0;
+        buf_.push_back(s0);
+        const double dist = std::abs(target - x0);
+        if (dist > 0.0) {
+            const double t_stop = s0 + std::sqrt(2.0 * dist / sp_.a_s);
+            if (t_stop < s1) buf_.push_back(t_stop);
+            for (double b : xk_) {
+                const bool ahead = sp_.dir > 0 ? (b > x0 && b < target) : (b < x0 && b > target);
+                if (!ahead) continue;
+                const double tb = s0 + std::sqrt(2.0 * std::abs(b - x0) / sp_.a_s);
+                if (tb < s1 && tb < t_stop) buf_.push_back(tb);
+            }
+        }
+        std::sort(buf_.begin(), buf_.end());
+        buf_.erase(std::unique(buf_.begin(), buf_.end()), buf_.end());
+    }
+    Spool sp_;
+    std::vector<double> xk_;
+    std::vector<double> buf_;
+    size_t i_ = 0;
+    long k_ = 0;
+};
+
+// Every kink instant of KinkStream in [0, t_end] (for tests and the step-plan metadata).
 inline std::vector<double> valve_kink_times(const Spool& proto, const std::vector<double>& xk,
                                             double t_end) {
     std::vector<double> out;
-    Spool sp = proto;
-    if (!(sp.a_s > 0.0)) return out;
-    for (long k = 0;; ++k) {
-        const double s0 = sp.edge(k);
-        if (s0 > t_end) break;
-        sp.at(s0);  // advance the spool law to this motion: x0, dir, seg_t0 = s0
-        const double s1 = sp.edge(k + 1);
-        const double x0 = sp.x0, target = sp.dir > 0 ? sp.travel : 0.0;
-        out.push_back(s0);
-        const double dist = std::abs(target - x0);
-        if (dist == 0.0) continue;
-        const double t_stop = s0 + std::sqrt(2.0 * dist / sp.a_s);
-        if (t_stop < s1) out.push_back(t_stop);
-        for (double b : xk) {
-            const bool ahead = sp.dir > 0 ? (b > x0 && b < target) : (b < x0 && b > target);
-            if (!ahead) continue;
-            const double tb = s0 + std::sqrt(2.0 * std::abs(b - x0) / sp.a_s);
-            if (tb < s1 && tb < t_stop) out.push_back(tb);
-        }
-    }
-    std::sort(out.begin(), out.end());
-    out.erase(std::unique(out.begin(), out.end()), out.end());
-    while (!out.empty() && out.back() > t_end) out.pop_back();
+    for (KinkStream ks(proto, xk); ks.peek() <= t_end; ks.pop()) out.push_back(ks.peek());
     return out;
 }
 
