@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import jbr
+from jbr.simulate import DEFAULT_DT
 from jbr.metrics import camera_acceleration, metrics_arrays
 
 
@@ -86,7 +87,7 @@ def test_explicit_t_end_and_sample_dt():
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"dt": -1.0}, r"dt=-1.0: must be a finite positive number"),
     ({"dt": 2e-3}, r"dt=0.002: must be at most 1e-3 s"),
-    ({"sample_dt": 1.5e-5}, r"sample_dt=1.5e-05: must be a whole multiple of dt=2e-05"),
+    ({"sample_dt": 1.5e-5}, rf"sample_dt=1.5e-05: must be a whole multiple of dt={DEFAULT_DT!r}"),
     ({"t_end": -0.1}, r"t_end=-0.1: must be a finite positive time"),
     ({"t_end": math.nan}, r"t_end=nan"),
     ({"n_cycles": 0}, r"n_cycles=0: must be a finite positive number"),

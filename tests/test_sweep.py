@@ -7,6 +7,7 @@ import pytest
 import xarray as xr
 
 import jbr
+from jbr.simulate import DEFAULT_DT
 from jbr.metrics import METRIC_NAMES
 
 
@@ -29,7 +30,7 @@ def test_structure_and_provenance(ds):
     assert ds["success"].dtype == bool and bool(ds["success"].all())
     assert jbr.Params.from_json(ds.attrs["base_params"]) == jbr.Params()
     assert ds.attrs["jbr_version"] == jbr.__version__
-    assert ds.attrs["n_cycles"] == 6 and ds.attrs["dt"] == 2e-5
+    assert ds.attrs["n_cycles"] == 6 and ds.attrs["dt"] == DEFAULT_DT
 
 
 def test_values_equal_direct_simulation(ds):
