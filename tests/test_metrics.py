@@ -186,3 +186,41 @@ def test_measurements_have_no_impact_or_air_figures():
     m = jbr.metrics(_trace(t, 0.05 * (1 - np.cos(2 * np.pi * 5 * t)), 5.0))
     assert math.isnan(m.air_mass) and math.isnan(m.impact_speed_bottom)
     assert m.a_up_impact is None and "impacts" not in repr(m)
+
+
+# --------------------------------------------------- impact speed, closed form
+@pytest.mark.parametrize("beta", [0.0, 8.0], ids=["no-friction", "viscous-friction"])
+@pytest.mark.parametrize("h", [0.05, 0.2], ids=["5cm", "20cm"])
+def test_impact_speed_of_a_dropped_piston(beta, h):
+    """A piston released at rest from height h with the valve venting both chambers
+    (feed at 1 Pa gauge; a 12 mm bore, so the few hundred pascals the flow needs act on
+    a tiny area) falls freely against viscous friction F = β v: M v' = -M g - β v, so
+    v(t) = (g/k)(1 - e^{-kt}) downwards with k = β/M, and it lands when
+    h = (g/k)(t - (1 - e^{-kt})/k) — √(2 g h) without friction."""
+    from scipy.optimize import brentq
+
+    p = jbr.Params(p_feed=1.0, frequency=1.0, bore=0.012, rod_d=0.004, n_rods=1,
+                   fric_beta=beta, m_load=3.0)
+    tr = jbr.simulate(p, t_end=0.5, y0=(h, 0.0, p.p_atm, p.p_atm))
+    t_hit, v_hit = tr.stop_events.entries("bottom")
+    g, m = 9.81, p.m_load + p.m_piston
+    if beta:
+        k = beta / m
+        t_land = brentq(lambda s: h - (g / k) * (s - (1 - math.exp(-k * s)) / k), 1e-6, 2.0)
+        v_land = (g / k) * (1 - math.exp(-k * t_land))
+        assert v_land < 0.95 * math.sqrt(2 * g * h)  # friction takes a visible share
+    else:
+        t_land, v_land = math.sqrt(2 * h / g), math.sqrt(2 * g * h)
+    assert t_hit[0] == pytest.approx(t_land, rel=2e-3)
+    assert v_hit[0] == pytest.approx(v_land, rel=2e-3)
+
+
+@pytest.mark.parametrize(("y0", "match"), [
+    ((0.1, 0.0, 101325.0), r"y0 has shape \(3,\); allowed: \(4,\) or \(1, 4\)"),
+    ((0.5, 0.0, 1e5, 1e5), r"y0 z=0.5 m: must lie in \[0, stroke=0.3048\] m"),
+    ((0.1, math.nan, 1e5, 1e5), r"y0 v=nan m/s: must be finite"),
+    ((0.1, 0.0, -1.0, 1e5), r"y0 p_lower=-1.0 Pa: must be a finite positive"),
+], ids=["shape", "z", "v", "p"])
+def test_bad_initial_state(y0, match):
+    with pytest.raises(ValueError, match=match):
+        jbr.simulate(t_end=0.01, y0=y0)

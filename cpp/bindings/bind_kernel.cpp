@@ -1,5 +1,6 @@
 #include "pybind11.hpp"
 // (pybind11 first)
+#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -20,8 +21,10 @@ void check_params(const Params2D& params) {
 }
 
 py::dict run_batch(const Params2D& params, double dt, long sample_every,
-                   const Longs& n_samples, int threads) {
+                   const Longs& n_samples, int threads, std::optional<Params2D> y0) {
     check_params(params);
+    if (y0 && (y0->ndim() != 2 || y0->shape(0) != params.shape(0) || y0->shape(1) != 4))
+        throw std::invalid_argument("y0 must have shape (n_runs, 4): z, v, p_lower, p_upper");
     if (n_samples.ndim() != 1 || n_samples.shape(0) != params.shape(0))
         throw std::invalid_argument("n_samples must have one entry per run");
     jbr::BatchSpec spec;
@@ -31,6 +34,7 @@ py::dict run_batch(const Params2D& params, double dt, long sample_every,
     spec.sample_every = sample_every;
     spec.n_samples = n_samples.data();
     spec.threads = threads;
+    spec.y0 = y0 ? y0->data() : nullptr;
     jbr::BatchResult res = jbr::prepare_batch(spec);
     {
         py::gil_scoped_release release;  // the whole integration runs without the GIL
@@ -93,8 +97,9 @@ void bind_kernel(py::module_& m) {
     m.attr("N_WIDE_LANES") = jbr::kWideLanes;
     m.attr("N_SMALL_LANES") = jbr::kSmallLanes;
     m.def("run_batch", &run_batch, py::arg("params"), py::arg("dt"), py::arg("sample_every"),
-          py::arg("n_samples"), py::arg("threads") = 0,
-          "Integrate every parameter row with fixed-step RK4; flat channels + offsets.");
+          py::arg("n_samples"), py::arg("threads") = 0, py::arg("y0") = py::none(),
+          "Integrate every parameter row with fixed-step RK4; flat channels + offsets. "
+          "y0: optional (n_runs, 4) initial states (z, v, p_lower, p_upper).");
     m.def("rhs", &rhs, py::arg("params"), py::arg("y"), py::arg("x"), py::arg("gv_lower_delayed") = 0.0,
           py::arg("gv_upper_delayed") = 0.0,
           "Model RHS at state y=(z, v, p_L, p_U, p_s) and spool position x (m): "

@@ -70,6 +70,18 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     for (long i = 0; i < n; ++i) {
         const size_t k = table_of[i];
         consts[i] = RunConst::make(spec.params + i * kNumParams, tables[k], offsets[k]);
+        if (spec.y0) {
+            const double* q = spec.y0 + 4 * i;
+            if (!(std::isfinite(q[0]) && std::isfinite(q[1]) && q[2] > 0.0 && q[3] > 0.0 &&
+                  std::isfinite(q[2]) && std::isfinite(q[3])))
+                throw std::invalid_argument("run " + std::to_string(i) +
+                                            ": the initial state needs finite z and v and "
+                                            "finite positive pressures");
+            consts[i].y0_z = q[0];
+            consts[i].y0_v = q[1];
+            consts[i].y0_pl = q[2];
+            consts[i].y0_pu = q[3];
+        }
         if (consts[i].delay != 0.0 && consts[i].tau < spec.dt)
             throw std::invalid_argument(
                 "run " + std::to_string(i) + ": tube_delay needs dt < tube_l/c = " +

@@ -334,6 +334,7 @@ def simulate_batch(
     threads: int | None = None,
     throw: bool = False,
     check_stability: bool = True,
+    y0: Any = None,
 ) -> BatchResult:
     """Integrate many parameter sets in one kernel call (all cores, GIL released).
 
@@ -362,6 +363,10 @@ def simulate_batch(
         Refuse a ``dt`` beyond the stability estimate of :func:`stable_dt_limit`
         (default). With False the run goes ahead; a blow-up is still detected and
         reported for that run.
+    y0 : array_like of shape (4,) or (n_runs, 4), optional
+        Initial state (z m, v m/s, p_lower Pa abs, p_upper Pa abs), for analysis (a
+        piston dropped from a height, a restart); default MODEL.md §7's: at rest on the
+        bottom stop, both chambers atmospheric.
 
     Returns
     -------
@@ -389,8 +394,31 @@ def simulate_batch(
             raise type(exc)(f"run {i}: {exc}") from None
     if not plist:
         return BatchResult((), np.zeros(0, dtype=bool), ())
-    raw = _core.run_batch(pack_params(plist), dt, every, n_samples, int(threads or 0))
+    y0_arr = None if y0 is None else _check_y0(y0, plist)
+    raw = _core.run_batch(pack_params(plist), dt, every, n_samples, int(threads or 0),
+                          y0_arr)
     return _unpack(raw, plist, dt, every * dt, throw)
+
+
+def _check_y0(y0: Any, plist: list[Params]) -> np.ndarray:
+    """Initial states as an (n_runs, 4) array: z within the stroke, v finite, both
+    pressures finite and positive (absolute)."""
+    arr = np.array(y0, dtype=float)
+    if arr.shape == (4,):
+        arr = np.tile(arr, (len(plist), 1))
+    if arr.shape != (len(plist), 4):
+        raise ValueError(f"y0 has shape {np.shape(y0)}; allowed: (4,) or ({len(plist)}, 4) "
+                         "rows of (z m, v m/s, p_lower Pa, p_upper Pa)")
+    for i, (p, (z, v, pl, pu)) in enumerate(zip(plist, arr.tolist())):
+        if not (np.isfinite(z) and 0.0 <= z <= p.stroke):
+            raise ValueError(f"run {i}: y0 z={z!r} m: must lie in [0, stroke={p.stroke:g}] m")
+        if not np.isfinite(v):
+            raise ValueError(f"run {i}: y0 v={v!r} m/s: must be finite")
+        for name, x in (("p_lower", pl), ("p_upper", pu)):
+            if not (np.isfinite(x) and x > 0):
+                raise ValueError(f"run {i}: y0 {name}={x!r} Pa: must be a finite positive "
+                                 "absolute pressure")
+    return arr
 
 
 def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: bool
@@ -439,6 +467,7 @@ def simulate(
     n_cycles: float = 12,
     *,
     throw: bool = True,
+    y0: Any = None,
 ) -> Trajectory:
     """Simulate one parameter set with fixed-step RK4.
 
@@ -460,10 +489,14 @@ def simulate(
         Raise :class:`SimulationError` when the run blows up (default); with False the
         returned Trajectory has ``success=False`` and a message, and holds the samples
         before the failure.
+    y0 : (z, v, p_lower, p_upper), optional
+        Initial state in SI (default MODEL.md §7's rest state); see
+        :func:`simulate_batch`.
     """
     p = Params() if params is None else params
     res = simulate_batch([p], t_end=None if t_end is None else [t_end], dt=dt,
-                         sample_dt=sample_dt, n_cycles=n_cycles, threads=1, throw=throw)
+                         sample_dt=sample_dt, n_cycles=n_cycles, threads=1, throw=throw,
+                         y0=y0)
     return res.runs[0]
 
 

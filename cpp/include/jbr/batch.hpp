@@ -20,6 +20,8 @@ struct BatchSpec {
     long sample_every = 50;          // steps per output sample
     const long* n_samples = nullptr;  // per run, ≥ 1
     int threads = 0;                 // 0 = all hardware threads
+    // n_runs × 4 initial states (z m, v m/s, p_L, p_U Pa abs); null: MODEL.md §7's
+    const double* y0 = nullptr;
 };
 
 struct BatchResult {

@@ -29,6 +29,8 @@ struct RunConst {
     TubeConst tube;
     ValveGeometry valve;
     double period, duty, dead, travel, spool_time;
+    // initial state (§7 by default: at rest on the bottom stop, atmospheric chambers)
+    double y0_z = 0.0, y0_v = 0.0, y0_pl = 0.0, y0_pu = 0.0;
     // the run's ψ table, as an offset into the batch's flat table store (flow.hpp)
     double tab_s_lo, tab_inv_h, tab_umax, tab_b, tab_r_lin, tab_tail_k;
     int tab_off = 0, tab_imax = 0;
@@ -77,6 +79,7 @@ struct RunConst {
         c.dead = p[P_valve_dead_time];
         c.travel = p[P_spool_travel];
         c.spool_time = p[P_spool_time];
+        c.y0_pl = c.y0_pu = p[P_p_atm];
         c.tab_s_lo = table.s_lo;
         c.tab_inv_h = table.inv_h;
         c.tab_umax = table.n - 1.0;

@@ -70,10 +70,12 @@ class BlockIntegrator {
 
     void run() {
         std::array<Vec<W>, kNumStates> y, yt;
-        y[S_Z].setZero();
-        y[S_V].setZero();
-        y[S_PL] = c_.p_atm;
-        y[S_PU] = c_.p_atm;
+        for (int l = 0; l < W; ++l) {
+            y[S_Z][l] = runs_[l]->y0_z;
+            y[S_V][l] = runs_[l]->y0_v;
+            y[S_PL][l] = runs_[l]->y0_pl;
+            y[S_PU][l] = runs_[l]->y0_pu;
+        }
         y[S_PS] = c_.p_reg;
         y[S_M].setZero();
         long n_max = 0;
