@@ -1,8 +1,9 @@
 """Operating-map and sweep benchmark (issues 3 and 10; MODEL.md v2 §9).
 
-1. The default ``jbr map --report`` (frequency 3-8 Hz x 11, load 2-8 kg x 7, a_mix >=
+1. The default ``jbr map`` (frequency 3-8 Hz x 11, load 2-8 kg x 7, a_mix >=
    55 m/s², 5-100 psig on the default grid, robust over the default band), run as the
-   real command in a subprocess ``--repeat`` times: end-to-end wall and CPU time, the
+   real command in a subprocess ``--repeat`` times (and once more with ``--report``):
+   end-to-end wall and CPU time, the
    map computation's own time, simulations used. Baseline in the same run: the same
    number of simulations of the same parameter sets in one ``jbr.simulate_batch`` call
    (what the kernel alone needs), so the map's search and metric overhead is a ratio.
@@ -132,22 +133,29 @@ def revision() -> str:
     return r.stdout.strip() + (" (with uncommitted changes)" if dirty else "")
 
 
+REVISION = revision()  # at the start: the code the figures come from
+
+
 def median(xs: list[float]) -> float:
     return float(np.median(xs))
 
 
 # ----------------------------------------------------------------------------- 1. map
-def run_cli_map(freq: str, load: str, out: Path) -> dict:
-    """The real ``jbr map --report`` command (defaults unless a smaller grid is asked)."""
+def run_cli_map(freq: str, load: str, out: Path, report: bool = False) -> dict:
+    """The real ``jbr map`` command (defaults unless a smaller grid is asked), with
+    ``--report`` when asked."""
     exe = Path(sys.executable).with_name("jbr")
     cmd = [str(exe) if exe.exists() else sys.executable, "map", "--out", str(out),
-           "--report", str(out / "report"), "--no-progress"]
+           "--no-progress"] + (["--report", str(out / "report")] if report else [])
     if not exe.exists():
         cmd[1:1] = ["-m", "jbr.cli"]
     if (freq, load) != (FULL["freq"], FULL["load"]):
         cmd += ["--frequency", freq, "--load", load]
-    shown = [a for a in cmd[cmd.index("map"):] if str(out) not in a]
-    r: dict[str, Any] = {"cmd": "jbr " + " ".join(shown).replace("--out --report", "--report")}
+    args = cmd[cmd.index("map"):]
+    shown = [a for k, a in enumerate(args)
+             if str(out) not in a and not (a in ("--out", "--report") and k + 1 < len(args)
+                                           and str(out) in args[k + 1])]
+    r: dict[str, Any] = {"cmd": "jbr " + " ".join(shown)}
     with timed(r, children=True):
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
@@ -159,7 +167,8 @@ def run_cli_map(freq: str, load: str, out: Path) -> dict:
 
     with xr.open_dataset(out / "operating_map.nc") as ds:
         r["ds"] = ds.load()
-    r["report_bytes"] = (out / "report" / "index.html").stat().st_size
+    if report:
+        r["report_bytes"] = (out / "report" / "index.html").stat().st_size
     return r
 
 
@@ -314,22 +323,23 @@ def render(maps: list[dict], B: dict, R: list[dict], S: dict, chk: list[dict],
     L: list[str] = []
     add = L.append
     add("## map: the operating map and sweeps (issues 3, 10)\n")
-    add(f"Code revision **{revision()}**. Rig `jbr.Params()`, {N_CYCLES} measured-for cycles "
+    add(f"Code revision **{REVISION}**. Rig `jbr.Params()`, {N_CYCLES} measured-for cycles "
         f"+ 1 unmeasured per run (MODEL.md v2 §9) at dt = {a['dt']:g} s, metrics of the "
         f"last {a['n_measure']} of the {N_CYCLES}, target a_mix ≥ {A_TARGET:g} m/s², "
         f"p_feed {a['p_range_pa'][0] / PSI:g}–{a['p_range_pa'][1] / PSI:g} psig on a "
         f"{a['resolution_pa'] / PSI:g}-psig grid, bisection to {a['tol_pa'] / PSI:g} psig, "
         f"robust band {a['band_pa'] / PSI:g} psig. 2 logical cores, possibly shared: each "
         "timing gives the CPU time next to the wall time and the 1-min load average.\n")
-    walls = [m["wall"] for m in maps]
-    comps = [float(m["ds"].attrs["elapsed_s"]) for m in maps]
-    cpus = [m["cpu"] for m in maps]
+    plain = maps[:-1]
+    walls = [m["wall"] for m in plain]
+    comps = [float(m["ds"].attrs["elapsed_s"]) for m in plain]
+    cpus = [m["cpu"] for m in plain]
     add(f"### 1. `{maps[0]['cmd']} --out TMPDIR`\n")
     add(f"- {ds['frequency'].size} frequencies × {ds['m_load'].size} loads = {npts} points; "
         f"{a['n_scan']} grid pressures + {a['n_bisection_steps']} batched bisection steps: "
         f"**{a['n_simulations']:,} simulations**.")
-    add(f"- **{median(walls):.1f} s end to end** (median of {len(maps)} runs of the command "
-        f"in a subprocess: start-up, map, figure, CSV, netCDF, HTML report; runs: "
+    add(f"- **{median(walls):.1f} s end to end** (median of {len(plain)} runs of the command "
+        f"in a subprocess: start-up, map, figure, CSV, netCDF; runs: "
         f"{', '.join(f'{w:.1f}' for w in walls)} s); the map computation itself "
         f"**{median(comps):.1f} s** (median); CPU {median(cpus):.1f} s (CPU/wall "
         f"{median(cpus) / median(walls):.2f}); load {maps[0]['load_before']:.2f} → "
@@ -340,8 +350,12 @@ def render(maps: list[dict], B: dict, R: list[dict], S: dict, chk: list[dict],
         f"**{median(comps) / B['wall']:.2f}** (search, metrics, Dataset).")
     add(f"- The command's own estimate before it started: {maps[0]['estimate']:.0f} s.")
     add(f"- Target < {MAP_TARGET_S:g} s end to end: "
-        f"**{'met' if median(walls) < MAP_TARGET_S else 'missed'}**. The report page is "
-        f"{maps[0]['report_bytes'] / 1e6:.1f} MB (images embedded).")
+        f"**{'met' if median(walls) < MAP_TARGET_S else 'missed'}**.")
+    rep = maps[-1]
+    add(f"- With `--report` (one more run): {rep['wall']:.1f} s end to end, of which the map "
+        f"computation {float(rep['ds'].attrs['elapsed_s']):.1f} s; the HTML page (map, "
+        f"table and the {npts} scan plots, images embedded) is "
+        f"{rep['report_bytes'] / 1e6:.1f} MB.")
     add("\nThe command printed:\n\n```\n" + maps[0]["stdout"] + "\n```\n")
 
     add("### 2. What the resolution costs and buys\n")
@@ -470,11 +484,12 @@ def main(argv: list[str] | None = None) -> int:
     write = not (args.no_write or args.quick)
     t_start = time.perf_counter()
     maps = []
-    for k in range(cfg["repeat"]):
+    for k in range(cfg["repeat"] + 1):  # the last one with --report
         with tempfile.TemporaryDirectory(prefix="bench_map_") as tmp:
             print(f"1/4 jbr map ({cfg['freq']} Hz x {cfg['load']} kg), run {k + 1} ...",
                   flush=True)
-            maps.append(run_cli_map(cfg["freq"], cfg["load"], Path(tmp)))
+            maps.append(run_cli_map(cfg["freq"], cfg["load"], Path(tmp),
+                                    report=k == cfg["repeat"]))
         print(f"    {maps[-1]['wall']:.1f} s", flush=True)
     B = engine_baseline(maps[0]["ds"])
     chk = check_map(maps[0]["ds"])
