@@ -14,8 +14,6 @@ C1: float
 C2: float
 OMEGA: float
 
-class SimulationError(RuntimeError): ...
-
 def run_batch(
     params: npt.ArrayLike, dt: float, sample_every: int, n_samples: npt.ArrayLike,
     threads: int = 0, y0: npt.ArrayLike | None = None,

@@ -37,8 +37,9 @@ __all__ = [
 #: bench/RESULTS.md (engine).
 DEFAULT_DT = 2.5e-5
 
-#: A run blew up numerically (a non-finite or non-positive state); a RuntimeError.
-SimulationError = _core.SimulationError
+class SimulationError(RuntimeError):
+    """A run blew up numerically: its state became non-finite or a pressure
+    non-positive. The message names the run, the time and the state."""
 
 CHANNELS = ("t", "z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply",
             "m_supply")
@@ -203,11 +204,14 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class BatchResult:
-    """The runs of one batch, in input order, with per-run success and message."""
+    """The runs of one batch, in input order: ``success`` and ``status`` per run (codes
+    of ``Trajectory.status``), and ``messages``, the kernel's account of each failure
+    ("" where the run succeeded; each Trajectory's ``message`` adds the run index)."""
 
     runs: tuple[Trajectory, ...]
     success: np.ndarray = field(repr=False)
     messages: tuple[str, ...] = field(repr=False)
+    status: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, dtype=int))
 
     def __len__(self) -> int:
         return len(self.runs)
@@ -456,7 +460,9 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
             stop_events=StopEvents(ev_t[order], ev_v[order], ev_k[order]), params=p,
             success=bool(ok), message=msg, dt=dt, n_steps=n_grid, step_plan=plan,
             status=int(status[i])))
-    return BatchResult(tuple(runs), status == 0, tuple(r.message for r in runs))
+    return BatchResult(tuple(runs), status == 0,
+                       tuple("" if s == 0 else str(m) for s, m in zip(status, raw["message"])),
+                       np.asarray(status, dtype=int))
 
 
 def simulate(

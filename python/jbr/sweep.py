@@ -108,7 +108,7 @@ def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: 
     groups: dict[tuple[float, float, int], list[int]] = {}
     for k, (i, tr) in enumerate(zip(ok_idx, res.runs)):
         out["success"][i] = tr.success
-        out["message"][i] = tr.message.split(": ", 1)[-1] if not tr.success else ""
+        out["message"][i] = res.messages[k]
         if tr.success:
             groups.setdefault((params[i].frequency, params[i].duty, len(tr.t)), []).append(k)
     for (f, duty, _), ks in groups.items():
