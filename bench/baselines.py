@@ -257,8 +257,8 @@ def rk4_batch(cs, xes, dt, every, n_samples, out):
 
 def _grid(p, t_end, dt, sample_dt, n_cycles):
     t_end = n_cycles / p.frequency if t_end is None else t_end
-    every = int(round(sample_dt / dt))
-    n_samples = int(math.ceil(t_end / sample_dt - 1e-9)) + 1  # as jbr.simulate
+    every = round(sample_dt / dt)
+    n_samples = math.ceil(t_end / sample_dt - 1e-9) + 1  # as jbr.simulate
     return every, n_samples, (n_samples - 1) * every * dt
 
 
@@ -305,7 +305,7 @@ def simulate_scipy(p, t_end=None, sample_dt=1e-3, n_cycles=12, rtol=1e-6, atol=1
     from scipy.integrate import solve_ivp
 
     t_end = n_cycles / p.frequency if t_end is None else t_end
-    n_samples = int(math.ceil(t_end / sample_dt - 1e-9)) + 1
+    n_samples = math.ceil(t_end / sample_dt - 1e-9) + 1
     t_eval = np.arange(n_samples) * sample_dt
     c = constants(p).tolist()  # Python floats: list indexing is the fast path here
     xe = spool_edges(np.asarray(c), t_eval[-1]).tolist()

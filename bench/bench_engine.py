@@ -38,14 +38,13 @@ import sys
 import time
 from pathlib import Path
 
-import numba
 import numpy as np
 
 import jbr
 from jbr.simulate import DEFAULT_DT
 
 sys.path.insert(0, str(Path(__file__).parent))
-import baselines as B  # noqa: E402
+import baselines as B
 
 DT = 2e-5
 SAMPLE_DT = 1e-3
@@ -78,8 +77,8 @@ TOL_METRIC_SCIPY = 2e-2  # relative (a different integrator)
 def steps_per_run(p: jbr.Params = P0, dt: float = DT, sample_dt: float = SAMPLE_DT,
                   n_cycles: float = N_CYCLES) -> int:
     """RK4 steps jbr.simulate takes: it integrates to the last whole sample."""
-    every = int(round(sample_dt / dt))
-    n_samples = int(math.ceil(n_cycles / p.frequency / sample_dt - 1e-9)) + 1
+    every = round(sample_dt / dt)
+    n_samples = math.ceil(n_cycles / p.frequency / sample_dt - 1e-9) + 1
     return (n_samples - 1) * every
 
 
@@ -233,8 +232,8 @@ def time_jbr(quick: bool) -> dict:
 
     ps = batch(64)
     packed = pack_params(ps)
-    ns = np.full(64, s // int(round(SAMPLE_DT / DT)) + 1, dtype=np.int64)
-    every = int(round(SAMPLE_DT / DT))
+    ns = np.full(64, s // round(SAMPLE_DT / DT) + 1, dtype=np.int64)
+    every = round(SAMPLE_DT / DT)
     best, _, _ = timeit(lambda: jbr._core.run_batch(packed, DT, every, ns, 1),
                         1 if quick else 2)
     res["core_only_64_1"] = best
@@ -364,7 +363,7 @@ def issue11_timings(quick: bool) -> dict:
                    2 if quick else 3)
         R["small"][n] = (j, m)
     # (3) steps per second per core at the fixed dt = 2e-5, large batch, 1 and 2 threads
-    every = int(round(SAMPLE_DT / DT_OLD))
+    every = round(SAMPLE_DT / DT_OLD)
     R["fixed"] = {}
     for th in (1, 2):
         t = timeit(lambda: jbr.simulate_batch(ps_big, dt=DT_OLD, threads=th, **kw),
@@ -513,10 +512,10 @@ def render(J: dict, N: dict, S: dict, chk: dict, acc: dict, load: tuple) -> str:
             + (f"{100 * frac:.0f}% of the batch time.\n" if frac > 0.03 else
                "nothing measurable (within the timing noise).\n"))
     run_ms = s / best_pc * 1e3
-    add(f"\"Per CPU-s\" divides by the CPU time the process actually got (all threads), "
-        f"which is less affected by the other jobs on the machine than wall time; \"cores\" "
-        f"is CPU time / wall time of the 2-thread call, i.e. how many of the 2 cores it "
-        f"really had (other sessions' jobs share them, invisible from here).\n")
+    add("\"Per CPU-s\" divides by the CPU time the process actually got (all threads), "
+        "which is less affected by the other jobs on the machine than wall time; \"cores\" "
+        "is CPU time / wall time of the 2-thread call, i.e. how many of the 2 cores it "
+        "really had (other sessions' jobs share them, invisible from here).\n")
     add(f"Best: **{fmt_e(best_cpu)} steps per CPU-second** ({fmt_e(best_pc)} steps/s per "
         f"core by wall time), i.e. a standard run costs **{s / best_cpu * 1e3:.1f} ms** of "
         f"CPU ({run_ms:.1f} ms of a core by wall time; target ≥ 2×10^7, ≈ 6 ms): "

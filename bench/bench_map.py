@@ -38,9 +38,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -100,7 +101,7 @@ class Probe:
         self.sizes: dict[str, list[int]] = {k: [] for k in targets}
         self._undo: list[tuple[Any, str, Any]] = []
 
-    def __enter__(self) -> "Probe":
+    def __enter__(self) -> Probe:
         for key, (owner, name) in self.targets.items():
             orig = getattr(owner, name)
 
@@ -220,7 +221,7 @@ def check_map(ds) -> list[dict]:
             return jbr.metrics(jbr.simulate(base.replace(p_feed=p))).a_mix
 
         a_rob = a_at(p_rob)
-        band_p = p_grid + spacing * np.arange(int(round(band / spacing)) + 1)
+        band_p = p_grid + spacing * np.arange(round(band / spacing) + 1)
         a_band = [a_at(float(p)) for p in band_p]
         below = None if bool(pt["at_lower_bound"]) or p_rob == p_grid - spacing else \
             a_at(p_rob - width)

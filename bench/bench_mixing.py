@@ -21,9 +21,8 @@ import time
 
 import numpy as np
 
-from _results import write_section
-
 import jbr.mixing as mixing
+from _results import write_section
 from jbr.mixing.video import open_frames
 
 H, W = 480, 640

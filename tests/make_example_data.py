@@ -18,8 +18,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-import jbr  # noqa: E402
-from _refdata import POINTS, draw_runs  # noqa: E402
+import jbr
+from _refdata import POINTS, draw_runs
 
 OUT = Path(__file__).resolve().parents[1] / "python" / "jbr" / "data" / "example"
 RIG = jbr.Params(cf=0.71, lv=0.68, fric_beta=38.0, fric_alpha=1.22, tube_l=0.65,

@@ -41,8 +41,10 @@ solution    solve, rk4_solve, default_params       (§7, §9)
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
-from typing import Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -173,7 +175,7 @@ def passages(x: float) -> tuple[str, float, str, float]:
     closed). Rows are half-open ``[lo, hi)`` as in MODEL.md §3; the last row is
     used for every x ≥ 16 mm. The breakpoints are the table's literal millimetres.
     """
-    for lo, hi, lm, (la, lb), rm, (ra, rb) in _ROWS:
+    for _lo, hi, lm, (la, lb), rm, (ra, rb) in _ROWS:
         if x < hi:
             xel = la + lb * x if lm != "closed" else 0.0
             xeu = ra + rb * x if rm != "closed" else 0.0
@@ -564,7 +566,7 @@ class _History:
 
 
 def _grid(t_end: float, dt: float) -> np.ndarray:
-    n = int(round(t_end / dt))
+    n = round(t_end / dt)
     if abs(n * dt - t_end) > 1e-9 * max(1.0, t_end):
         raise ValueError(f"t_end={t_end!r} is not a whole multiple of {dt!r}")
     return np.arange(n + 1) * dt
@@ -658,15 +660,15 @@ def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
     cuts = set(k for k in m.sched.kinks(p) if 0.0 < k < t_end)
     hist = None
     if m.delay:
-        shifted = [0.0] + sorted(cuts)
+        shifted = [0.0, *sorted(cuts)]
         for k in shifted:
             for j in (1, 2):
                 if 0.0 < k + j * m.tau < t_end:
                     cuts.add(k + j * m.tau)
-    bounds = [0.0] + sorted(cuts) + [t_end]
+    bounds = [0.0, *sorted(cuts), t_end]
     if m.delay:  # method of steps: no segment longer than τ
         fine = [0.0]
-        for a, b in zip(bounds[:-1], bounds[1:]):
+        for a, b in itertools.pairwise(bounds):
             n = max(1, math.ceil((b - a) / m.tau * (1 + 1e-12)))
             fine.extend(a + (b - a) * np.arange(1, n + 1) / n)
         bounds = fine
@@ -684,7 +686,7 @@ def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
         return yy[0] - m.stroke
 
     ev_lower.terminal = ev_upper.terminal = True  # type: ignore[attr-defined]
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in itertools.pairwise(bounds):
         if b - a <= 1e-15:
             continue
         m.hist_on = m.delay and a >= m.tau * (1 - 1e-12)
@@ -743,8 +745,8 @@ def rk4_solve(p: Mapping[str, Any], t_end: float, dt: float = 2e-5,
     4·t_end/dt pure-Python RHS calls.
     """
     m = _Model(p, t_end)
-    n = int(round(t_end / dt))
-    stride = int(round(sample_dt / dt))
+    n = round(t_end / dt)
+    stride = round(sample_dt / dt)
     if abs(stride * dt - sample_dt) > 1e-12 or n % stride:
         raise ValueError("sample_dt must be a multiple of dt and divide t_end")
     y = np.array(m.y0())
@@ -828,8 +830,8 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 2.5e-5,
     Tube delay: G_v stored at grid step starts, linearly interpolated.
     """
     m = _Model(p, t_end)
-    n = int(round(t_end / dt))
-    stride = int(round(sample_dt / dt))
+    n = round(t_end / dt)
+    stride = round(sample_dt / dt)
     if abs(stride * dt - sample_dt) > 1e-12 or n % stride:
         raise ValueError("sample_dt must be a multiple of dt and divide t_end")
     starts = set(m.sched.starts)
@@ -896,7 +898,7 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 2.5e-5,
             cuts.append(kinks[k])
             k += 1
         t0 = t
-        for tc in cuts + [tn]:
+        for tc in [*cuts, tn]:
             y = split(t0, tc, y)
             t0 = tc
         if (i + 1) % stride == 0:

@@ -30,9 +30,9 @@ def psi(r, law, r_lin, b, table=False):
 
 
 def test_constants_match_the_thesis():
-    assert C1 == pytest.approx(0.040418, abs=5e-7)
-    assert C2 == pytest.approx(0.156174, abs=5e-7)
-    assert OMEGA == pytest.approx(0.5283, abs=1e-4)
+    assert pytest.approx(0.040418, abs=5e-7) == C1
+    assert pytest.approx(0.156174, abs=5e-7) == C2
+    assert pytest.approx(0.5283, abs=1e-4) == OMEGA
     assert _core.C1 == C1 and _core.OMEGA == OMEGA
 
 

@@ -16,7 +16,7 @@ optimise = importlib.import_module("jbr.fit").optimise
 BOUNDS = {"cf": (0.1, 2.0), "lv": (0.01, 1.0), "leak_cross_area": (0.0, 1e-4)}
 TRUE = {"cf": 0.9, "lv": 0.4, "leak_cross_area": 1.5e-6}
 NEW = ("leak_cross_area",)
-FREE = ("cf", "lv") + NEW
+FREE = ("cf", "lv", *NEW)
 
 
 def leak_effect(a: float, kink: float | None) -> float:
@@ -98,7 +98,7 @@ def test_a_well_posed_parameter_passes_all_three_checks():
     assert idf.multiple_corr["leak_cross_area"] < 0.3
     assert idf.condition < 3
     # a linear model has an exactly quadratic profile: the rise is what J predicts
-    for val, rise, pred in idf.profile["leak_cross_area"]:
+    for _val, rise, pred in idf.profile["leak_cross_area"]:
         assert rise == pytest.approx(pred, rel=0.05)
     assert len(idf.per_point["leak_cross_area"]) == 5
     assert idf.spread["leak_cross_area"] < 0.05

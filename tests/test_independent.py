@@ -46,7 +46,7 @@ import jbr
 from jbr.simulate import DEFAULT_DT
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import reference_model as rm  # noqa: E402
+import reference_model as rm
 
 DT = DEFAULT_DT  # s, the kernel's default RK4 step
 SAMPLE_DT = 1e-3  # s
@@ -162,19 +162,19 @@ def _t_end(p: jbr.Params) -> float:
     return round(N_CYCLES / p.frequency / SAMPLE_DT) * SAMPLE_DT
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _kernel(name: str) -> Any:
     p = _params(name)
     return jbr.simulate(p, t_end=_t_end(p), dt=DT, sample_dt=SAMPLE_DT)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _reference(name: str) -> dict:
     p = _params(name)
     return rm.solve(p.to_dict(), _t_end(p), sample_dt=SAMPLE_DT)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _reference_rk4(name: str) -> dict:
     p = _params(name)
     return rm.rk4_kink_solve(p.to_dict(), _t_end(p), dt=DT, sample_dt=SAMPLE_DT)
@@ -212,7 +212,7 @@ def test_default_params_agree():
 def test_trajectory_layout(name):
     p = _params(name)
     k, r = _kernel(name), _reference(name)
-    n = int(round(_t_end(p) / SAMPLE_DT)) + 1
+    n = round(_t_end(p) / SAMPLE_DT) + 1
     assert k.t.shape == (n,) and r["t"].shape == (n,)
     np.testing.assert_allclose(k.t, np.arange(n) * SAMPLE_DT, rtol=0, atol=1e-12)
     for key in ("z", "v", "a", "p_lower", "p_upper", "spool", "command"):
@@ -289,7 +289,7 @@ def test_same_scheme(name):
 @pytest.mark.parametrize("name", EFFECT_CASES)
 def test_effect_is_visible(name):
     # the case would test nothing if its effect were within the tolerance
-    on, off = CASES[name]
+    _on, off = CASES[name]
     p_off = _params(name).replace(**off)
     base = rm.solve(p_off.to_dict(), _t_end(p_off), sample_dt=SAMPLE_DT)
     # (1 mm: far above the old 0.1 mm tolerance, let alone the µm ones now)
@@ -304,7 +304,7 @@ N_CYCLES_METRICS = 12  # the metrics' cycles; the runs go one cycle further (§9
 _STOP_KIND = {"bottom": 0, "bottom exit": 1, "top": 2, "top exit": 3}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _metrics_pair(name: str) -> tuple[jbr.Metrics, jbr.Metrics]:
     """§9 metrics of the kernel's default run and of the reference's, 13 cycles each."""
     p = _params(name)

@@ -425,9 +425,7 @@ def test_read_measurements_folder_glob_and_list_sorted_by_name(tmp_path):
     sub = tmp_path / "deep" / "er"
     sub.mkdir(parents=True)
     _run(pressures=False).to_csv(sub / "run00.csv")
-    assert [m.name for m in read_measurements(str(tmp_path / "**" / "*.csv"))][
-        0
-    ] == "run00"
+    assert next(m.name for m in read_measurements(str(tmp_path / "**" / "*.csv"))) == "run00"
 
 
 # ------------------------------------------------------------------ file errors

@@ -20,16 +20,19 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import pytest  # noqa: E402
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
+import functools
+import operator
 
-from jbr import mixing  # noqa: E402
-from jbr.mixing import VesselBox, analyse, concentration_stats  # noqa: E402
-from jbr.mixing.cli import add_subcommand  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from jbr import mixing
+from jbr.mixing import VesselBox, analyse, concentration_stats
+from jbr.mixing.cli import add_subcommand
 
 KEYS = ("mean", "variance", "cv", "variance_lateral", "cv_lateral", "variance_vertical",
         "cv_vertical")
@@ -61,7 +64,9 @@ def exact_stats(counts: np.ndarray, denom: int) -> dict[str, float]:
 
 def closed(mean: Fraction, var: Fraction, var_l: Fraction, var_v: Fraction
            ) -> dict[str, float]:
-    cv = (lambda v: math.sqrt(v) / mean if mean else float("nan"))
+    def cv(v):
+        return math.sqrt(v) / mean if mean else float("nan")
+
     return {"mean": float(mean), "variance": float(var), "cv": cv(var),
             "variance_lateral": float(var_l), "cv_lateral": cv(var_l),
             "variance_vertical": float(var_v), "cv_vertical": cv(var_v)}
@@ -466,9 +471,9 @@ def test_bad_input_clear_errors(videos: dict, tmp_path: object) -> None:
     with pytest.raises(ValueError, match="vessel="):
         analyse(good, vessel=(-1, 0, 5, 5), fps=10.0)
     black = np.zeros((4, 20, 20), np.uint8)
-    with pytest.raises(ValueError, match="no sand found.*all-black"):
+    with pytest.raises(ValueError, match=r"no sand found.*all-black"):
         analyse(black, fps=10.0)
-    with pytest.raises(ValueError, match="no sand found.*all-black"):
+    with pytest.raises(ValueError, match=r"no sand found.*all-black"):
         analyse(black, fps=10.0, threshold=100)
     noisy = np.random.default_rng(0).integers(0, 12, (4, 20, 20)).astype(np.uint8)
     with pytest.raises(ValueError, match="differ by only"):
@@ -581,7 +586,7 @@ def test_cli_writes_outputs(videos: dict, tmp_path: object,
     args = _parser().parse_args(
         ["mixing", str(videos["FFV1"]), "--vessel", "50,60,32,48", "--track", "wrap",
          "--fps", "1000", "--window", "0,0.02", "--windowed", "0.01", "--no-progress",
-         *sum((["--out", o] for o in outs), [])])
+         *functools.reduce(operator.iadd, (["--out", o] for o in outs), [])])
     assert args.func(args) == 0
     out = capsys.readouterr().out
     ref = analyse(videos["FFV1"], vessel=(50, 60, W, H), marker="wrap", window=(0, 0.02))

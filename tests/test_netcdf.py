@@ -118,7 +118,7 @@ def _frames(n: int = 12) -> np.ndarray:
     out = []
     for k in range(n):
         f = np.full((160, 120), 15, np.uint8)
-        dy = int(round(12 * np.sin(2 * np.pi * k / 7)))
+        dy = round(12 * np.sin(2 * np.pi * k / 7))
         y = 50 + dy
         f[y - 8: y + 48, 30: 30 + 40] = 240                # wrap (band 5, wall 3)
         f[y - 3: y + 43, 35: 35 + 30] = 15

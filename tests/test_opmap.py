@@ -8,9 +8,9 @@ import pytest
 
 import jbr
 import jbr.opmap
-from jbr.metrics import METRIC_NAMES
 from _browser import check_page
 from jbr.map_html import scan_panels
+from jbr.metrics import METRIC_NAMES
 from jbr.params import PSI
 
 
@@ -144,7 +144,7 @@ def test_agrees_with_a_brute_force_scan_at_its_resolution(small_map, brute):
     """Every answer is the least scan pressure that meets its rule (computed here from a
     plain sweep of the same grid), refined within one grid step below it."""
     ps, sw = brute
-    n_band = int(round(BAND / RES))
+    n_band = round(BAND / RES)
     seen_gap = False
     for f in FREQS:
         for m in LOADS:
@@ -191,7 +191,7 @@ def test_table_per_load_with_recommended_point(small_map, tmp_path):
             "impact_speed_m_s", "steady", "isolated", "not_periodic", "impact_driven",
             "recommended"} <= set(table.columns)
     assert len(table) == 4 and list(table["load_kg"]) == sorted(table["load_kg"])
-    for m, grp in table.groupby("load_kg"):
+    for _m, grp in table.groupby("load_kg"):
         ok = grp[np.isfinite(grp["p_feed_robust_psig"])]
         assert grp["recommended"].sum() == (1 if len(ok) else 0)
         if len(ok):

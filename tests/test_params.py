@@ -75,7 +75,7 @@ def test_bad_field_errors_name_field_value_and_range(field, value, match):
 
 
 def test_cross_field_checks():
-    with pytest.raises(ValueError, match="rod_d=0.05 with n_rods=2"):
+    with pytest.raises(ValueError, match=r"rod_d=0\.05 with n_rods=2"):
         jbr.Params(rod_d=0.05)
     with pytest.raises(ValueError, match=r"r_lin=0.5: must lie in \(0.528"):
         jbr.Params(r_lin=0.5)

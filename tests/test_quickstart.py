@@ -21,7 +21,7 @@ def test_quickstart_runs_as_written(tmp_path, monkeypatch):
     ns: dict = {"__name__": "__quickstart__"}
     for k, code in enumerate(blocks):
         try:
-            exec(compile(code, f"quickstart block {k + 1}", "exec"), ns)  # noqa: S102
+            exec(compile(code, f"quickstart block {k + 1}", "exec"), ns)
         except Exception as exc:  # name the block that failed
             pytest.fail(f"docs/quickstart.md block {k + 1} failed: {exc!r}\n{code}")
     assert (tmp_path / "map_report" / "index.html").is_file()

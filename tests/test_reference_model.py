@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import reference_model as rm  # noqa: E402
+import reference_model as rm
 
 P0 = rm.default_params()
 RH = P0["valve_rh"]
@@ -34,9 +34,9 @@ def params(**kw):
 # --------------------------------------------------------------------------- §1
 def test_constants_match_thesis():
     # MODEL.md §1: R = 287 "gives the thesis' C1 = 0.040418, C2 = 0.156174"
-    assert rm.C1 == pytest.approx(0.040418, abs=5e-7)
-    assert rm.C2 == pytest.approx(0.156174, abs=5e-7)
-    assert rm.OMEGA == pytest.approx(0.5283, abs=5e-5)
+    assert pytest.approx(0.040418, abs=5e-7) == rm.C1
+    assert pytest.approx(0.156174, abs=5e-7) == rm.C2
+    assert pytest.approx(0.5283, abs=5e-5) == rm.OMEGA
     assert rm.derived(P0)["c"] == pytest.approx(343.2, abs=0.05)
 
 
@@ -450,7 +450,7 @@ def test_tube_delay_nothing_arrives_before_tau():
     assert np.ptp(inv_l) / inv_l[0] < 1e-10 and np.ptp(inv_u) / inv_u[0] < 1e-10
     assert r["p_upper"][r["t"] > tau + 3e-3][0] > p["p_atm"] + 1e3
     no = rm.solve(params(tube_l=2.0), 0.02, sample_dt=1e-4)
-    assert no["p_upper"][int(round(tau / 1e-4)) - 1] > p["p_atm"] + 1e3
+    assert no["p_upper"][round(tau / 1e-4) - 1] > p["p_atm"] + 1e3
     with pytest.raises(ValueError, match="gv_delayed"):
         rm.rhs(0.1, [0.0, 0.0, 1e5, 1e5], p)
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import jbr
-from jbr.simulate import DEFAULT_DT
 from jbr.metrics import camera_acceleration, metrics_arrays
+from jbr.simulate import DEFAULT_DT
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +17,7 @@ def default_run():
 
 def test_trajectory_shape_and_sampling(default_run):
     tr = default_run
-    n = int(math.ceil(13 / 5.3 / 1e-3 - 1e-9)) + 1  # 12 cycles for the metrics and one more (§9)
+    n = math.ceil(13 / 5.3 / 1e-3 - 1e-9) + 1  # 12 cycles for the metrics and one more (§9)
     assert len(tr.t) == n and tr.t[0] == 0.0
     assert tr.t[-1] >= 12 / 5.3 - 1e-12
     np.testing.assert_allclose(np.diff(tr.t), 1e-3, rtol=1e-9)

@@ -7,8 +7,8 @@ import pytest
 import xarray as xr
 
 import jbr
-from jbr.simulate import DEFAULT_DT
 from jbr.metrics import METRIC_NAMES
+from jbr.simulate import DEFAULT_DT
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +95,7 @@ def test_bad_axes(axes, match):
 
 
 def test_bad_settings():
-    with pytest.raises(ValueError, match="n_cycles=2.5: sweeps need a whole number"):
+    with pytest.raises(ValueError, match=r"n_cycles=2\.5: sweeps need a whole number"):
         jbr.sweep(cf=[0.8], n_cycles=2.5, progress=False)
     with pytest.raises(ValueError, match=r"n_measure=7: must be in \[1, n_cycles=6\]"):
         jbr.sweep(cf=[0.8], n_cycles=6, n_measure=7, progress=False)

@@ -74,7 +74,7 @@ def render(rig: Rig, dy: int, rng: np.random.Generator, *, occlude: float = 0.0,
     S[yy + r.h - depth: yy + r.h, r.x: r.x + r.w] = np.where(bed, 230.0, 15.0)
     if occlude:
         a = yy - o
-        S[a: a + int(round(occlude * (r.h + 2 * o))), :] = 128.0
+        S[a: a + round(occlude * (r.h + 2 * o)), :] = 128.0
     f = S[margin: margin + r.H] + rng.normal(0.0, r.noise, (r.H, r.W))
     return np.clip(np.round(f), 0, 255).astype(np.uint8)
 

@@ -165,7 +165,7 @@ def test_lists_generators_and_rgb_frames(frames):
 
 # ------------------------------------------------------------------ calibration
 def test_scale_from_a_full_stroke_trial(frames):
-    x, y = _truth()
+    _x, y = _truth()
     r = track_led(frames, fps=FPS, stroke_px="auto", stroke=0.3048)
     assert r.stroke_px == pytest.approx(y.max() - y.min(), abs=0.2)
     assert r.px_per_m == pytest.approx(r.stroke_px / 0.3048)

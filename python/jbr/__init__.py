@@ -11,7 +11,7 @@ this package owns validation, units, results, sweeps, fitting and plots.
 from __future__ import annotations
 
 try:
-    from . import _core
+    from . import _core  # noqa: F401 - fail here, with the hint below, if it is not built
 except ImportError as exc:  # pragma: no cover - only without a build
     raise ImportError(
         "jbr's compiled kernel jbr._core could not be imported "
@@ -20,18 +20,17 @@ except ImportError as exc:  # pragma: no cover - only without a build
 
 from . import measure, mixing, plot
 from ._examples import example_data
+from ._version import __version__
 from .diagnose import Diagnosis, diagnose
-from .measure import Measurement, read_measurement, read_measurements
 from .fit import FitResult, fit
+from .map_html import map_report
+from .measure import Measurement, read_measurement, read_measurements
 from .metrics import A_MIX_GOOD, Metrics, metrics
 from .observe import Observation
-from .map_html import map_report
 from .opmap import operating_map, operation_table, recommended
 from .params import EFFECTS, Params, psig, to_psig
 from .simulate import BatchResult, SimulationError, Trajectory, simulate, simulate_batch
 from .sweep import sweep
-
-from ._version import __version__
 
 __all__ = [
     "__version__",

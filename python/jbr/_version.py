@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
+__all__ = ["__version__"]
+
 try:
     __version__ = version("jbr")
 except PackageNotFoundError:  # pragma: no cover - a source tree on sys.path

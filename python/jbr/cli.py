@@ -7,8 +7,9 @@ import argparse
 import importlib
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from .metrics import A_MIX_GOOD
 from .opmap import DEFAULT_BAND, DEFAULT_RESOLUTION
@@ -436,7 +437,7 @@ def _observation(text: str) -> Any:
 
 
 def _positive_int(text: str) -> int:
-    """argparse type: a whole number >= 1."""
+    """Argparse type: a whole number >= 1."""
     try:
         v = int(text)
     except ValueError:

@@ -5,8 +5,9 @@ end-stop impacts and the air consumption."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.signal import savgol_filter
@@ -152,7 +153,7 @@ class Metrics:
 
 def camera_acceleration(t: np.ndarray, z: np.ndarray, fps: float = 1000.0
                         ) -> tuple[np.ndarray, np.ndarray]:
-    """z resampled at ``fps`` and differentiated twice (Savitzky–Golay, 11 samples,
+    """Z resampled at ``fps`` and differentiated twice (Savitzky–Golay, 11 samples,
     order 3), as a high-speed camera measures it. NaN gaps in z are interpolated over.
 
     Returns ``(t_cam, a_cam)`` in s and m/s²; ``z`` may be 2-D (runs × samples).
@@ -166,7 +167,7 @@ def camera_acceleration(t: np.ndarray, z: np.ndarray, fps: float = 1000.0
 def _resample(t: np.ndarray, z: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
     if not (math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps={fps!r}: must be a finite positive frame rate in Hz")
-    n = int(math.floor((t[-1] - t[0]) * fps + 1e-6)) + 1
+    n = math.floor((t[-1] - t[0]) * fps + 1e-6) + 1
     if n < SG_WINDOW:
         raise ValueError(f"the trace spans {t[-1] - t[0]:.4g} s, fewer than {SG_WINDOW} frames "
                          f"at fps={fps:g}")
@@ -192,7 +193,7 @@ def min_trace_end(n_cycles: int, frequency: float, fps: float = 1000.0) -> float
 
 
 def _cycle_count(t_end: float, frequency: float, fps: float, n_cycles: int | None) -> int:
-    avail = int(math.floor((t_end - SG_HALF / fps) * frequency + 1e-6))
+    avail = math.floor((t_end - SG_HALF / fps) * frequency + 1e-6)
     if n_cycles is None:
         if avail < 1:
             raise ValueError(f"the trace ends at {t_end:.6g} s: it holds no whole cycle at "

@@ -8,8 +8,9 @@ model and pass it through this layer before comparing with a :class:`Measurement
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from scipy.signal import lfilter, lfilter_zi, savgol_filter
@@ -49,7 +50,7 @@ class Observation:
         if abs(self.p_offset) > 5e4:
             raise ValueError(f"Observation.p_offset={self.p_offset!r}: must be within ±5e4 Pa")
 
-    def replace(self, **kw: float) -> "Observation":
+    def replace(self, **kw: float) -> Observation:
         return replace(self, **kw)
 
     def to_dict(self) -> dict[str, float]:

@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -167,10 +168,10 @@ def operating_map(
     base = Params() if base is None else base
     ax = check_axes(base, {"frequency": frequency, "m_load": m_load})
     p_lo, p_hi = _check_search(base, a_target, p_range, resolution, band, tol)
-    n_grid = int(math.ceil((p_hi - p_lo) / resolution - 1e-9)) + 1
+    n_grid = math.ceil((p_hi - p_lo) / resolution - 1e-9) + 1
     scan_p = np.linspace(p_lo, p_hi, n_grid)
     spacing = float(scan_p[1] - scan_p[0])
-    n_band = int(math.floor(band / spacing + 1e-9))
+    n_band = math.floor(band / spacing + 1e-9)
     freqs, loads = ax["frequency"], ax["m_load"]
     points = [(f, m) for f in freqs for m in loads]
     npts = len(points)
@@ -294,9 +295,9 @@ def _dataset(base: Params, ax: dict[str, np.ndarray], scan_p: np.ndarray,
     data["n_crossings"] = (dims, n_cross.reshape(shape), {
         "long_name": "times a_mix rises through the target along the grid (> 1: not "
                      "monotonic in p_feed)"})
-    sdims = dims + ["p_scan"]
-    sshape = shape + (len(scan_p),)
-    labels = np.array(list(STEADY_CLASSES) + [""], dtype=object)
+    sdims = [*dims, "p_scan"]
+    sshape = (*shape, len(scan_p))
+    labels = np.array([*list(STEADY_CLASSES), ""], dtype=object)
     impact = (grid_of["a_up_impact"] > 0.5) | (grid_of["a_down_impact"] > 0.5)
     data["a_mix_scan"] = (sdims, grid_of["a_mix"].reshape(sshape),
                           {"units": "m/s^2", "long_name": "a_mix on the pressure grid"})

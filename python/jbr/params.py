@@ -5,9 +5,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ._rig import read_rig, rig_text
 
@@ -161,7 +162,7 @@ class Params:
                 "supply droop needs both > 0 (or both 0 to switch it off)")
 
     # ------------------------------------------------------------------ helpers
-    def replace(self, **changes: Any) -> "Params":
+    def replace(self, **changes: Any) -> Params:
         """A copy with some fields changed (validated again)."""
         unknown = set(changes) - set(FIELD_NAMES)
         if unknown:
@@ -174,7 +175,7 @@ class Params:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "Params":
+    def from_dict(cls, d: Mapping[str, Any]) -> Params:
         """Inverse of :meth:`to_dict`; unknown keys are an error."""
         unknown = set(d) - set(FIELD_NAMES)
         if unknown:
@@ -186,7 +187,7 @@ class Params:
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "Params":
+    def from_toml(cls, path: str | Path) -> Params:
         """A rig file: one key per field (SI; ``p_feed`` gauge), every field optional
         (the default otherwise). A quantity may be a string with a unit, e.g.
         ``p_feed = "25 psig"``, ``bore = "2 in"``, ``spool_time = "30 ms"``. Unknown keys
@@ -205,7 +206,7 @@ class Params:
         return out
 
     @classmethod
-    def from_json(cls, s: str) -> "Params":
+    def from_json(cls, s: str) -> Params:
         return cls.from_dict(json.loads(s))
 
     @property
@@ -254,7 +255,7 @@ def _check_field(f: dataclasses.Field, v: Any) -> None:
         if not isinstance(v, (bool, int)) or v not in (0, 1, True, False):
             raise ValueError(f"{name}={v!r}: must be True or False")
         return
-    if isinstance(v, bool) or not isinstance(v, (int, float)) and not hasattr(v, "__float__"):
+    if isinstance(v, bool) or (not isinstance(v, (int, float)) and not hasattr(v, "__float__")):
         raise ValueError(f"{name}={v!r}: must be a real number ({md['unit']})")
     x = float(v)
     if f.type in ("int", int) and x != int(x):

@@ -35,7 +35,7 @@ def _shade_up(ax: Any, t: np.ndarray, command: np.ndarray) -> None:
 
 
 def trajectory(traj: Any, axes: Any = None, label: str | None = None) -> Any:
-    """z (mm), chamber pressures (psig) and acceleration (m/s²) against time, with the
+    """Z (mm), chamber pressures (psig) and acceleration (m/s²) against time, with the
     UP command shaded. Returns the matplotlib Figure."""
     plt = _plt()
     if axes is None:

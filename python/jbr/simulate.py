@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -164,7 +165,7 @@ class Trajectory:
         """Channel name -> array (p_supply only when present)."""
         return {c: getattr(self, c) for c in CHANNELS if getattr(self, c) is not None}
 
-    def to_pandas(self) -> "pd.DataFrame":
+    def to_pandas(self) -> pd.DataFrame:
         """A DataFrame indexed by t (s), one column per channel."""
         import pandas as pd
 
@@ -172,7 +173,7 @@ class Trajectory:
         t = ch.pop("t")
         return pd.DataFrame(ch, index=pd.Index(t, name="t"))
 
-    def to_xarray(self) -> "xr.Dataset":
+    def to_xarray(self) -> xr.Dataset:
         """An xarray Dataset along t with units in attrs and the Params in attrs."""
         import xarray as xr
 
@@ -312,7 +313,7 @@ def _check_run_args(p: Params, t_end: float, dt: float, sample_dt: float,
     if n_steps > 5e8:
         raise ValueError(f"t_end={t_end:g} s at dt={dt:g} s is {n_steps:.3g} steps; "
                          "allowed up to 5e8 per run")
-    return int(math.ceil(t_end / sample_dt - 1e-9)) + 1
+    return math.ceil(t_end / sample_dt - 1e-9) + 1
 
 
 def _check_common(dt: float, sample_dt: float, n_cycles: float) -> int:
@@ -325,7 +326,7 @@ def _check_common(dt: float, sample_dt: float, n_cycles: float) -> int:
     every = sample_dt / dt
     if abs(every - round(every)) > 1e-6 * every or round(every) < 1:
         raise ValueError(f"sample_dt={sample_dt!r}: must be a whole multiple of dt={dt!r}")
-    return int(round(every))
+    return round(every)
 
 
 def simulate_batch(
@@ -448,7 +449,7 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
             keep = ev_t < raw["fail_time"][i]
             ev_t, ev_v, ev_k = ev_t[keep], ev_v[keep], ev_k[keep]
         order = np.argsort(ev_t, kind="stable")
-        n_grid = (n - 1) * int(round(sample_dt / dt))
+        n_grid = (n - 1) * round(sample_dt / dt)
         plan = {"dt": dt, "grid_steps": n_grid,
                 "kink_substeps": int(raw["n_substeps"][i]),
                 "contact_splits": int(raw["n_contact_splits"][i])}

@@ -9,8 +9,9 @@ import itertools
 import math
 import os
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import Executor, Future, as_completed
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -64,7 +65,7 @@ _measured_rate: list[float] = []
 
 
 def lane_steps_per_second() -> float:
-    """This machine's kernel throughput (lane-steps per second per thread), measured
+    """The kernel throughput of this machine (lane-steps per second per thread), measured
     once per process on one block of the default rig (a few milliseconds)."""
     if not _measured_rate:
         from . import _core
@@ -292,7 +293,7 @@ def metric_variables(dims: Sequence[str], shape: tuple[int, ...], res: Mapping[s
     for k in METRIC_NAMES:
         data[k + suffix] = (dims, np.asarray(res[k], dtype=float).reshape(shape),
                             {"units": METRIC_UNITS[k], "long_name": METRIC_DOCS[k] + where})
-    labels = np.array(list(STEADY_CLASSES) + [""], dtype=object)
+    labels = np.array([*list(STEADY_CLASSES), ""], dtype=object)
     data["steady" + suffix] = (dims, labels[np.asarray(res["steady"])].astype(str).reshape(shape),
                                {"long_name": "steady-state class (periodic, period-2, "
                                              "unsettled; empty: run failed)" + where})

@@ -37,8 +37,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..params import PSI
 from .._util import as_1d
+from ..params import PSI
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd

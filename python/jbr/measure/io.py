@@ -174,7 +174,7 @@ def _read_sidecar(csv_path: Path) -> tuple[Params, dict[str, Any]]:
 
 def _read_csv(csv_path: Path) -> dict[str, np.ndarray]:
     try:
-        fh = open(csv_path, newline="", encoding="utf-8")
+        fh = open(csv_path, newline="", encoding="utf-8")  # noqa: SIM115 - closed below
     except FileNotFoundError:
         raise FileNotFoundError(f"{csv_path}: no such measurement file") from None
     with fh:

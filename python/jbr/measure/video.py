@@ -252,7 +252,7 @@ class TrackResult:
         metadata: Mapping[str, Any] | None = None,
         **fields: float,
     ) -> Measurement:
-        """This track as a :class:`Measurement` (rejected frames are gaps in z).
+        """The track as a :class:`Measurement` (rejected frames are gaps in z).
 
         Parameters
         ----------
@@ -458,45 +458,11 @@ def track_led(
         frame with a usable LED when the calibration needs one.
     """
     cv2 = _cv2()
-    if (px_per_mm is None) == (stroke_px is None):
-        raise ValueError(
-            f"px_per_mm={px_per_mm!r}, stroke_px={stroke_px!r}: give exactly "
-            f"one scale (e.g. px_per_mm={THESIS_PX_PER_MM} or "
-            "stroke_px='auto' on a full-stroke trial)"
-        )
-    if px_per_mm is not None:
-        px_per_m = _positive("px_per_mm", px_per_mm) * 1000.0
-    else:
-        stroke_m = _positive("stroke", stroke)
-        if isinstance(stroke_px, str):
-            if stroke_px != "auto":
-                raise ValueError(
-                    f"stroke_px={stroke_px!r}: must be a number of px or 'auto'"
-                )
-            px_per_m = math.nan
-        else:
-            px_per_m = _positive("stroke_px", stroke_px) / stroke_m
+    px_per_m = _scale(px_per_mm, stroke_px, stroke)
     if fps is not None:
         fps = _positive("fps", fps)
-    if channel_order not in ("bgr", "rgb"):
-        raise ValueError(f"channel_order={channel_order!r}: must be 'bgr' or 'rgb'")
-    if not (isinstance(hue_tol, (int, np.integer)) and 0 <= hue_tol < 90):
-        raise ValueError(f"hue_tol={hue_tol!r}: must be an integer in [0, 90)")
-    for key, val in (("s_min", s_min), ("v_min", v_min)):
-        if not (isinstance(val, (int, np.integer)) and 0 <= val <= 255):
-            raise ValueError(f"{key}={val!r}: must be an integer in [0, 255]")
-    if not (isinstance(min_area, (int, np.integer)) and min_area >= 1):
-        raise ValueError(f"min_area={min_area!r}: must be an integer >= 1 px")
-    if max_area is not None and not max_area >= min_area:
-        raise ValueError(f"max_area={max_area!r}: must be >= min_area={min_area}")
-    if pad is not None and not (isinstance(pad, (int, np.integer)) and pad >= 0):
-        raise ValueError(f"pad={pad!r}: must be an integer >= 0 px")
-    if max_frames is not None and not (
-        isinstance(max_frames, (int, np.integer)) and max_frames >= 1
-    ):
-        raise ValueError(f"max_frames={max_frames!r}: must be an integer >= 1")
-    if not math.isfinite(float(t0)):
-        raise ValueError(f"t0={t0!r}: must be finite")
+    _check_track_options(channel_order, hue_tol, s_min, v_min, min_area, max_area, pad,
+                         max_frames, t0)
 
     frames, count, file_fps, source, close = _frames_from(video, cv2)
     try:
@@ -534,7 +500,72 @@ def track_led(
         raise ValueError(f"{source}: no frames could be read")
     x = np.asarray(xs)
     y = np.asarray(ys)
+    px_per_m, y0 = _calibrate(y, px_per_m, stroke, y0_px, source)
+    t = float(t0) + np.arange(n) / fps
+    z = (y0 - y) / px_per_m
+    return TrackResult(
+        t=t,
+        z=z,
+        x_px=x,
+        y_px=y,
+        rejected=tuple(rejected),
+        fps=fps,
+        px_per_m=px_per_m,
+        y0_px=y0,
+        source=source,
+    )
+
+
+def _scale(px_per_mm: Any, stroke_px: Any, stroke: Any) -> float:
+    """Pixels per metre from ``px_per_mm`` or ``stroke_px`` (exactly one); NaN for
+    ``stroke_px="auto"`` (found from the track)."""
+    if (px_per_mm is None) == (stroke_px is None):
+        raise ValueError(
+            f"px_per_mm={px_per_mm!r}, stroke_px={stroke_px!r}: give exactly "
+            f"one scale (e.g. px_per_mm={THESIS_PX_PER_MM} or "
+            "stroke_px='auto' on a full-stroke trial)"
+        )
+    if px_per_mm is not None:
+        return _positive("px_per_mm", px_per_mm) * 1000.0
+    stroke_m = _positive("stroke", stroke)
+    if isinstance(stroke_px, str):
+        if stroke_px != "auto":
+            raise ValueError(f"stroke_px={stroke_px!r}: must be a number of px or 'auto'")
+        return math.nan
+    return _positive("stroke_px", stroke_px) / stroke_m
+
+
+def _check_track_options(channel_order: str, hue_tol: Any, s_min: Any, v_min: Any,
+                         min_area: Any, max_area: Any, pad: Any, max_frames: Any,
+                         t0: Any) -> None:
+    """The LED detector's options, each against what is allowed."""
+    if channel_order not in ("bgr", "rgb"):
+        raise ValueError(f"channel_order={channel_order!r}: must be 'bgr' or 'rgb'")
+    if not (isinstance(hue_tol, (int, np.integer)) and 0 <= hue_tol < 90):
+        raise ValueError(f"hue_tol={hue_tol!r}: must be an integer in [0, 90)")
+    for key, val in (("s_min", s_min), ("v_min", v_min)):
+        if not (isinstance(val, (int, np.integer)) and 0 <= val <= 255):
+            raise ValueError(f"{key}={val!r}: must be an integer in [0, 255]")
+    if not (isinstance(min_area, (int, np.integer)) and min_area >= 1):
+        raise ValueError(f"min_area={min_area!r}: must be an integer >= 1 px")
+    if max_area is not None and not max_area >= min_area:
+        raise ValueError(f"max_area={max_area!r}: must be >= min_area={min_area}")
+    if pad is not None and not (isinstance(pad, (int, np.integer)) and pad >= 0):
+        raise ValueError(f"pad={pad!r}: must be an integer >= 0 px")
+    if max_frames is not None and not (
+        isinstance(max_frames, (int, np.integer)) and max_frames >= 1
+    ):
+        raise ValueError(f"max_frames={max_frames!r}: must be an integer >= 1")
+    if not math.isfinite(float(t0)):
+        raise ValueError(f"t0={t0!r}: must be finite")
+
+
+def _calibrate(y: np.ndarray, px_per_m: float, stroke: Any, y0_px: Any, source: str
+               ) -> tuple[float, float]:
+    """(px per m, image row of z = 0): the scale from a full-stroke trial when it is
+    NaN ("auto"), the zero from the lowest tracked position unless given."""
     good = np.isfinite(y)
+    n = y.size
     if math.isnan(px_per_m):
         if good.sum() < 2:
             raise ValueError(
@@ -551,19 +582,7 @@ def track_led(
         y0 = float(y0_px)
         if not math.isfinite(y0):
             raise ValueError(f"y0_px={y0_px!r}: must be finite")
-    t = float(t0) + np.arange(n) / fps
-    z = (y0 - y) / px_per_m
-    return TrackResult(
-        t=t,
-        z=z,
-        x_px=x,
-        y_px=y,
-        rejected=tuple(rejected),
-        fps=fps,
-        px_per_m=px_per_m,
-        y0_px=y0,
-        source=source,
-    )
+    return px_per_m, y0
 
 
 def _positive(name: str, v: Any) -> float:
@@ -680,7 +699,7 @@ def _locate(
 ) -> tuple[tuple[float, float] | None, tuple[str, str]]:
     hsv = cv2.cvtColor(np.ascontiguousarray(img), to_hsv)
     mask = cv2.bitwise_or(cv2.inRange(hsv, lo1, hi1), cv2.inRange(hsv, lo2, hi2))
-    n, _labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    _n, _labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
     areas = stats[1:, cv2.CC_STAT_AREA]
     big = np.flatnonzero(areas >= min_area) + 1
     if big.size == 0:

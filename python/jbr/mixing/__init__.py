@@ -33,8 +33,19 @@ from .concentration import (
 )
 from .motion import ThresholdResult, threshold
 from .plot import plot_cv_motion, plot_frame, plot_series, plot_threshold
-from .vessel import MIN_SCORE, Marker, TrackLostError, TrackMatch, VesselBox, \
-    VesselTrack, VesselTracker, Wrap, find_vessel, find_wrap, track_vessel
+from .vessel import (
+    MIN_SCORE,
+    Marker,
+    TrackLostError,
+    TrackMatch,
+    VesselBox,
+    VesselTrack,
+    VesselTracker,
+    Wrap,
+    find_vessel,
+    find_wrap,
+    track_vessel,
+)
 from .video import read_video, to_gray, write_video
 
 __all__ = [

@@ -20,10 +20,15 @@ from typing import Any
 import numpy as np
 
 from .._util import progress_bar
-from .concentration import ConcentrationStats, _check_cell, cell_counts, histogram, \
-    resolve_threshold, stats_from_sums
-from .vessel import MIN_SCORE, Marker, VesselBox, VesselTracker, Wrap, find_wrap, \
-    resolve_marker
+from .concentration import (
+    ConcentrationStats,
+    _check_cell,
+    cell_counts,
+    histogram,
+    resolve_threshold,
+    stats_from_sums,
+)
+from .vessel import MIN_SCORE, Marker, VesselBox, VesselTracker, Wrap, find_wrap, resolve_marker
 from .video import open_frames
 
 __all__ = ["analyse", "MixingResult"]
@@ -174,8 +179,8 @@ class MixingResult:
                 continue
             if not _positive(v):
                 raise ValueError(f"{name}={v!r}; allowed: a positive duration in s")
-        n = max(1, int(round(length * self.fps)))
-        s = n if step is None else max(1, int(round(step * self.fps)))
+        n = max(1, round(length * self.fps))
+        s = n if step is None else max(1, round(step * self.fps))
         if n > self.n_frames:
             raise ValueError(f"length={length!r} s is {n} frames; allowed: at most the "
                              f"{self.n_frames} frames ({self.n_frames / self.fps:g} s)")

@@ -24,7 +24,7 @@ def _plt() -> Any:
     return plt
 
 
-def plot_frame(result: "MixingResult", *, cmap: str = "gray") -> Any:
+def plot_frame(result: MixingResult, *, cmap: str = "gray") -> Any:
     """The time-averaged frame with its row and column averages (Figures 5-10/5-11).
 
     Parameters
@@ -68,7 +68,7 @@ def plot_frame(result: "MixingResult", *, cmap: str = "gray") -> Any:
     return fig
 
 
-def plot_series(result: "MixingResult") -> Any:
+def plot_series(result: MixingResult) -> Any:
     """Per-frame CVs against time and the tracked vessel offset.
 
     Returns
@@ -92,7 +92,7 @@ def plot_series(result: "MixingResult") -> Any:
     return fig
 
 
-def plot_threshold(result: "ThresholdResult", ax: Any = None) -> Any:
+def plot_threshold(result: ThresholdResult, ax: Any = None) -> Any:
     """CV against acceleration with the fitted threshold and its interval.
 
     Returns
@@ -176,7 +176,7 @@ def plot_cv_motion(
     amplitude: Any = None,
     model: Any = None,
     a_target: float | None = 55.0,
-    threshold: "ThresholdResult | None" = None,
+    threshold: ThresholdResult | None = None,
     cv_label: str = "CV vertical",
 ) -> Any:
     """CV of each trial against the piston motion (thesis Figures 5-12 to 5-17).

@@ -105,7 +105,7 @@ class VesselBox:
             object.__setattr__(self, k, int(v))
 
     @classmethod
-    def parse(cls, value: Any, *, name: str = "vessel") -> "VesselBox":
+    def parse(cls, value: Any, *, name: str = "vessel") -> VesselBox:
         """A box from a ``VesselBox``, a 4-sequence or the text ``"x,y,w,h"``."""
         if isinstance(value, VesselBox):
             return value
@@ -159,7 +159,7 @@ class Marker:
     rows: tuple[int, int]
 
     @classmethod
-    def from_box(cls, box: Any, *, name: str = "marker") -> "Marker":
+    def from_box(cls, box: Any, *, name: str = "marker") -> Marker:
         """The marker covering a box ``(x, y, w, h)``."""
         b = VesselBox.parse(box, name=name)
         return cls(((b.x, b.x + b.w),), (b.y, b.y + b.h))
