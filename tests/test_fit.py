@@ -247,6 +247,23 @@ def test_cli_fit(tmp_path, capsys, runs):
     assert main(["fit", str(tmp_path / "nothing*.csv")]) == 2
 
 
+def test_rounding_covariance():
+    """Readings on a pixel grid are recognised (sub-pixel ones are not), and the
+    Fourier sum of the rounding covariance equals the direct double sum of the
+    sawtooth covariance step²/12·(1 - 6u(1 - u)), u = frac(Δ/step)."""
+    rng = np.random.default_rng(3)
+    z = 0.05 * np.sin(np.linspace(0, 9, 400)) + 0.06
+    assert fitmod._quantum(np.round(z / 8e-4) * 8e-4) == pytest.approx(8e-4)
+    assert fitmod._quantum(z) is None
+    assert fitmod._quantum(np.zeros(5)) is None
+    x = z / 8e-4
+    jb = rng.normal(size=(x.size, 3))
+    u = np.mod(np.subtract.outer(x, x), 1.0)
+    direct = jb.T @ ((1.0 - 6.0 * u * (1.0 - u)) / 12.0) @ jb
+    np.testing.assert_allclose(fitmod._quantisation_s(jb, x, 1.0 / 12.0), direct,
+                               rtol=0, atol=0.01 * np.abs(direct).max())
+
+
 # ------------------------------------------------------------------ coverage
 def _z2(points, n_cycles, seeds):
     """Per noise seed, δᵀΣ⁻¹δ over every fitted name (rig, lag, offsets), δ the error
@@ -276,14 +293,18 @@ def _check_chi2(z2, k):
 
 def test_uncertainties_are_honest_over_seeds():
     """CI coverage: 20 noise seeds on 2 operating points x 2 cycles, 7 parameters
-    (4 rig, lag, 2 offsets). Measured mean z²/k = 1.29 against the 99 % interval
-    0.72-1.33 (61 s on a shared core). The estimator replaced by this change
-    (Newey-West on the scores, 20 lags) gave 1.45 on 2 points x 3 cycles, 24 seeds
-    (interval 0.74-1.30). The remaining ~1.2-1.3 (also 1.19 / 1.30 / 1.29 with
-    quantised, Gaussian and AR(1) noise on 2 other points) is mostly cf, whose
-    empirical spread is 1.13-1.3x its standard error; its cause was not found (the
-    Jacobian is converged in step and the optimiser in its start); it fades with
-    longer records (1.07 in the slow version)."""
+    (4 rig, lag, 2 offsets). Measured mean z²/k = 1.21 against the 99 % interval
+    0.72-1.33 (80 s with the rest of the file on a shared core). The estimator replaced
+    by this change (Newey-West on the scores, 20 lags) gave 1.45 on 2 points x 3 cycles,
+    24 seeds (interval 0.74-1.30). Without the rounding covariance of the 0.8 mm
+    positions (fit._quantisation_s) these seeds gave 1.365, outside: the rounding error
+    is a function of the piston's height, correlated between readings at nearby heights
+    however far apart in time, which a stationary autocovariance does not see (over 600
+    seeds, linearised: 1.16 ± 0.02 without it, 1.05 with it; the fits are linear in the
+    noise to 0.001 standard errors and reach the optimum a start at the truth reaches).
+    These 20 seeds still sit high (fric_beta/fric_alpha biased by ∓0.7 standard errors
+    here, ∓0.26 over the 600: in part the same rounding at every seed where a turning
+    point dwells inside one step, which no per-record error bar can remove)."""
     z2, k = _z2(rd.POINTS[2:], 2, range(2000, 2020))
     _check_chi2(z2, k)
 
@@ -291,7 +312,10 @@ def test_uncertainties_are_honest_over_seeds():
 @pytest.mark.slow
 def test_uncertainties_are_honest_over_seeds_long():
     """The long version: 30 seeds on 4 operating points x 5 cycles (9 parameters).
-    Measured mean z²/k = 1.07 against the 99 % interval 0.79-1.24 (288 s on a shared
-    core): with longer records the short-record excess of the CI version fades."""
+    Mean z²/k = 1.00 against the 99 % interval 0.79-1.24 (linearised from each seed's
+    Jacobian and residuals at the truth; 1.08 there, 1.07 fitted, before the rounding
+    covariance; 258 s on a shared core). Over 200 other seeds 0.93 (0.99 before): the
+    rounding covariance, for a grid at an unknown phase, is a little conservative
+    here, where the grid sits at z = 0 in every seed."""
     z2, k = _z2(rd.POINTS, 5, range(3000, 3030))
     _check_chi2(z2, k)

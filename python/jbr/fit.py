@@ -110,6 +110,9 @@ class Problem:
                                for n in self.free])
         # per run, per channel: sample mask and noise level
         self.blocks: list[tuple[int, str, np.ndarray, float]] = []
+        #: per block: ``(quantum, readings)`` when the readings lie on a grid (a camera
+        #: rounding positions to whole pixels), else None (:func:`_quantum`)
+        self.quanta: list[tuple[float, np.ndarray] | None] = []
         w = dict(weights or {})
         for k in w:
             if k not in ("z", "p", "p_lower", "p_upper"):
@@ -127,6 +130,8 @@ class Problem:
                 if sigma is None:
                     sigma = max(noise_level(m.t, y), 1e-5 if c == "z" else 10.0)
                 self.blocks.append((i, c, mask, float(sigma)))
+                q = _quantum(y[mask]) if c == "z" else None
+                self.quanta.append((q, y[mask]) if q else None)
         self.n_res = sum(int(b[2].sum()) for b in self.blocks)
         if self.n_res <= len(self.free):
             raise ValueError(f"{self.n_res} residuals cannot determine {len(self.free)} "
@@ -285,7 +290,8 @@ class FitResult:
 
     ``params`` is the rig with the fitted values; ``values``/``stderr`` map each free
     name to its estimate and standard error (sandwich with each run/channel's residual
-    autocorrelation, :func:`_hac_cov`, honest under autocorrelated residuals); ``corr`` is their correlation matrix;
+    autocorrelation, and for positions rounded to a pixel grid the rounding error's
+    covariance, :func:`_hac_cov`); ``corr`` is their correlation matrix;
     ``rmse_before``/``rmse_after`` are per (run, channel) in SI units. With
     ``per_run`` nuisances, ``free`` names them ``time_offset[i]`` (run i) and
     ``run_observations`` holds each run's observation (``observation`` the shared part).
@@ -371,8 +377,42 @@ def _bandwidth(r: np.ndarray) -> int:
     return int(min(np.ceil(1.1447 * (alpha * r.size) ** (1.0 / 3.0)), r.size - 1))
 
 
-def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = None
-             ) -> np.ndarray:
+def _quantum(y: np.ndarray) -> float | None:
+    """The step of the grid the readings ``y`` lie on (positions rounded to whole
+    pixels), or None: fewer than two levels, a step at float resolution, or levels that
+    are not whole multiples of the smallest step (within 0.1 %)."""
+    u = np.unique(y[np.isfinite(y)])
+    if u.size < 2:
+        return None
+    q = float(np.min(np.diff(u)))
+    if q <= 1e-9 * max(float(np.max(np.abs(u))), 1e-300):
+        return None
+    k = (u - u[0]) / q
+    return q if float(np.max(np.abs(k - np.rint(k)))) < 1e-3 else None
+
+
+QUANT_HARMONICS = 32  # Fourier terms of the rounding-error covariance (the rest: white)
+
+
+def _quantisation_s(jb: np.ndarray, x: np.ndarray, var: float) -> np.ndarray:
+    """Σ_t Σ_s J_t J_sᵀ C(x_t − x_s) for rounding to a unit grid at an unknown phase:
+    the error of a reading is a sawtooth of the true position x (in steps), so two
+    readings Δ apart have covariance C(Δ) = var·(1 − 6u(1 − u)), u = frac(Δ), whatever
+    their time apart; var = step²/12. Summed through the Fourier series C(Δ) =
+    Σ_m 6·var/(π²m²)·cos(2πmΔ) (positive semi-definite by construction), harmonics
+    past :data:`QUANT_HARMONICS` as white noise."""
+    s = np.zeros((jb.shape[1], jb.shape[1]))
+    left = var
+    for m in range(1, QUANT_HARMONICS + 1):
+        cm = 6.0 * var / (np.pi * m) ** 2
+        a, b = jb.T @ np.cos(2 * np.pi * m * x), jb.T @ np.sin(2 * np.pi * m * x)
+        s += cm * (np.outer(a, a) + np.outer(b, b))
+        left -= cm
+    return s + left * (jb.T @ jb)
+
+
+def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = None,
+             quanta: Sequence[tuple[float, np.ndarray] | None] | None = None) -> np.ndarray:
     """Autocorrelation-consistent covariance of the least-squares estimate,
     (JᵀJ)⁻¹ S (JᵀJ)⁻¹ with S = Σ_blocks Σ_l w_l γ_l (Σ_t J_{t+l} J_tᵀ + transpose):
     γ_l the residual autocovariance of each run/channel (assumed stationary within
@@ -384,20 +424,40 @@ def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = Non
     high-leverage samples at edges and impacts, was so noisy at 20 lags that the full
     covariance was too small in its weak directions (mean δᵀΣ⁻¹δ/k = 1.60, outside the
     99 % χ² interval [0.70, 1.36]; 1.2 at 0 lags). The residual autocovariance is
-    estimated from every sample of a block instead, and the bandwidth follows it."""
+    estimated from every sample of a block instead, and the bandwidth follows it.
+
+    Rounded readings (``quanta[b] = (step, readings)`` for block b, :func:`_quantum`):
+    their error is a function of the true position, not noise in time, so it is
+    correlated between readings at nearby heights however far apart in time (the same
+    height passed at the same speed on the rise and the fall, in every cycle; the
+    ~10 ms a turning point dwells inside one step). A stationary γ_l averages those
+    few correlated stretches away (lag-1 correlation 0.04), and on 2 operating points x
+    2 cycles, 0.8 mm steps, the standard errors were too small (mean δᵀΣ⁻¹δ/k = 1.16 ±
+    0.02 over 600 seeds, time offsets' spread 1.27x their standard error). Such a
+    block takes the rounding covariance :func:`_quantisation_s` at the fitted
+    positions (readings + residuals), plus the stationary estimate scaled by the share
+    of the residual variance the rounding (step²/12) does not explain (1.05 on the
+    same 600 seeds)."""
     jtj_inv = _jtj_inv(jac)
     s = np.zeros((jac.shape[1], jac.shape[1]))
     k = 0
-    for _, _, mask, _ in blocks:
+    for b, (_, _, mask, sigma) in enumerate(blocks):
         n = int(mask.sum())
         jb, rb = jac[k:k + n], r[k:k + n]
         k += n
         nl = _bandwidth(rb) if lag is None else min(int(lag), n - 1)
-        s += (rb @ rb / n) * (jb.T @ jb)
+        sb = (rb @ rb / n) * (jb.T @ jb)
         for l in range(1, nl + 1):
             w = (1.0 - l / (nl + 1.0)) * float(rb[l:] @ rb[:-l]) / n
             m = jb[l:].T @ jb[:-l]
-            s += w * (m + m.T)
+            sb += w * (m + m.T)
+        quant = quanta[b] if quanta is not None else None
+        if quant is not None:
+            step, y = quant
+            var_q = (step / sigma) ** 2 / 12.0  # rounding variance, residual units
+            rest = max(0.0, 1.0 - var_q / max(float(rb @ rb) / n, 1e-300))
+            sb = _quantisation_s(jb, (y + sigma * rb) / step, var_q) + rest * sb
+        s += sb
     dof = max(jac.shape[0] - jac.shape[1], 1)
     return jtj_inv @ s @ jtj_inv * (jac.shape[0] / dof)
 
@@ -466,7 +526,7 @@ def optimise(prob: Problem, starts: Iterable[np.ndarray], max_nfev: int = 60
 def uncertainty(prob: Problem, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Standard errors and correlation matrix at ``theta`` (:func:`_hac_cov`)."""
     r, jmat = prob.residuals_and_jacobian(theta)
-    cov = _hac_cov(jmat, r, prob.blocks)
+    cov = _hac_cov(jmat, r, prob.blocks, quanta=prob.quanta)
     se = np.sqrt(np.clip(np.diag(cov), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)

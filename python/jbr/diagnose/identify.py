@@ -66,7 +66,9 @@ class Identifiability:
 def _covariances(prob: Any, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """HAC covariance, white-noise covariance (JᵀJ)⁻¹ and the Jacobian at ``theta``."""
     r, jac = prob.residuals_and_jacobian(theta)
-    return _hac_cov(jac, r, prob.blocks), _jtj_inv(jac), jac
+    # a problem that does not say which readings are rounded (quanta) has none
+    return (_hac_cov(jac, r, prob.blocks, quanta=getattr(prob, "quanta", None)),
+            _jtj_inv(jac), jac)
 
 
 def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequence[str],
