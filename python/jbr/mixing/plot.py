@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..metrics import A_MIX_GOOD
+
 if TYPE_CHECKING:  # pragma: no cover
     from .analysis import MixingResult
     from .motion import ThresholdResult
@@ -167,6 +169,32 @@ def _derived(src: dict[str, np.ndarray | None]) -> dict[str, np.ndarray | None]:
     return out
 
 
+def _cv_panel(ax: Any, k: str, xm: Any, xp: Any, yc: np.ndarray, yerr: Any,
+              a_target: float | None, threshold: ThresholdResult | None) -> None:
+    """One panel of :func:`plot_cv_motion`: CV against motion measure ``k``, measured
+    (filled) and model (open) joined per trial, the target and the threshold."""
+    scale = 1e3 if k == "amplitude" else 1.0
+    if xm is not None and xp is not None:
+        for i in range(yc.size):
+            ax.plot([xm[i] * scale, xp[i] * scale], [yc[i], yc[i]], color="0.7",
+                    lw=0.7, zorder=1)
+    if xm is not None:
+        ax.errorbar(xm * scale, yc, yerr=yerr, fmt="o", color="C0", ms=5, capsize=2,
+                    label="measured", zorder=3)
+    if xp is not None:
+        ax.plot(xp * scale, yc, "o", mfc="none", mec="C3", ms=6, label="model", zorder=2)
+    if a_target is not None and k != "amplitude":
+        ax.axvline(a_target, color="0.3", ls="--", lw=0.8, label=f"{a_target:g} m/s²")
+    if threshold is not None and k == "a_mix":
+        lo, hi = threshold.ci
+        if np.isfinite(lo) and np.isfinite(hi):
+            ax.axvspan(lo, hi, color="C1", alpha=0.15)
+        ax.axvline(threshold.a_threshold, color="C1",
+                   label=f"threshold {threshold.a_threshold:.3g}")
+    ax.set_xlabel(_LABELS[k])
+    ax.legend(fontsize="x-small", loc="best")
+
+
 def plot_cv_motion(
     cv: Any,
     *,
@@ -175,7 +203,7 @@ def plot_cv_motion(
     a_down: Any = None,
     amplitude: Any = None,
     model: Any = None,
-    a_target: float | None = 55.0,
+    a_target: float | None = A_MIX_GOOD,
     threshold: ThresholdResult | None = None,
     cv_label: str = "CV vertical",
 ) -> Any:
@@ -239,29 +267,7 @@ def plot_cv_motion(
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.6 * nrow), squeeze=False,
                              sharey=True, layout="constrained")
     for ax, k in zip(axes.flat, keys):
-        scale = 1e3 if k == "amplitude" else 1.0
-        xm, xp = meas.get(k), mod.get(k)
-        if xm is not None and xp is not None:
-            for i in range(n):
-                ax.plot([xm[i] * scale, xp[i] * scale], [yc[i], yc[i]], color="0.7",
-                        lw=0.7, zorder=1)
-        if xm is not None:
-            ax.errorbar(xm * scale, yc, yerr=yerr, fmt="o", color="C0", ms=5, capsize=2,
-                        label="measured", zorder=3)
-        if xp is not None:
-            ax.plot(xp * scale, yc, "o", mfc="none", mec="C3", ms=6, label="model",
-                    zorder=2)
-        if a_target is not None and k != "amplitude":
-            ax.axvline(a_target, color="0.3", ls="--", lw=0.8,
-                       label=f"{a_target:g} m/s²")
-        if threshold is not None and k == "a_mix":
-            lo, hi = threshold.ci
-            if np.isfinite(lo) and np.isfinite(hi):
-                ax.axvspan(lo, hi, color="C1", alpha=0.15)
-            ax.axvline(threshold.a_threshold, color="C1",
-                       label=f"threshold {threshold.a_threshold:.3g}")
-        ax.set_xlabel(_LABELS[k])
-        ax.legend(fontsize="x-small", loc="best")
+        _cv_panel(ax, k, meas.get(k), mod.get(k), yc, yerr, a_target, threshold)
     for ax in axes.flat[len(keys):]:
         ax.set_visible(False)
     for row in axes:
