@@ -348,10 +348,21 @@ class FitResult:
         return pd.DataFrame(rows)
 
     def plot(self, runs: Sequence[int] | None = None) -> Any:
-        """Measured, initial and fitted traces per run (z and both pressures)."""
+        """Measured, initial and fitted traces per run (z and both pressures), each run
+        observed with its own fitted observation (per-run camera offsets included)."""
         from .plot import fit_overlay
 
-        return fit_overlay(self, runs=runs)
+        ms = self.measurements
+        idx = list(range(len(ms))) if runs is None else list(runs)
+        starts = [self.base.replace(**ms[i].operating_point) for i in idx]
+        fitted = [self.params.replace(**ms[i].operating_point) for i in idx]
+        t_end = [float(ms[i].t[-1]) + 0.01 for i in idx]
+        sims = simulate_batch(starts + fitted, t_end=t_end * 2, sample_dt=2e-4, throw=False)
+        obs = getattr(self, "run_observations", None) or (self.observation,) * len(ms)
+        pre = [observe(sims[k], ms[i].t, Observation()) if sims[k].success else None
+               for k, i in enumerate(idx)]
+        post = [observe(sims[len(idx) + k], ms[i].t, obs[i]) for k, i in enumerate(idx)]
+        return fit_overlay([ms[i] for i in idx], pre, post, names=[f"run {i}" for i in idx])
 
 
 def _jtj_inv(jac: np.ndarray) -> np.ndarray:

@@ -233,36 +233,27 @@ def sweep(ds: Any, x: str, hue: str | None = None, var: str = "a_mix", ax: Any =
     return fig
 
 
-def fit_overlay(result: Any, runs: Any = None) -> Any:
+def fit_overlay(measurements: Any, start: Any, fitted: Any, names: Any = None) -> Any:
     """Measured (dots), initial (dashed) and fitted (line) traces of a fit, one row per
-    run: z (mm) and, where measured, the chamber pressures (psig)."""
+    run: z (mm) and, where measured, the chamber pressures (psig).
+
+    ``start`` and ``fitted`` hold, per measurement, the observed model channels
+    (``{"z": ..., "p_lower": ..., "p_upper": ...}`` at the measurement's times) or None
+    where the model could not be run; ``FitResult.plot`` computes them."""
     plt = _plt()
-    from .observe import observe
-    from .simulate import simulate_batch
-
-    ms = result.measurements
-    idx = list(range(len(ms))) if runs is None else list(runs)
-    has_p = any(getattr(ms[i], "p_lower", None) is not None for i in idx)
+    ms = list(measurements)
+    has_p = any(getattr(m, "p_lower", None) is not None for m in ms)
     ncol = 2 if has_p else 1
-    fig, axes = plt.subplots(len(idx), ncol, figsize=(6.5 * ncol, 2.6 * len(idx)),
+    fig, axes = plt.subplots(len(ms), ncol, figsize=(6.5 * ncol, 2.6 * len(ms)),
                              squeeze=False, constrained_layout=True)
-    starts = [result.base.replace(**ms[i].operating_point) for i in idx]
-    fitted = [result.params.replace(**ms[i].operating_point) for i in idx]
-    t_end = [float(ms[i].t[-1]) + 0.01 for i in idx]
-    sims = simulate_batch(starts + fitted, t_end=t_end * 2, sample_dt=2e-4, throw=False)
-    from .observe import Observation
-
-    for row, i in enumerate(idx):
-        m = ms[i]
-        pre = observe(sims[row], m.t, Observation()) if sims[row].success else None
-        post = observe(sims[len(idx) + row], m.t, result.observation)
+    for row, (m, pre, post) in enumerate(zip(ms, start, fitted)):
         ax = axes[row][0]
         ax.plot(m.t, m.z * 1e3, ".", ms=1.5, color="k", label="measured")
         if pre is not None:
             ax.plot(m.t, pre["z"] * 1e3, "--", lw=0.8, color="tab:grey", label="start")
         ax.plot(m.t, post["z"] * 1e3, lw=1.0, color="tab:red", label="fitted")
         ax.set_ylabel("z (mm)")
-        ax.set_title(m.name or f"run {i}", fontsize="small")
+        ax.set_title(m.name or (names[row] if names else f"run {row}"), fontsize="small")
         if row == 0:
             ax.legend(fontsize="x-small", loc="upper right")
         if ncol == 2:
