@@ -43,7 +43,8 @@ from typing import Any
 import numpy as np
 
 from ..params import FIELD_NAMES, Params
-from .measurement import CHANNELS, OPERATING_POINT, Measurement
+from ._format import FORMAT, VERSION, csv_file_path, write_measurement
+from .measurement import CHANNELS, Measurement
 
 __all__ = [
     "read_measurement",
@@ -53,8 +54,6 @@ __all__ = [
     "VERSION",
 ]
 
-FORMAT = "jbr.measurement"
-VERSION = 1
 _SIDECAR_KEYS = ("format", "version", "params", "metadata")
 _SIDECAR_EXAMPLE = (
     '{"params": {"p_feed": 172368.93, "frequency": 5.3, '
@@ -62,50 +61,6 @@ _SIDECAR_EXAMPLE = (
 )
 
 PathLike = str | os.PathLike
-
-
-def _csv_path(path: PathLike) -> Path:
-    p = Path(path)
-    if p.suffix.lower() == ".json":
-        return p.with_suffix(".csv")
-    if p.suffix == "":
-        return p.with_suffix(".csv")
-    if p.suffix.lower() != ".csv":
-        raise ValueError(
-            f"path={str(path)!r}: a measurement is a .csv file (with a "
-            f".json sidecar); got suffix {p.suffix!r}"
-        )
-    return p
-
-
-def write_measurement(m: Measurement, path: PathLike) -> Path:
-    """Write ``m`` as ``<path>.csv`` + ``<path>.json``; returns the CSV path.
-
-    The CSV holds the channels present with full float precision (gaps in z as
-    empty cells); the sidecar holds the operating point and every
-    :class:`jbr.Params` field that differs from its default, plus ``m.metadata``.
-    """
-    csv_path = _csv_path(path)
-    side = csv_path.with_suffix(".json")
-    cols = [c for c in CHANNELS if getattr(m, c) is not None]
-    arrays = [getattr(m, c) for c in cols]
-    with open(csv_path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(cols)
-        for row in zip(*arrays, strict=True):
-            w.writerow(["" if math.isnan(v) else repr(float(v)) for v in row])
-    default = Params().to_dict()
-    pd_ = m.params.to_dict()
-    params = {k: pd_[k] for k in OPERATING_POINT}
-    params.update({k: v for k, v in pd_.items() if k not in params and v != default[k]})
-    doc = {
-        "format": FORMAT,
-        "version": VERSION,
-        "params": params,
-        "metadata": dict(m.metadata),
-    }
-    side.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
-    return csv_path
 
 
 def _read_sidecar(csv_path: Path) -> tuple[Params, dict[str, Any]]:
@@ -258,7 +213,7 @@ def read_measurement(path: PathLike) -> Measurement:
         check of :class:`Measurement` and :class:`jbr.Params`; the message starts
         with the file (and line) at fault.
     """
-    csv_path = _csv_path(path)
+    csv_path = csv_file_path(path)
     if not csv_path.is_file():
         raise FileNotFoundError(f"{csv_path}: no such measurement file")
     params, meta = _read_sidecar(csv_path)

@@ -19,6 +19,7 @@ import numpy as np
 
 from .._util import as_1d
 from ..params import PSI, Params
+from ._format import CHANNELS, OPERATING_POINT, write_measurement
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -27,10 +28,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["Measurement", "OPERATING_POINT", "CHANNELS", "UNITS"]
 
-#: The Params fields that make up the operating point of a run.
-OPERATING_POINT: tuple[str, ...] = ("p_feed", "frequency", "m_load", "duty")
-#: Data channels in file order; ``t`` and ``z`` are required.
-CHANNELS: tuple[str, ...] = ("t", "z", "p_lower", "p_upper")
 #: Units of the channels (SI; pressures absolute).
 UNITS: dict[str, str] = {
     "t": "s",
@@ -301,8 +298,6 @@ class Measurement:
 
         See :func:`jbr.read_measurement` for the format. Returns the CSV path.
         """
-        from .io import write_measurement
-
         return write_measurement(self, path)
 
     def plot(self, axes: Sequence[Any] | None = None) -> Figure:
