@@ -319,3 +319,10 @@ def test_uncertainties_are_honest_over_seeds_long():
     here, where the grid sits at z = 0 in every seed."""
     z2, k = _z2(rd.POINTS, 5, range(3000, 3030))
     _check_chi2(z2, k)
+
+
+def test_notebook_html(result):
+    html = result._repr_html_()
+    assert html.startswith("<table") and "std err" in html and "RMSE per run" in html
+    for n in result.free:
+        assert f">{n}<" in html

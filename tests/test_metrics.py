@@ -224,3 +224,11 @@ def test_impact_speed_of_a_dropped_piston(beta, h):
 def test_bad_initial_state(y0, match):
     with pytest.raises(ValueError, match=match):
         jbr.simulate(t_end=0.01, y0=y0)
+
+
+def test_notebook_html_of_metrics():
+    m = jbr.metrics(jbr.simulate(jbr.Params(**ARTEFACT)))
+    html = m._repr_html_()
+    assert html.startswith("<table") and "a_mix" in html and "per measured cycle" in html
+    assert html.count("<tr>") == 1 + 14 + 1 + 5  # header, 14 rows, header, 5 cycles
+    assert f"{m.a_mix:.4g}" in html

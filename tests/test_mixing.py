@@ -539,6 +539,8 @@ def test_result_converters_and_repr() -> None:
     res = analyse(frames, vessel="auto", margin=3, fps=500.0)
     r = repr(res)
     assert "9 frames at 500 fps" in r and "CV vertical" in r
+    html = res._repr_html_()  # a Jupyter cell's table
+    assert html.startswith("<table") and "CV vertical" in html and f"{res.cv_vertical:.4g}" in html
     df = res.to_pandas()
     assert list(df.columns) == ["offset_px", "match_score", *KEYS]
     assert df.index.name == "time_s"

@@ -331,6 +331,24 @@ class FitResult:
             lines.append(f"    {name:14s} {c:8s} {b * f:9.3f} -> {a * f:9.3f} {unit}")
         return "\n".join(lines)
 
+    def _repr_html_(self) -> str:
+        from ._repr_html import table
+
+        rows = [(n, getattr(self.base, n) if n in FIELDS else 0.0, self.values[n],
+                 self.stderr[n]) for n in self.free]
+        rmse = []
+        for (i, c), b in self.rmse_before.items():
+            unit, f = ("mm", 1e3) if c == "z" else ("kPa", 1e-3)
+            name = getattr(self.measurements[i], "name", "") or f"run {i}"
+            rmse.append((f"{name} {c} ({unit})", b * f, self.rmse_after[(i, c)] * f))
+        state = "converged" if self.success else "NOT converged"
+        return (table(f"FitResult: {state}", rows,
+                      header=("parameter", "start", "fitted", "std err"),
+                      note=f"{len(self.measurements)} runs, {self.n_starts} starts, "
+                           f"{self.n_simulations} simulations; {self.message}")
+                + table("RMSE per run and channel", rmse,
+                        header=("run, channel", "before", "after")))
+
     def table(self):
         """Fitted values, standard errors and relative errors as a DataFrame."""
         import pandas as pd
