@@ -93,8 +93,8 @@ void bind_flow(py::module_& m) {
         py::arg("x"), py::arg("rh"), py::arg("a_tube"), py::arg("a_eq_lower"),
         py::arg("a_eq_upper"), py::arg("cf"),
         "Per spool position: (mode_L, cf*A_path_L, mode_U, cf*A_path_U).");
-    m.def("port_equivalent_area", &jbr::port_equivalent_area, py::arg("a_port"),
-          py::arg("a_tube"), py::arg("a_piston"),
+    m.def("port_equivalent_area", &jbr::port_equivalent_area, py::arg("a_port"), py::arg("a_tube"),
+          py::arg("a_piston"),
           "A_eq = A_port / sqrt(zeta), m^2 (a_piston: the chamber's piston area, A_L or A_U).");
     m.def(
         "spool_position",

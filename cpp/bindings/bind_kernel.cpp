@@ -20,8 +20,8 @@ void check_params(const Params2D& params) {
                                     std::to_string(jbr::kNumParams) + ")");
 }
 
-py::dict run_batch(const Params2D& params, double dt, long sample_every,
-                   const Longs& n_samples, int threads, std::optional<Params2D> y0) {
+py::dict run_batch(const Params2D& params, double dt, long sample_every, const Longs& n_samples,
+                   int threads, std::optional<Params2D> y0) {
     check_params(params);
     if (y0 && (y0->ndim() != 2 || y0->shape(0) != params.shape(0) || y0->shape(1) != 4))
         throw std::invalid_argument("y0 must have shape (n_runs, 4): z, v, p_lower, p_upper");
@@ -65,8 +65,8 @@ py::dict run_batch(const Params2D& params, double dt, long sample_every,
     return out;
 }
 
-py::array_t<double> rhs(const Params2D& params, const std::vector<double>& y, double x,
-                        double gdl, double gdu) {
+py::array_t<double> rhs(const Params2D& params, const std::vector<double>& y, double x, double gdl,
+                        double gdu) {
     check_params(params);
     if (params.shape(0) != 1) throw std::invalid_argument("rhs takes one parameter row");
     if (y.size() != jbr::S_M)
@@ -79,12 +79,12 @@ py::array_t<double> valve_kink_times(const Params2D& params, double t_end) {
     check_params(params);
     if (params.shape(0) != 1) throw std::invalid_argument("valve_kink_times takes one row");
     const double* p = params.data();
-    const jbr::FlowTable table = jbr::FlowTable::build(jbr::FlowLaw::Nozzle, p[jbr::P_r_lin],
-                                                       p[jbr::P_iso_b]);
+    const jbr::FlowTable table =
+        jbr::FlowTable::build(jbr::FlowLaw::Nozzle, p[jbr::P_r_lin], p[jbr::P_iso_b]);
     const jbr::RunConst rc = jbr::RunConst::make(p, table, 0);
     const jbr::Spool sp(rc.period, rc.duty, rc.dead, rc.travel, rc.spool_time);
-    return to_numpy(jbr::valve_kink_times(sp, jbr::valve_kink_positions(rc.valve, rc.travel),
-                                          t_end));
+    return to_numpy(
+        jbr::valve_kink_times(sp, jbr::valve_kink_positions(rc.valve, rc.travel), t_end));
 }
 
 }  // namespace
@@ -100,8 +100,8 @@ void bind_kernel(py::module_& m) {
           py::arg("n_samples"), py::arg("threads") = 0, py::arg("y0") = py::none(),
           "Integrate every parameter row with fixed-step RK4; flat channels + offsets. "
           "y0: optional (n_runs, 4) initial states (z, v, p_lower, p_upper).");
-    m.def("rhs", &rhs, py::arg("params"), py::arg("y"), py::arg("x"), py::arg("gv_lower_delayed") = 0.0,
-          py::arg("gv_upper_delayed") = 0.0,
+    m.def("rhs", &rhs, py::arg("params"), py::arg("y"), py::arg("x"),
+          py::arg("gv_lower_delayed") = 0.0, py::arg("gv_upper_delayed") = 0.0,
           "Model RHS at state y=(z, v, p_L, p_U, p_s) and spool position x (m): "
           "(dz, dv, dp_L, dp_U, dp_s, G_v lower, G_v upper, feed mass flow).");
     m.def("valve_kink_times", &valve_kink_times, py::arg("params"), py::arg("t_end"),

@@ -84,8 +84,8 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
         }
         if (consts[i].delay != 0.0 && consts[i].tau < spec.dt)
             throw std::invalid_argument(
-                "run " + std::to_string(i) + ": tube_delay needs dt < tube_l/c = " +
-                std::to_string(consts[i].tau) + " s");
+                "run " + std::to_string(i) +
+                ": tube_delay needs dt < tube_l/c = " + std::to_string(consts[i].tau) + " s");
     }
     std::vector<RunSink> sinks(n);
     for (long i = 0; i < n; ++i) {
@@ -95,17 +95,16 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     // longest runs first, so the runs of a block end together
     std::vector<long> order(n);
     std::iota(order.begin(), order.end(), 0L);
-    std::stable_sort(order.begin(), order.end(), [&](long a, long b) {
-        return spec.n_samples[a] > spec.n_samples[b];
-    });
+    std::stable_sort(order.begin(), order.end(),
+                     [&](long a, long b) { return spec.n_samples[a] > spec.n_samples[b]; });
     std::vector<double*> chan(kNumChannels);
     for (int c = 0; c < kNumChannels; ++c) chan[c] = res.chan[c].data();
 
     // Block plan: wide blocks (more work per dependency chain, measured faster) while
     // every thread still gets one, then narrow ones. A lane's arithmetic is the same at
     // either width, so the plan never changes a run's result.
-    int n_threads = spec.threads > 0 ? spec.threads
-                                     : static_cast<int>(std::thread::hardware_concurrency());
+    int n_threads =
+        spec.threads > 0 ? spec.threads : static_cast<int>(std::thread::hardware_concurrency());
     n_threads = std::max(1, n_threads);
     struct Block {
         long start;
@@ -119,9 +118,9 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
         const long left = n - k;
         const long per_thread = (left + n_threads - 1) / n_threads;
         const int w = left >= static_cast<long>(kWideLanes) * n_threads ? kWideLanes
-                      : per_thread > kSmallLanes                         ? kLanes
-                      : per_thread > kSingleLane                         ? kSmallLanes
-                                                                         : kSingleLane;
+                      : per_thread > kSmallLanes                        ? kLanes
+                      : per_thread > kSingleLane                        ? kSmallLanes
+                                                                        : kSingleLane;
         blocks.push_back({k, w});
         k += w;
     }
@@ -141,8 +140,7 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
                 out[l] = nullptr;
             }
         }
-        BlockIntegrator<W>(runs, out, spec.dt, spec.sample_every, chan.data(), flat.data())
-            .run();
+        BlockIntegrator<W>(runs, out, spec.dt, spec.sample_every, chan.data(), flat.data()).run();
     };
     std::atomic<long> next{0};
     auto worker = [&]() {
@@ -184,8 +182,7 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     }
 }
 
-std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl,
-                               double gdu) {
+std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl, double gdu) {
     const FlowTable table = FlowTable::build(
         p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle, p[P_r_lin], p[P_iso_b]);
     const RunConst rc = RunConst::make(p, table, 0);

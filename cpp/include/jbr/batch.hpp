@@ -16,10 +16,10 @@ namespace jbr {
 struct BatchSpec {
     const double* params = nullptr;  // n_runs × kNumParams, row-major
     long n_runs = 0;
-    double dt = 2.5e-5;              // s (python/jbr/simulate.py DEFAULT_DT)
-    long sample_every = 50;          // steps per output sample
+    double dt = 2.5e-5;               // s (python/jbr/simulate.py DEFAULT_DT)
+    long sample_every = 50;           // steps per output sample
     const long* n_samples = nullptr;  // per run, ≥ 1
-    int threads = 0;                 // 0 = all hardware threads
+    int threads = 0;                  // 0 = all hardware threads
     // n_runs × 4 initial states (z m, v m/s, p_L, p_U Pa abs); null: MODEL.md §7's
     const double* y0 = nullptr;
 };
@@ -31,8 +31,8 @@ struct BatchResult {
     std::vector<int> status;
     std::vector<double> fail_time;
     std::vector<std::string> message;
-    std::vector<StopEvent> events;  // every run's end-stop events, run after run
-    std::vector<long> event_offset;  // start of run i in events
+    std::vector<StopEvent> events;       // every run's end-stop events, run after run
+    std::vector<long> event_offset;      // start of run i in events
     std::vector<long> n_substeps;        // per run: sub-steps landing on valve kinks
     std::vector<long> n_contact_splits;  // per run: steps split at a stop entry
 };
@@ -46,7 +46,6 @@ void run_batch(const BatchSpec& spec, BatchResult& res);
 // with delayed valve flows gdl/gdu for the tube_delay effect. Returns dy (5: without the
 // supply-mass quadrature) followed by the valve flows G_v into the lower and upper
 // chamber and the mass flow drawn from the feed (kg/s).
-std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl,
-                               double gdu);
+std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl, double gdu);
 
 }  // namespace jbr

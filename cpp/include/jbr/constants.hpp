@@ -4,10 +4,10 @@
 
 namespace jbr {
 
-constexpr double kGamma = 1.4;     // heat-capacity ratio
-constexpr double kR = 287.0;       // J/(kg K)
-constexpr double kG = 9.81;        // m/s^2
-constexpr double kMu = 1.81e-5;    // Pa s
+constexpr double kGamma = 1.4;   // heat-capacity ratio
+constexpr double kR = 287.0;     // J/(kg K)
+constexpr double kG = 9.81;      // m/s^2
+constexpr double kMu = 1.81e-5;  // Pa s
 constexpr double kPi = 3.14159265358979323846;
 
 // eq. 3-6c, critical pressure ratio (2/(γ+1))^(γ/(γ−1)) ≈ 0.5283

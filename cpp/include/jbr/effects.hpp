@@ -27,9 +27,9 @@ inline Vec<W> mass_flow_block(const Vec<W>& p1, const Vec<W>& p2, const Vec<W>& 
     const double c1 = kC1;
     Vec<W> g;
     for (int l = 0; l < W; ++l) {
-        const double psi = FlowTable::table_lookup(r[l], t.s_lo[l], t.inv_h[l], t.umax[l],
-                                                   t.imax[l], t.b[l], t.r_lin[l],
-                                                   t.tail_k[l], t.data + t.off[l], c1);
+        const double psi =
+            FlowTable::table_lookup(r[l], t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l], t.b[l],
+                                    t.r_lin[l], t.tail_k[l], t.data + t.off[l], c1);
         const double m = cf_area[l] * psi * pu[l] * inv_sqrt_t[l];
         g[l] = p1[l] >= p2[l] ? m : -m;
     }
@@ -48,9 +48,9 @@ inline Vec<W> valve_flow_block(const Vec<W>& p_ch, const Vec<W>& inv_ch, const V
         const bool out = p_ch[l] >= p_far[l];
         const double pu = out ? p_ch[l] : p_far[l];
         const double r = out ? p_far[l] * inv_ch[l] : p_ch[l] * inv_far[l];
-        const double psi = FlowTable::table_lookup(r, t.s_lo[l], t.inv_h[l], t.umax[l],
-                                                   t.imax[l], t.b[l], t.r_lin[l],
-                                                   t.tail_k[l], t.data + t.off[l], c1);
+        const double psi =
+            FlowTable::table_lookup(r, t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l], t.b[l],
+                                    t.r_lin[l], t.tail_k[l], t.data + t.off[l], c1);
         const double m = cf_area[l] * psi * pu * inv_sqrt_t[l];
         g[l] = out ? m : -m;
     }

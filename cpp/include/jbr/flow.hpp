@@ -39,9 +39,8 @@ struct FlowTable {
     // ψ(r) from a table y[0..imax+1] on s = s_lo + i/inv_h: the one formula the kernel
     // uses everywhere. Branch-free apart from selects, so a loop over lanes vectorises
     // (a gather for the two table values).
-    static double table_lookup(double r, double s_lo, double inv_h, double umax, int imax,
-                               double b, double r_lin, double tail_k, const double* y,
-                               double c1) {
+    static double table_lookup(double r, double s_lo, double inv_h, double umax, int imax, double b,
+                               double r_lin, double tail_k, const double* y, double c1) {
         const double s = std::sqrt(std::max(1.0 - r, 0.0));
         const double u = std::min(std::max((s - s_lo) * inv_h, 0.0), umax);
         const int i = std::min(static_cast<int>(u), imax);

@@ -105,14 +105,15 @@ struct BlockConst {
 
     void set(int l, const RunConst& c) {
 #define JBR_SET(f) f[l] = c.f;
-        JBR_SET(p_reg) JBR_SET(p_atm) JBR_SET(inv_sqrt_t) JBR_SET(rt) JBR_SET(a_l)
-        JBR_SET(a_u) JBR_SET(a_r) JBR_SET(inv_m) JBR_SET(vd_l) JBR_SET(vd_u)
-        JBR_SET(stroke) JBR_SET(k_in) JBR_SET(k_out) JBR_SET(k_vol) JBR_SET(beta)
-        JBR_SET(alpha) JBR_SET(alpha_is_one) JBR_SET(fc) JBR_SET(inv_veps)
-        JBR_SET(stop_k) JBR_SET(stop_c) JBR_SET(leak_x) JBR_SET(leak_r)
-        JBR_SET(rt_over_vs) JBR_SET(sup_area) JBR_SET(droop) JBR_SET(delay) JBR_SET(tau)
+        JBR_SET(p_reg)
+        JBR_SET(p_atm) JBR_SET(inv_sqrt_t) JBR_SET(rt) JBR_SET(a_l) JBR_SET(a_u) JBR_SET(a_r)
+            JBR_SET(inv_m) JBR_SET(vd_l) JBR_SET(vd_u) JBR_SET(stroke) JBR_SET(k_in) JBR_SET(k_out)
+                JBR_SET(k_vol) JBR_SET(beta) JBR_SET(alpha) JBR_SET(alpha_is_one) JBR_SET(fc)
+                    JBR_SET(inv_veps) JBR_SET(stop_k) JBR_SET(stop_c) JBR_SET(leak_x)
+                        JBR_SET(leak_r) JBR_SET(rt_over_vs) JBR_SET(sup_area) JBR_SET(droop)
+                            JBR_SET(delay) JBR_SET(tau)
 #undef JBR_SET
-        inv_p_reg[l] = 1.0 / c.p_reg;
+                                inv_p_reg[l] = 1.0 / c.p_reg;
         inv_p_atm[l] = 1.0 / c.p_atm;
         ka[l] = c.tube.ka;
         lam[l] = c.tube.lam;
@@ -213,10 +214,8 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     const Vec<W> vol_l = c.vd_l + c.a_l * z, vol_u = c.vd_u - c.a_u * z;  // m³
     const Vec<W> dvol_l = c.a_l * v, dvol_u = -c.a_u * v;                 // m³/s
     const Vec<W> inv_vv = (vol_l * vol_u).inverse();  // one division for both volumes
-    out.dy[S_PL] = chamber_dpdt<W>(pl, vol_u * inv_vv, dvol_l, g_l, c.rt, c.k_in, c.k_out,
-                                   c.k_vol);
-    out.dy[S_PU] = chamber_dpdt<W>(pu, vol_l * inv_vv, dvol_u, g_u, c.rt, c.k_in, c.k_out,
-                                   c.k_vol);
+    out.dy[S_PL] = chamber_dpdt<W>(pl, vol_u * inv_vv, dvol_l, g_l, c.rt, c.k_in, c.k_out, c.k_vol);
+    out.dy[S_PU] = chamber_dpdt<W>(pu, vol_l * inv_vv, dvol_u, g_u, c.rt, c.k_in, c.k_out, c.k_vol);
 
     // §8 supply droop (the supply sees the flow at the valve, before the tube); §9 air
     // consumption: the feed delivers the inflow passages' G_v, or with supply droop the
@@ -232,8 +231,7 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     }
 
     // §7 piston
-    const Vec<W> ff = friction<W>(v, c.beta, c.alpha, c.alpha_is_one, c.fc, c.inv_veps,
-                                  c.any_pow);
+    const Vec<W> ff = friction<W>(v, c.beta, c.alpha, c.alpha_is_one, c.fc, c.inv_veps, c.any_pow);
     const Vec<W> fs = stop_force<W>(z, v, c.stop_k, c.stop_c, c.stroke, contact);
     out.dy[S_Z] = v;
     out.dy[S_V] = (pl * c.a_l - pu * c.a_u - c.p_atm * c.a_r - ff + fs) * c.inv_m - kG;

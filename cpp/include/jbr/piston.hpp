@@ -31,8 +31,8 @@ inline Vec<W> friction(const Vec<W>& v, const Vec<W>& beta, const Vec<W>& alpha,
 enum ContactMode : int { kContactAuto = 0, kContactFree = 1, kContactBottom = 2, kContactTop = 3 };
 
 template <int W>
-inline Vec<W> stop_force(const Vec<W>& z, const Vec<W>& v, const Vec<W>& k,
-                         const Vec<W>& c, const Vec<W>& stroke, const Vec<W>& mode) {
+inline Vec<W> stop_force(const Vec<W>& z, const Vec<W>& v, const Vec<W>& k, const Vec<W>& c,
+                         const Vec<W>& stroke, const Vec<W>& mode) {
     Vec<W> f;
     for (int l = 0; l < W; ++l) {
         const double lo = std::max(0.0, -k[l] * z[l] - c[l] * v[l]);

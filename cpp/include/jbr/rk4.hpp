@@ -40,7 +40,7 @@ struct RunSink {
 
 template <int W>
 class BlockIntegrator {
-   public:
+ public:
     BlockIntegrator(const std::array<const RunConst*, W>& runs,
                     const std::array<RunSink*, W>& sinks, double dt, long sample_every,
                     double* const* chan, const double* tables)
@@ -113,8 +113,8 @@ class BlockIntegrator {
             const std::array<Spool, W> spool_at_t = spool_;
             valve_at(th, vh);
             valve_at(tn, vn);
-            stages(y, k1, Vec<W>::Constant(dt_), Vec<W>::Constant(th), Vec<W>::Constant(tn),
-                   vh, vn, auto_mode, yt);
+            stages(y, k1, Vec<W>::Constant(dt_), Vec<W>::Constant(th), Vec<W>::Constant(tn), vh, vn,
+                   auto_mode, yt);
             std::array<bool, W> kinked{}, plain{};
             bool any_kink = false;
             const double eps = 1e-6 * dt_;  // a kink this close to the grid is on it
@@ -148,7 +148,7 @@ class BlockIntegrator {
         }
     }
 
-   private:
+ private:
     // Where a lane's piston enters an end stop during its step from t0 to t1 (y0 → y1;
     // the damping term makes the stop force jump there), redo that lane's step as two
     // RK4 sub-steps split at the crossing (located by linear interpolation of z): free up
@@ -168,8 +168,8 @@ class BlockIntegrator {
             const bool bottom = z0 >= 0.0 && z1 < 0.0;
             const bool upper = z0 <= top && z1 > top;
             if (!lanes[l] || !(bottom || upper) || !std::isfinite(z1)) continue;
-            const double theta = crossing(z0, z1, y0[S_V][l] * h[l], y1[S_V][l] * h[l],
-                                          bottom ? 0.0 : top);
+            const double theta =
+                crossing(z0, z1, y0[S_V][l] * h[l], y1[S_V][l] * h[l], bottom ? 0.0 : top);
             h1[l] = theta * h[l];
             mode1[l] = kContactFree;
             mode2[l] = bottom ? kContactBottom : kContactTop;
@@ -186,9 +186,9 @@ class BlockIntegrator {
             if (!split[l]) continue;
             for (int s = 0; s < kNumStates; ++s) y1[s][l] = yb[s][l];
             if (sinks_[l])  // §9 impact: the entry speed at the split instant
-                sinks_[l]->events.push_back({tm[l], std::abs(ya[S_V][l]),
-                                             mode2[l] == kContactBottom ? kBottomEntry
-                                                                        : kTopEntry});
+                sinks_[l]->events.push_back(
+                    {tm[l], std::abs(ya[S_V][l]),
+                     mode2[l] == kContactBottom ? kBottomEntry : kTopEntry});
         }
     }
 
@@ -382,10 +382,9 @@ class BlockIntegrator {
 
     static bool same_valve(const RunConst& a, const RunConst& b) {
         return a.period == b.period && a.duty == b.duty && a.dead == b.dead &&
-               a.travel == b.travel && a.spool_time == b.spool_time &&
-               a.valve.rh == b.valve.rh && a.valve.a_tube == b.valve.a_tube &&
-               a.valve.a_eq_l == b.valve.a_eq_l && a.valve.a_eq_u == b.valve.a_eq_u &&
-               a.valve.cf == b.valve.cf;
+               a.travel == b.travel && a.spool_time == b.spool_time && a.valve.rh == b.valve.rh &&
+               a.valve.a_tube == b.valve.a_tube && a.valve.a_eq_l == b.valve.a_eq_l &&
+               a.valve.a_eq_u == b.valve.a_eq_u && a.valve.cf == b.valve.cf;
     }
 
     void valve_lane(int l, double t, ValveLanes<W>& out) {
@@ -429,8 +428,8 @@ class BlockIntegrator {
     std::array<bool, W> cached_{};
     std::array<ValveState, W> last_state_{};
     FlowHistory<W> hl_, hu_;
-    std::array<KinkStream, W> kinks_{};           // valve kink instants per lane, s
-    std::array<int, W> leader_{};                 // first lane with the same valve law
+    std::array<KinkStream, W> kinks_{};  // valve kink instants per lane, s
+    std::array<int, W> leader_{};        // first lane with the same valve law
 };
 
 }  // namespace jbr

@@ -24,8 +24,8 @@ struct TubeConst {
 
 // Flow reaching the chamber, φ·g, across a block of lanes (kg/s); inv_p = 1/p_ch.
 template <int W>
-inline Vec<W> attenuate(const Vec<W>& g, const Vec<W>& inv_p, const Vec<W>& ka,
-                        const Vec<W>& lam, const Vec<W>& turb, const Vec<W>& re_k) {
+inline Vec<W> attenuate(const Vec<W>& g, const Vec<W>& inv_p, const Vec<W>& ka, const Vec<W>& lam,
+                        const Vec<W>& turb, const Vec<W>& re_k) {
     Vec<W> rt;
     for (int l = 0; l < W; ++l) {
         const double re = re_k[l] * std::abs(g[l]);

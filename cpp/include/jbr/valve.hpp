@@ -67,8 +67,8 @@ inline double segment_area(double h, double rh) {
 // port → chamber, ζ referenced to the port velocity): A_eq = A_port / sqrt(ζ), m².
 // a_piston is the chamber's own piston area: A_L for the lower, A_U for the upper (§5).
 inline double port_equivalent_area(double a_port, double a_tube, double a_piston) {
-    const double zeta = 0.5 * (1.0 - a_port / a_tube) +
-                        (1.0 - a_port / a_piston) * (1.0 - a_port / a_piston);
+    const double zeta =
+        0.5 * (1.0 - a_port / a_tube) + (1.0 - a_port / a_piston) * (1.0 - a_port / a_piston);
     return a_port / std::sqrt(zeta);
 }
 
@@ -95,8 +95,11 @@ struct Spool {
 
     Spool() = default;
     Spool(double period_, double duty_, double dead_, double travel_, double spool_time)
-        : period(period_), duty(duty_), dead(dead_),
-          a_s(2.0 * travel_ / (spool_time * spool_time)), travel(travel_) {}
+        : period(period_),
+          duty(duty_),
+          dead(dead_),
+          a_s(2.0 * travel_ / (spool_time * spool_time)),
+          travel(travel_) {}
 
     // Time (s) at which the k-th spool motion starts: UP at n·P, DOWN at (n + duty)·P.
     double edge(long k) const {
@@ -186,7 +189,7 @@ inline std::vector<double> valve_kink_positions(const ValveGeometry& g, double t
 // time, so memory does not grow with the length of the run. Uses the same arithmetic as
 // Spool::at for the start positions, so a restart mid-travel is exact.
 class KinkStream {
-   public:
+ public:
     KinkStream() = default;
     KinkStream(const Spool& proto, std::vector<double> positions)
         : sp_(proto), xk_(std::move(positions)) {
@@ -199,7 +202,7 @@ class KinkStream {
         if (++i_ >= buf_.size()) refill();
     }
 
-   private:
+ private:
     static constexpr double kInf = std::numeric_limits<double>::infinity();
     void refill() {
         buf_.clear();
