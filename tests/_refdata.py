@@ -68,7 +68,7 @@ def _t_end(p: jbr.Params, n_cycles: int) -> float:
     return math.ceil((n_cycles / p.frequency + 0.02) / FINE_DT) * FINE_DT
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _solve(rig_json: str, n_cycles: int) -> dict:
     p = jbr.Params.from_json(rig_json)
     return rm.solve(p.to_dict(), _t_end(p, n_cycles), sample_dt=FINE_DT)

@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-import jbr
 import _refdata as rd
+import jbr
 from _refdata import EMPIRICAL, KNOWN_RIG, TRUE_LAG, TRUE_RIG, draw_runs
 from jbr.observe import Observation, noise_level, observe
 
 fitmod = importlib.import_module("jbr.fit")  # the module (jbr.fit is the function)
 
-FREE = EMPIRICAL + ("lag",)
+FREE = (*EMPIRICAL, "lag")
 PER_RUN = ("time_offset",)
 FLOOR = {"z": rd.Z_STEP / np.sqrt(12), "p": rd.P_NOISE}  # m, Pa: the noise alone
 SEED = 7
@@ -61,7 +61,7 @@ def test_truth_is_not_a_default():
     p0 = jbr.Params()
     for n in EMPIRICAL:
         assert getattr(TRUE_RIG, n) != getattr(p0, n), n
-    assert TRUE_LAG != Observation().lag
+    assert Observation().lag != TRUE_LAG
     for op in rd.POINTS:
         assert any(op[k] != getattr(p0, k) for k in op), op
 
@@ -108,7 +108,7 @@ def test_one_shared_offset_cannot_absorb_per_run_offsets(runs, result):
     """The reason for ``per_run``: with one camera offset for all runs (offsets drawn
     0.25, 0.79, 0.55, -0.55 ms) the misfit stays: measured cost 8995 vs 3137 and a z
     RMSE of 0.95 mm in run 3 (4.1x the floor); cf, fric_beta biased by 2 sigma."""
-    shared = _fit(runs, free=FREE + ("time_offset",), per_run=())
+    shared = _fit(runs, free=(*FREE, "time_offset"), per_run=())
     assert shared.cost > 2.0 * result.cost
     worst = max(v for (i, c), v in shared.rmse_after.items() if c == "z")
     assert worst > 3.0 * FLOOR["z"]

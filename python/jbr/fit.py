@@ -4,12 +4,20 @@ on request. All runs are fitted jointly with one parameter vector."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from .observe import CHANNELS, OBSERVATION_BOUNDS, OBSERVATION_FIELDS, Observation, noise_level, observe
+from .observe import (
+    CHANNELS,
+    OBSERVATION_BOUNDS,
+    OBSERVATION_FIELDS,
+    Observation,
+    noise_level,
+    observe,
+)
 from .params import FIELDS, Params
 from .simulate import DEFAULT_DT, simulate_batch
 
@@ -44,6 +52,49 @@ def _field_of(name: str) -> tuple[str, int | None]:
     return name, None
 
 
+def _check_free(free: Sequence[str], per_run: Sequence[str]
+                ) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The names to fit: Params fields (continuous, not the operating point) or
+    observation nuisances, no repeats; per-run nuisances only from PER_RUN_FIELDS."""
+    free = tuple(free)
+    if not free:
+        raise ValueError("free is empty: name at least one parameter to fit")
+    for name in free:
+        if name not in FIELDS and name not in OBSERVATION_FIELDS:
+            raise ValueError(f"free parameter {name!r} is neither a Params field nor an "
+                             f"observation nuisance ({', '.join(OBSERVATION_FIELDS)})")
+        if name in ("flow_law", "tube_delay", "n_rods"):
+            raise ValueError(f"free parameter {name!r} is not continuous; set it in base")
+        if name in ("p_feed", "frequency", "m_load", "duty"):
+            raise ValueError(f"free parameter {name!r} is part of each run's operating "
+                             "point, not of the rig")
+    if len(set(free)) != len(free):
+        raise ValueError(f"free repeats a name: {free}")
+    per_run = tuple(per_run)
+    for name in per_run:
+        if name not in PER_RUN_FIELDS:
+            raise ValueError(f"per_run name {name!r}: only {', '.join(PER_RUN_FIELDS)} "
+                             "can be fitted per run")
+        if name in free:
+            raise ValueError(f"{name!r} is both in free (one value for all runs) and "
+                             "in per_run (one per run)")
+    if len(set(per_run)) != len(per_run):
+        raise ValueError(f"per_run repeats a name: {per_run}")
+    return free, per_run
+
+
+def _check_weights(weights: Mapping[str, float] | None) -> dict[str, float]:
+    """Noise levels given by the user: keys z, p or a pressure channel, positive."""
+    w = dict(weights or {})
+    for k in w:
+        if k not in ("z", "p", "p_lower", "p_upper"):
+            raise ValueError(f"weights key {k!r}: use 'z' (m) and 'p' (Pa) or the channel "
+                             "names")
+        if not (np.isfinite(w[k]) and w[k] > 0):
+            raise ValueError(f"weights[{k!r}]={w[k]!r}: must be a positive noise level")
+    return w
+
+
 def _as_list(measurements: Any) -> list:
     from .measure import Measurement
 
@@ -72,30 +123,7 @@ class Problem:
         self.ms = _as_list(measurements)
         if not isinstance(base, Params):
             raise TypeError(f"base must be jbr.Params, got {type(base).__name__}")
-        free = tuple(free)
-        if not free:
-            raise ValueError("free is empty: name at least one parameter to fit")
-        for name in free:
-            if name not in FIELDS and name not in OBSERVATION_FIELDS:
-                raise ValueError(f"free parameter {name!r} is neither a Params field nor an "
-                                 f"observation nuisance ({', '.join(OBSERVATION_FIELDS)})")
-            if name in ("flow_law", "tube_delay", "n_rods"):
-                raise ValueError(f"free parameter {name!r} is not continuous; set it in base")
-            if name in ("p_feed", "frequency", "m_load", "duty"):
-                raise ValueError(f"free parameter {name!r} is part of each run's operating "
-                                 "point, not of the rig")
-        if len(set(free)) != len(free):
-            raise ValueError(f"free repeats a name: {free}")
-        per_run = tuple(per_run)
-        for name in per_run:
-            if name not in PER_RUN_FIELDS:
-                raise ValueError(f"per_run name {name!r}: only {', '.join(PER_RUN_FIELDS)} "
-                                 "can be fitted per run")
-            if name in free:
-                raise ValueError(f"{name!r} is both in free (one value for all runs) and "
-                                 "in per_run (one per run)")
-        if len(set(per_run)) != len(per_run):
-            raise ValueError(f"per_run repeats a name: {per_run}")
+        free, per_run = _check_free(free, per_run)
         self.per_run = per_run
         #: the parameter vector: the shared names, then ``name[i]`` for each per-run
         #: nuisance and run i
@@ -113,13 +141,7 @@ class Problem:
         #: per block: ``(quantum, readings)`` when the readings lie on a grid (a camera
         #: rounding positions to whole pixels), else None (:func:`_quantum`)
         self.quanta: list[tuple[float, np.ndarray] | None] = []
-        w = dict(weights or {})
-        for k in w:
-            if k not in ("z", "p", "p_lower", "p_upper"):
-                raise ValueError(f"weights key {k!r}: use 'z' (m) and 'p' (Pa) or the channel "
-                                 "names")
-            if not (np.isfinite(w[k]) and w[k] > 0):
-                raise ValueError(f"weights[{k!r}]={w[k]!r}: must be a positive noise level")
+        w = _check_weights(weights)
         for i, m in enumerate(self.ms):
             for c in self.channels:
                 y = getattr(m, c, None)
@@ -253,7 +275,7 @@ class Problem:
         if sims is None:
             r0 = self.residuals(theta)
             jac = np.zeros((r0.size, len(theta)))
-            for j, (th, step) in enumerate(cols):
+            for j, (_, step) in enumerate(cols):
                 for s_ in (step, -step):
                     th2 = theta.copy()
                     th2[j] += s_
@@ -476,9 +498,9 @@ def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = Non
         k += n
         nl = _bandwidth(rb) if lag is None else min(int(lag), n - 1)
         sb = (rb @ rb / n) * (jb.T @ jb)
-        for l in range(1, nl + 1):
-            w = (1.0 - l / (nl + 1.0)) * float(rb[l:] @ rb[:-l]) / n
-            m = jb[l:].T @ jb[:-l]
+        for lg in range(1, nl + 1):
+            w = (1.0 - lg / (nl + 1.0)) * float(rb[lg:] @ rb[:-lg]) / n
+            m = jb[lg:].T @ jb[:-lg]
             sb += w * (m + m.T)
         quant = quanta[b] if quanta is not None else None
         if quant is not None:
@@ -626,9 +648,9 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
         for _ in range(int(n_starts) - 1):
             u = rng.uniform(0.25, 0.75, size=len(x0))  # away from the bounds
             start_list.append(prob.lo + u * (prob.hi - prob.lo))
-    from tqdm.auto import tqdm
-
     import sys
+
+    from tqdm.auto import tqdm
 
     show = progress if progress is not None else (len(start_list) > 1 and sys.stderr.isatty())
     # horizon continuation: long records make the output-error objective multimodal
