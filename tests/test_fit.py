@@ -19,7 +19,7 @@ import jbr
 from _refdata import EMPIRICAL, KNOWN_RIG, TRUE_LAG, TRUE_RIG, draw_runs
 from jbr.observe import Observation, noise_level, observe
 
-fitmod = importlib.import_module("jbr.fit")  # the module (jbr.fit is the function)
+fitmod = importlib.import_module("jbr._estimation")  # the estimation core jbr.fit uses
 
 FREE = (*EMPIRICAL, "lag")
 PER_RUN = ("time_offset",)
@@ -29,7 +29,7 @@ SEED = 7
 
 def _true(name, truth):
     """The generator's value of a fitted name."""
-    field, i = fitmod._field_of(name)
+    field, i = fitmod.field_of(name)
     if field == "lag":
         return truth.lag
     if field == "time_offset":
@@ -253,14 +253,14 @@ def test_rounding_covariance():
     sawtooth covariance step²/12·(1 - 6u(1 - u)), u = frac(Δ/step)."""
     rng = np.random.default_rng(3)
     z = 0.05 * np.sin(np.linspace(0, 9, 400)) + 0.06
-    assert fitmod._quantum(np.round(z / 8e-4) * 8e-4) == pytest.approx(8e-4)
-    assert fitmod._quantum(z) is None
-    assert fitmod._quantum(np.zeros(5)) is None
+    assert fitmod.quantum(np.round(z / 8e-4) * 8e-4) == pytest.approx(8e-4)
+    assert fitmod.quantum(z) is None
+    assert fitmod.quantum(np.zeros(5)) is None
     x = z / 8e-4
     jb = rng.normal(size=(x.size, 3))
     u = np.mod(np.subtract.outer(x, x), 1.0)
     direct = jb.T @ ((1.0 - 6.0 * u * (1.0 - u)) / 12.0) @ jb
-    np.testing.assert_allclose(fitmod._quantisation_s(jb, x, 1.0 / 12.0), direct,
+    np.testing.assert_allclose(fitmod.quantisation_s(jb, x, 1.0 / 12.0), direct,
                                rtol=0, atol=0.01 * np.abs(direct).max())
 
 

@@ -12,7 +12,7 @@ import pytest
 import jbr
 
 identify = importlib.import_module("jbr.diagnose.identify")
-optimise = importlib.import_module("jbr.fit").optimise
+optimise = importlib.import_module("jbr._estimation").optimise
 BOUNDS = {"cf": (0.1, 2.0), "lv": (0.01, 1.0), "leak_cross_area": (0.0, 1e-4)}
 TRUE = {"cf": 0.9, "lv": 0.4, "leak_cross_area": 1.5e-6}
 NEW = ("leak_cross_area",)
@@ -83,7 +83,8 @@ def check(ms, **kw):
         return ToyProblem(sub, r, free, **kw)
 
     prob = make_problem(ms, rig, FREE)
-    theta, cost, *_ = optimise(prob, [np.array([1.0, 0.5, 1e-6])], 200)
+    best = optimise(prob, [np.array([1.0, 0.5, 1e-6])], 200)
+    theta, cost = best.x, best.cost
     folds = [[k] for k in range(len(ms))]
     idf, n_sims = identify.identifiability(prob, theta, FREE, NEW, cost, make_problem, folds,
                                            ms, rig)

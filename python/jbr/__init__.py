@@ -22,7 +22,7 @@ from . import measure, mixing, plot
 from ._examples import example_data
 from ._version import __version__
 from .diagnose import Diagnosis, diagnose
-from .fit import FitResult, fit
+from .fitting import FitResult, fit
 from .map_html import map_report
 from .measure import Measurement, read_measurement, read_measurements
 from .metrics import A_MIX_GOOD, Metrics, metrics

@@ -450,7 +450,7 @@ def _positive_int(text: str) -> int:
 def _cmd_fit(args: argparse.Namespace) -> int:
     import json
 
-    from .fit import fit
+    from .fitting import fit
     from .measure import read_measurement
 
     obs = _observation(args.lag)

@@ -24,7 +24,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..fit import _hac_cov, _jtj_inv, optimise
+from .._estimation import hac_cov, jtj_inv, optimise
 
 __all__ = ["Identifiability", "identifiability", "MAX_MULTIPLE_CORR", "MAX_SPREAD"]
 
@@ -67,8 +67,8 @@ def _covariances(prob: Any, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     """HAC covariance, white-noise covariance (JᵀJ)⁻¹ and the Jacobian at ``theta``."""
     r, jac = prob.residuals_and_jacobian(theta)
     # a problem that does not say which readings are rounded (quanta) has none
-    return (_hac_cov(jac, r, prob.blocks, quanta=getattr(prob, "quanta", None)),
-            _jtj_inv(jac), jac)
+    return (hac_cov(jac, r, prob.blocks, quanta=getattr(prob, "quanta", None)),
+            jtj_inv(jac), jac)
 
 
 def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequence[str],
@@ -150,7 +150,7 @@ def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequ
             pfree = tuple(free[j] for j in range(len(free)) if j != i)
             pprob = make_problem(ms, rig.replace(**{name: val}), pfree)
             x0 = np.delete(start, i)
-            _, pcost, *_ = optimise(pprob, [x0], PROFILE_NFEV)
+            pcost = optimise(pprob, [x0], PROFILE_NFEV).cost
             n_sims += pprob.n_sims
             pred = 0.5 * d * d / cov0[i, i] if cov0[i, i] > 0 else 0.0
             rows.append((val, float(pcost - cost), float(pred)))
@@ -177,7 +177,7 @@ def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequ
         sub = [ms[r] for r in runs]
         fprob = make_problem(sub, rig_fixed, tuple(new))
         try:
-            x, *_ = optimise(fprob, [x_new], POINT_NFEV)
+            x = optimise(fprob, [x_new], POINT_NFEV).x
             cv_k, _, _ = _covariances(fprob, x)
             n_sims += fprob.n_sims
         except FloatingPointError:

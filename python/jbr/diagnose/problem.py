@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..fit import Problem
+from .._estimation import Problem
 from ..observe import Observation, observe
 
 __all__ = ["NuisanceProblem", "MAX_TIME_OFFSET"]
@@ -24,7 +24,7 @@ MAX_TIME_OFFSET = 3e-3  # s, per-run camera offset searched (a few frames)
 
 
 class NuisanceProblem(Problem):
-    """:class:`jbr.fit.Problem` with per-run time offsets and per-transducer pressure
+    """:class:`jbr._estimation.Problem` with per-run time offsets and per-transducer pressure
     offsets projected out of every residual evaluation.
 
     ``p_offsets`` fixed (e.g. estimated on training runs and applied to a held-out run)

@@ -12,7 +12,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..fit import DEFAULT_FREE, _as_list, _horizons, _truncate, optimise
+from .._estimation import DEFAULT_FREE, as_list, optimise, random_starts, staged
 from ..observe import Observation
 from ..params import PSI, Params
 from ..simulate import DEFAULT_DT
@@ -189,16 +189,12 @@ class _Workflow:
         nfev = max_nfev or self.max_nfev
         starts = [np.asarray(spec.theta, float), *extra_starts]
         if continuation:
-            staged = []
-            for x in starts:
-                for n_cyc in _horizons(ms):
-                    short = self.problem([_truncate(m, n_cyc) for m in ms], spec.rig, spec.free)
-                    x = optimise(short, [x], nfev)[0]
-                    self.n_sims += short.n_sims
-                staged.append(x)
-            starts = staged
+            starts, n = staged(lambda runs: self.problem(runs, spec.rig, spec.free), ms,
+                               starts, nfev)
+            self.n_sims += n
         prob = self.problem(ms, spec.rig, spec.free)
-        theta, cost, *_ = optimise(prob, starts, nfev)
+        best = optimise(prob, starts, nfev)
+        theta, cost = best.x, best.cost
         self.n_sims += prob.n_sims
         return spec.with_theta(theta), prob, cost
 
@@ -344,7 +340,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
     7. Before/after held-out errors with intervals; ``Diagnosis.report(folder)``.
     """
     t0 = time.perf_counter()
-    ms = _as_list(measurements)
+    ms = as_list(measurements)
     base = Params() if base is None else base
     obs = observation or Observation(lag=2e-3)
     pool = list(CANDIDATES) if candidates is None else list(candidates)
@@ -367,8 +363,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
     # every later judgement about the effects a judgement about its local minimum
     probe = wf.problem(ms, base, free)
     rng = np.random.default_rng(seed)
-    extra = [probe.lo + rng.uniform(0.25, 0.75, len(free)) * (probe.hi - probe.lo)
-             for _ in range(max(int(n_starts) - 1, 0))]
+    extra = random_starts(probe, max(int(n_starts) - 1, 0), rng)
     spec, prob, cost = wf.refit(ModelSpec(base, free, theta0), max_nfev=max(max_nfev, 40),
                                 extra_starts=extra, continuation=True)
     baseline = spec

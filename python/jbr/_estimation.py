@@ -1,11 +1,12 @@
-"""Output-error least-squares fitting of model parameters to measured runs (thesis 3.6.2,
-5.1): the four empirical parameters by default, any Params field or observation nuisance
-on request. All runs are fitted jointly with one parameter vector."""
+"""The estimation core shared by ``jbr.fit`` (fitting.py) and the discrepancy workflow
+(diagnose/): the output-error least-squares problem over measured runs, start points,
+horizon continuation, the bounded optimiser, and the parameter covariance (the
+Jacobian's inverse on unit-norm columns and the residual-autocorrelation sandwich)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -21,7 +22,9 @@ from .observe import (
 from .params import FIELDS, Params
 from .simulate import DEFAULT_DT, simulate_batch
 
-__all__ = ["fit", "FitResult", "Problem", "DEFAULT_FREE", "DEFAULT_BOUNDS", "PER_RUN_FIELDS"]
+__all__ = ["Problem", "Optimum", "optimise", "uncertainty", "random_starts", "staged",
+           "hac_cov", "jtj_inv", "horizons", "truncate", "as_list", "field_of", "quantum",
+           "DEFAULT_FREE", "DEFAULT_BOUNDS", "PER_RUN_FIELDS", "SCALE", "HORIZON_CYCLES"]
 
 DEFAULT_FREE = ("cf", "lv", "fric_beta", "fric_alpha")
 #: physical bounds of the empirical parameters (and a few others) used by default
@@ -34,7 +37,7 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     **OBSERVATION_BOUNDS,
 }
 # typical magnitudes: parameters are scaled by these inside the optimiser
-_SCALE = {"cf": 0.8, "lv": 0.5, "fric_beta": 30.0, "fric_alpha": 1.0, "leak_cross_area": 1e-6,
+SCALE = {"cf": 0.8, "lv": 0.5, "fric_beta": 30.0, "fric_alpha": 1.0, "leak_cross_area": 1e-6,
           "leak_rod_area": 1e-6, "valve_dead_time": 5e-3, "coulomb_force": 10.0,
           "supply_volume": 2e-4, "supply_area": 5e-6, "lag": 2e-3, "time_offset": 1e-3,
           "p_offset": 500.0, "k_in": 1.0, "k_out": 1.0, "k_vol": 1.0}
@@ -44,7 +47,7 @@ FINE_DT = 2e-4  # s, simulated output grid (the lag filter needs it finer than 1
 PER_RUN_FIELDS = ("time_offset", "p_offset")
 
 
-def _field_of(name: str) -> tuple[str, int | None]:
+def field_of(name: str) -> tuple[str, int | None]:
     """``"time_offset[2]"`` -> ``("time_offset", 2)``; a shared name -> ``(name, None)``."""
     if name.endswith("]") and "[" in name:
         field_, idx = name[:-1].split("[", 1)
@@ -52,7 +55,7 @@ def _field_of(name: str) -> tuple[str, int | None]:
     return name, None
 
 
-def _check_free(free: Sequence[str], per_run: Sequence[str]
+def check_free(free: Sequence[str], per_run: Sequence[str]
                 ) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """The names to fit: Params fields (continuous, not the operating point) or
     observation nuisances, no repeats; per-run nuisances only from PER_RUN_FIELDS."""
@@ -83,7 +86,7 @@ def _check_free(free: Sequence[str], per_run: Sequence[str]
     return free, per_run
 
 
-def _check_weights(weights: Mapping[str, float] | None) -> dict[str, float]:
+def check_weights(weights: Mapping[str, float] | None) -> dict[str, float]:
     """Noise levels given by the user: keys z, p or a pressure channel, positive."""
     w = dict(weights or {})
     for k in w:
@@ -95,7 +98,7 @@ def _check_weights(weights: Mapping[str, float] | None) -> dict[str, float]:
     return w
 
 
-def _as_list(measurements: Any) -> list:
+def as_list(measurements: Any) -> list:
     from .measure import Measurement
 
     ms = [measurements] if isinstance(measurements, Measurement) else list(measurements)
@@ -120,10 +123,10 @@ class Problem:
                  observation: Observation | None = None, dt: float = DEFAULT_DT,
                  threads: int | None = None, channels: Sequence[str] = CHANNELS,
                  per_run: Sequence[str] = ()):
-        self.ms = _as_list(measurements)
+        self.ms = as_list(measurements)
         if not isinstance(base, Params):
             raise TypeError(f"base must be jbr.Params, got {type(base).__name__}")
-        free, per_run = _check_free(free, per_run)
+        free, per_run = check_free(free, per_run)
         self.per_run = per_run
         #: the parameter vector: the shared names, then ``name[i]`` for each per-run
         #: nuisance and run i
@@ -134,14 +137,14 @@ class Problem:
         self.threads = threads
         self.channels = tuple(channels)
         self.lo, self.hi = self._bounds(bounds or {})
-        self.scale = np.array([_SCALE.get(_field_of(n)[0], max(abs(self.value0(n)), 1e-12))
+        self.scale = np.array([SCALE.get(field_of(n)[0], max(abs(self.value0(n)), 1e-12))
                                for n in self.free])
         # per run, per channel: sample mask and noise level
         self.blocks: list[tuple[int, str, np.ndarray, float]] = []
         #: per block: ``(quantum, readings)`` when the readings lie on a grid (a camera
-        #: rounding positions to whole pixels), else None (:func:`_quantum`)
+        #: rounding positions to whole pixels), else None (:func:`quantum`)
         self.quanta: list[tuple[float, np.ndarray] | None] = []
-        w = _check_weights(weights)
+        w = check_weights(weights)
         for i, m in enumerate(self.ms):
             for c in self.channels:
                 y = getattr(m, c, None)
@@ -152,7 +155,7 @@ class Problem:
                 if sigma is None:
                     sigma = max(noise_level(m.t, y), 1e-5 if c == "z" else 10.0)
                 self.blocks.append((i, c, mask, float(sigma)))
-                q = _quantum(y[mask]) if c == "z" else None
+                q = quantum(y[mask]) if c == "z" else None
                 self.quanta.append((q, y[mask]) if q else None)
         self.n_res = sum(int(b[2].sum()) for b in self.blocks)
         if self.n_res <= len(self.free):
@@ -162,7 +165,7 @@ class Problem:
 
     # ---------------------------------------------------------------- parameters
     def value0(self, name: str) -> float:
-        name = _field_of(name)[0]
+        name = field_of(name)[0]
         if name in OBSERVATION_FIELDS:
             return float(getattr(self.obs0, name))
         return float(getattr(self.base, name))
@@ -173,7 +176,7 @@ class Problem:
             if k not in self.free and k not in self.per_run:
                 raise ValueError(f"bounds given for {k!r}, which is not free ({self.free})")
         for name in self.free:
-            n = _field_of(name)[0]  # a per-run nuisance takes its field's bounds
+            n = field_of(name)[0]  # a per-run nuisance takes its field's bounds
             if name in user:
                 a, b = (float(v) for v in user[name])
             elif n in user:
@@ -205,7 +208,7 @@ class Problem:
         obs = self.split(theta)[1]
         per: list[dict[str, float]] = [{} for _ in self.ms]
         for name, v in zip(self.free, theta):
-            n, i = _field_of(name)
+            n, i = field_of(name)
             if i is not None:
                 per[i][n] = float(v)
         return tuple(obs.replace(**kw) for kw in per)
@@ -263,7 +266,7 @@ class Problem:
             th[j] += step
             cols.append((th, step))
         physical = [j for j, n in enumerate(self.free)
-                    if _field_of(n)[0] not in OBSERVATION_FIELDS]
+                    if field_of(n)[0] not in OBSERVATION_FIELDS]
         try:
             simulated = self._simulate([theta] + [cols[j][0] for j in physical])
         except FloatingPointError:  # one column cannot run: evaluate them one by one
@@ -306,106 +309,7 @@ class Problem:
         return out
 
 
-@dataclass(frozen=True, repr=False)
-class FitResult:
-    """A fitted model: parameters, uncertainties, errors before and after.
-
-    ``params`` is the rig with the fitted values; ``values``/``stderr`` map each free
-    name to its estimate and standard error (sandwich with each run/channel's residual
-    autocorrelation, and for positions rounded to a pixel grid the rounding error's
-    covariance, :func:`_hac_cov`); ``corr`` is their correlation matrix;
-    ``rmse_before``/``rmse_after`` are per (run, channel) in SI units. With
-    ``per_run`` nuisances, ``free`` names them ``time_offset[i]`` (run i) and
-    ``run_observations`` holds each run's observation (``observation`` the shared part).
-    """
-
-    params: Params
-    observation: Observation
-    free: tuple[str, ...]
-    values: dict[str, float]
-    stderr: dict[str, float]
-    corr: np.ndarray
-    cost: float
-    rmse_before: dict[tuple[int, str], float]
-    rmse_after: dict[tuple[int, str], float]
-    n_simulations: int
-    n_starts: int
-    success: bool
-    message: str
-    measurements: tuple = field(default=())
-    base: Params = field(default_factory=Params)
-    start_costs: tuple[float, ...] = ()
-    run_observations: tuple[Observation, ...] = ()
-
-    def __repr__(self) -> str:
-        lines = [f"FitResult({'converged' if self.success else 'NOT converged'}: "
-                 f"{self.message}; {len(self.measurements)} runs, {self.n_starts} starts, "
-                 f"{self.n_simulations} simulations)",
-                 f"  {'parameter':16s} {'start':>12s} {'fitted':>12s} {'std err':>12s}"]
-        for n in self.free:
-            start = (getattr(self.base, n) if n in FIELDS else 0.0)
-            lines.append(f"  {n:16s} {start:12.5g} {self.values[n]:12.5g} {self.stderr[n]:12.3g}")
-        lines.append("  RMSE per run and channel (before -> after):")
-        for (i, c), b in self.rmse_before.items():
-            a = self.rmse_after[(i, c)]
-            unit, f = ("mm", 1e3) if c == "z" else ("kPa", 1e-3)
-            name = getattr(self.measurements[i], "name", "") or f"run {i}"
-            lines.append(f"    {name:14s} {c:8s} {b * f:9.3f} -> {a * f:9.3f} {unit}")
-        return "\n".join(lines)
-
-    def _repr_html_(self) -> str:
-        from ._repr_html import table
-
-        rows = [(n, getattr(self.base, n) if n in FIELDS else 0.0, self.values[n],
-                 self.stderr[n]) for n in self.free]
-        rmse = []
-        for (i, c), b in self.rmse_before.items():
-            unit, f = ("mm", 1e3) if c == "z" else ("kPa", 1e-3)
-            name = getattr(self.measurements[i], "name", "") or f"run {i}"
-            rmse.append((f"{name} {c} ({unit})", b * f, self.rmse_after[(i, c)] * f))
-        state = "converged" if self.success else "NOT converged"
-        return (table(f"FitResult: {state}", rows,
-                      header=("parameter", "start", "fitted", "std err"),
-                      note=f"{len(self.measurements)} runs, {self.n_starts} starts, "
-                           f"{self.n_simulations} simulations; {self.message}")
-                + table("RMSE per run and channel", rmse,
-                        header=("run, channel", "before", "after")))
-
-    def table(self):
-        """Fitted values, standard errors and relative errors as a DataFrame."""
-        import pandas as pd
-
-        return pd.DataFrame({"fitted": self.values, "stderr": self.stderr,
-                             "rel_stderr": {n: self.stderr[n] / abs(self.values[n])
-                                            if self.values[n] else np.inf for n in self.free}})
-
-    def rmse_table(self):
-        import pandas as pd
-
-        rows = [{"run": i, "name": getattr(self.measurements[i], "name", "") or f"run {i}",
-                 "channel": c, "before": b, "after": self.rmse_after[(i, c)]}
-                for (i, c), b in self.rmse_before.items()]
-        return pd.DataFrame(rows)
-
-    def plot(self, runs: Sequence[int] | None = None) -> Any:
-        """Measured, initial and fitted traces per run (z and both pressures), each run
-        observed with its own fitted observation (per-run camera offsets included)."""
-        from .plot import fit_overlay
-
-        ms = self.measurements
-        idx = list(range(len(ms))) if runs is None else list(runs)
-        starts = [self.base.replace(**ms[i].operating_point) for i in idx]
-        fitted = [self.params.replace(**ms[i].operating_point) for i in idx]
-        t_end = [float(ms[i].t[-1]) + 0.01 for i in idx]
-        sims = simulate_batch(starts + fitted, t_end=t_end * 2, sample_dt=2e-4, throw=False)
-        obs = getattr(self, "run_observations", None) or (self.observation,) * len(ms)
-        pre = [observe(sims[k], ms[i].t, Observation()) if sims[k].success else None
-               for k, i in enumerate(idx)]
-        post = [observe(sims[len(idx) + k], ms[i].t, obs[i]) for k, i in enumerate(idx)]
-        return fit_overlay([ms[i] for i in idx], pre, post, names=[f"run {i}" for i in idx])
-
-
-def _jtj_inv(jac: np.ndarray) -> np.ndarray:
+def jtj_inv(jac: np.ndarray) -> np.ndarray:
     """(JᵀJ)⁻¹ computed on unit-norm columns: parameters of very different scales (a
     leak area in m² next to a discharge coefficient) leave JᵀJ too ill-conditioned for
     a direct pseudo-inverse, which would silently drop the small directions."""
@@ -415,7 +319,7 @@ def _jtj_inv(jac: np.ndarray) -> np.ndarray:
     return np.linalg.pinv(js.T @ js) / np.outer(norms, norms)
 
 
-def _bandwidth(r: np.ndarray) -> int:
+def bandwidth(r: np.ndarray) -> int:
     """Andrews' (1991) AR(1) plug-in bandwidth of the Bartlett kernel for one block of
     residuals: 1.1447·(α n)^(1/3), α = 4ρ²/((1 − ρ)²(1 + ρ)²), ρ the lag-1
     autocorrelation (clipped to [0, 0.97]). White residuals get 0–3 lags, AR(1) noise
@@ -428,7 +332,7 @@ def _bandwidth(r: np.ndarray) -> int:
     return int(min(np.ceil(1.1447 * (alpha * r.size) ** (1.0 / 3.0)), r.size - 1))
 
 
-def _quantum(y: np.ndarray) -> float | None:
+def quantum(y: np.ndarray) -> float | None:
     """The step of the grid the readings ``y`` lie on (positions rounded to whole
     pixels), or None: fewer than two levels, a step at float resolution, or levels that
     are not whole multiples of the smallest step (within 0.1 %)."""
@@ -445,7 +349,7 @@ def _quantum(y: np.ndarray) -> float | None:
 QUANT_HARMONICS = 32  # Fourier terms of the rounding-error covariance (the rest: white)
 
 
-def _quantisation_s(jb: np.ndarray, x: np.ndarray, var: float) -> np.ndarray:
+def quantisation_s(jb: np.ndarray, x: np.ndarray, var: float) -> np.ndarray:
     """Σ_t Σ_s J_t J_sᵀ C(x_t − x_s) for rounding to a unit grid at an unknown phase:
     the error of a reading is a sawtooth of the true position x (in steps), so two
     readings Δ apart have covariance C(Δ) = var·(1 − 6u(1 − u)), u = frac(Δ), whatever
@@ -462,12 +366,12 @@ def _quantisation_s(jb: np.ndarray, x: np.ndarray, var: float) -> np.ndarray:
     return s + left * (jb.T @ jb)
 
 
-def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = None,
+def hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = None,
              quanta: Sequence[tuple[float, np.ndarray] | None] | None = None) -> np.ndarray:
     """Autocorrelation-consistent covariance of the least-squares estimate,
     (JᵀJ)⁻¹ S (JᵀJ)⁻¹ with S = Σ_blocks Σ_l w_l γ_l (Σ_t J_{t+l} J_tᵀ + transpose):
     γ_l the residual autocovariance of each run/channel (assumed stationary within
-    it), w_l Bartlett weights over ``lag`` lags (default: :func:`_bandwidth` per
+    it), w_l Bartlett weights over ``lag`` lags (default: :func:`bandwidth` per
     block).
 
     Not the Newey–West estimator on the scores J_t r_t it replaces: on reference-model
@@ -477,7 +381,7 @@ def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = Non
     99 % χ² interval [0.70, 1.36]; 1.2 at 0 lags). The residual autocovariance is
     estimated from every sample of a block instead, and the bandwidth follows it.
 
-    Rounded readings (``quanta[b] = (step, readings)`` for block b, :func:`_quantum`):
+    Rounded readings (``quanta[b] = (step, readings)`` for block b, :func:`quantum`):
     their error is a function of the true position, not noise in time, so it is
     correlated between readings at nearby heights however far apart in time (the same
     height passed at the same speed on the rise and the fall, in every cycle; the
@@ -485,18 +389,18 @@ def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = Non
     few correlated stretches away (lag-1 correlation 0.04), and on 2 operating points x
     2 cycles, 0.8 mm steps, the standard errors were too small (mean δᵀΣ⁻¹δ/k = 1.16 ±
     0.02 over 600 seeds, time offsets' spread 1.27x their standard error). Such a
-    block takes the rounding covariance :func:`_quantisation_s` at the fitted
+    block takes the rounding covariance :func:`quantisation_s` at the fitted
     positions (readings + residuals), plus the stationary estimate scaled by the share
     of the residual variance the rounding (step²/12) does not explain (1.05 on the
     same 600 seeds)."""
-    jtj_inv = _jtj_inv(jac)
+    inv = jtj_inv(jac)
     s = np.zeros((jac.shape[1], jac.shape[1]))
     k = 0
     for b, (_, _, mask, sigma) in enumerate(blocks):
         n = int(mask.sum())
         jb, rb = jac[k:k + n], r[k:k + n]
         k += n
-        nl = _bandwidth(rb) if lag is None else min(int(lag), n - 1)
+        nl = bandwidth(rb) if lag is None else min(int(lag), n - 1)
         sb = (rb @ rb / n) * (jb.T @ jb)
         for lg in range(1, nl + 1):
             w = (1.0 - lg / (nl + 1.0)) * float(rb[lg:] @ rb[:-lg]) / n
@@ -507,22 +411,22 @@ def _hac_cov(jac: np.ndarray, r: np.ndarray, blocks: list, lag: int | None = Non
             step, y = quant
             var_q = (step / sigma) ** 2 / 12.0  # rounding variance, residual units
             rest = max(0.0, 1.0 - var_q / max(float(rb @ rb) / n, 1e-300))
-            sb = _quantisation_s(jb, (y + sigma * rb) / step, var_q) + rest * sb
+            sb = quantisation_s(jb, (y + sigma * rb) / step, var_q) + rest * sb
         s += sb
     dof = max(jac.shape[0] - jac.shape[1], 1)
-    return jtj_inv @ s @ jtj_inv * (jac.shape[0] / dof)
+    return inv @ s @ inv * (jac.shape[0] / dof)
 
 
 HORIZON_CYCLES = (1, 2, 4, 8)  # cycles of the continuation stages before the full records
 
 
-def _horizons(ms: Sequence[Any]) -> list[int]:
+def horizons(ms: Sequence[Any]) -> list[int]:
     """Continuation stages (cycles) shorter than the shortest record."""
     shortest = min(float(m.t[-1]) * m.params.frequency for m in ms)
     return [h for h in HORIZON_CYCLES if h < 0.8 * shortest]
 
 
-def _truncate(m: Any, n_cycles: float) -> Any:
+def truncate(m: Any, n_cycles: float) -> Any:
     """The first ``n_cycles`` of a measurement."""
     from .measure import Measurement
 
@@ -532,8 +436,20 @@ def _truncate(m: Any, n_cycles: float) -> Any:
     return Measurement(m.t[:k], m.z[:k], params=m.params, name=m.name, **cut)
 
 
-def optimise(prob: Problem, starts: Iterable[np.ndarray], max_nfev: int = 60
-             ) -> tuple[np.ndarray, float, bool, str, tuple[float, ...]]:
+@dataclass(frozen=True)
+class Optimum:
+    """The best of several bounded least-squares runs: the parameters ``x`` (physical
+    units), its ``cost`` (½ Σ r²), whether the optimiser reported convergence, its
+    message, and the final cost of every start in order."""
+
+    x: np.ndarray
+    cost: float
+    success: bool
+    message: str
+    start_costs: tuple[float, ...]
+
+
+def optimise(prob: Problem, starts: Iterable[np.ndarray], max_nfev: int = 60) -> Optimum:
     """Bounded trust-region least squares of ``prob`` from each start; the best wins.
     Residuals and the forward-difference Jacobian of a point share one batched call."""
     from scipy.optimize import least_squares
@@ -571,111 +487,42 @@ def optimise(prob: Problem, starts: Iterable[np.ndarray], max_nfev: int = 60
             best = sol
     if best is None:
         raise ValueError("no start points")
-    return best.x * sc, float(best.cost), bool(best.success), str(best.message), tuple(costs)
+    return Optimum(best.x * sc, float(best.cost), bool(best.success), str(best.message),
+                   tuple(costs))
+
+
+def random_starts(prob: Problem, n: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """``n`` start points drawn uniformly in the middle half of each bound (away from
+    the walls, where the trust region stalls)."""
+    return [prob.lo + rng.uniform(0.25, 0.75, size=len(prob.lo)) * (prob.hi - prob.lo)
+            for _ in range(int(n))]
+
+
+def staged(make_problem: Callable[[list], Problem], measurements: Sequence[Any],
+           starts: Iterable[np.ndarray], max_nfev: int) -> tuple[list[np.ndarray], int]:
+    """Horizon continuation: long records make the output-error objective multimodal (a
+    small parameter error becomes a phase slip after a few cycles), so each start is
+    first fitted on the first cycles of every run (:data:`HORIZON_CYCLES`), then on
+    longer spans; ``make_problem(runs)`` builds the problem on truncated runs. Returns
+    the continued starts and the simulations they took."""
+    out, n_sims = [], 0
+    hz = horizons(measurements)
+    for x in starts:
+        for n_cyc in hz:
+            short = make_problem([truncate(m, n_cyc) for m in measurements])
+            x = optimise(short, [x], max_nfev).x
+            n_sims += short.n_sims
+        out.append(x)
+    return out, n_sims
 
 
 def uncertainty(prob: Problem, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Standard errors and correlation matrix at ``theta`` (:func:`_hac_cov`)."""
+    """Standard errors and correlation matrix at ``theta`` (:func:`hac_cov`)."""
     r, jmat = prob.residuals_and_jacobian(theta)
-    cov = _hac_cov(jmat, r, prob.blocks, quanta=prob.quanta)
+    cov = hac_cov(jmat, r, prob.blocks, quanta=prob.quanta)
     se = np.sqrt(np.clip(np.diag(cov), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
     return se, corr
 
 
-def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params | None = None,
-        bounds: Mapping[str, tuple[float, float]] | None = None,
-        weights: Mapping[str, float] | None = None, observation: Observation | None = None,
-        n_starts: int = 3, seed: int = 0, dt: float = DEFAULT_DT, threads: int | None = None,
-        max_nfev: int = 60, starts: Iterable[Mapping[str, float]] | None = None,
-        progress: bool | None = None, per_run: Sequence[str] = ()) -> FitResult:
-    """Fit parameters of the model to measured runs by output-error least squares.
-
-    Simulated z and, where measured, both pressures are compared with the
-    measurements at their sample times, each channel divided by its noise level; all
-    runs share one parameter vector. ``scipy.optimize.least_squares`` (trust-region
-    reflective, physical bounds) is started from the base values and from
-    ``n_starts − 1`` random points inside the bounds; the best result is kept.
-
-    Parameters
-    ----------
-    measurements : Measurement or sequence of Measurement
-        Runs, each with its operating point (p_feed, frequency, m_load, duty); t = 0 is
-        the first UP command, the piston at rest at the bottom.
-    free : sequence of str
-        Names to fit: Params fields (default the four empirical parameters ``cf, lv,
-        fric_beta, fric_alpha``) and/or observation nuisances ``lag, time_offset,
-        p_offset``.
-    base : Params, optional
-        The rig: every other field, and the start values (default ``Params()``).
-    bounds : mapping, optional
-        ``name -> (low, high)``; defaults are physical ranges (:data:`DEFAULT_BOUNDS`).
-    weights : mapping, optional
-        Noise levels ``{"z": m, "p": Pa}`` (or per channel); default: estimated from each
-        record (robust high-pass MAD).
-    observation : Observation, optional
-        Known instrument nuisances (e.g. ``Observation(lag=2e-3)``), fixed unless named
-        in ``free`` or ``per_run``.
-    n_starts, seed, starts
-        Number of starts, the random seed of the extra starts, or explicit start points.
-    dt, threads, max_nfev
-        RK4 step (s), kernel threads, evaluations per start.
-    per_run : sequence of str
-        Observation nuisances fitted once per run (:data:`PER_RUN_FIELDS`): e.g.
-        ``("time_offset",)`` when each run's video was synchronised on its own (a
-        camera offset shared by all runs cannot absorb sub-frame offsets that differ
-        between runs, and the physics parameters then absorb them instead). Started
-        from ``observation``'s value; results are named ``time_offset[i]``.
-
-    Returns
-    -------
-    FitResult
-    """
-    base = Params() if base is None else base
-    prob = Problem(measurements, free, base, bounds, weights, observation, dt, threads,
-                   per_run=per_run)
-    if int(n_starts) != n_starts or n_starts < 1:
-        raise ValueError(f"n_starts={n_starts!r}: must be a positive integer")
-    x0 = np.array([prob.value0(n) for n in prob.free])
-    x0 = np.clip(x0, prob.lo, prob.hi)
-    start_list = [x0]
-    if starts is not None:
-        start_list = [np.array([float(s.get(n, prob.value0(n))) for n in prob.free])
-                      for s in starts]
-    else:
-        rng = np.random.default_rng(seed)
-        for _ in range(int(n_starts) - 1):
-            u = rng.uniform(0.25, 0.75, size=len(x0))  # away from the bounds
-            start_list.append(prob.lo + u * (prob.hi - prob.lo))
-    import sys
-
-    from tqdm.auto import tqdm
-
-    show = progress if progress is not None else (len(start_list) > 1 and sys.stderr.isatty())
-    # horizon continuation: long records make the output-error objective multimodal
-    # (a small parameter error becomes a phase slip after a few cycles), so each start
-    # is first fitted on the first cycles of every run, then on longer spans
-    horizons = _horizons(prob.ms)
-    staged = []
-    for s0 in tqdm(start_list, desc="jbr fit: starts", disable=not show, leave=False):
-        x = s0
-        for n_cyc in horizons:
-            short = Problem([_truncate(m, n_cyc) for m in prob.ms], free, base, bounds,
-                            weights, observation, dt, threads, per_run=per_run)
-            x = optimise(short, [x], max_nfev)[0]
-            prob.n_sims += short.n_sims
-        staged.append(x)
-    theta, cost, ok, msg, costs = optimise(prob, staged, max_nfev)
-    se, corr = uncertainty(prob, theta)
-    rig, obs = prob.split(theta)
-    before = prob.rmse(x0)
-    after = prob.rmse(theta)
-    return FitResult(
-        params=rig, observation=obs, free=prob.free,
-        values={n: float(v) for n, v in zip(prob.free, theta)},
-        stderr={n: float(v) for n, v in zip(prob.free, se)}, corr=corr,
-        cost=cost, rmse_before=before, rmse_after=after,
-        n_simulations=prob.n_sims, n_starts=len(start_list), success=ok,
-        message=msg, measurements=tuple(prob.ms), base=base,
-        start_costs=tuple(costs), run_observations=prob.observations(theta))
