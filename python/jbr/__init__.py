@@ -29,6 +29,7 @@ from .metrics import A_MIX_GOOD, Metrics, metrics
 from .observe import Observation
 from .opmap import operating_map, operation_table, recommended
 from .params import EFFECTS, Params, psig, to_psig
+from .rigdesign import design
 from .simulate import BatchResult, SimulationError, Trajectory, simulate, simulate_batch
 from .sweep import sweep
 
@@ -46,6 +47,7 @@ __all__ = [
     "Params",
     "SimulationError",
     "Trajectory",
+    "design",
     "diagnose",
     "fit",
     "measure",

@@ -19,7 +19,7 @@ from .simulate import DEFAULT_DT
 __all__ = ["main", "build_parser", "params_from_args", "add_params_options"]
 
 # Subcommands that live with their area: module path -> add_subcommand(subparsers)
-_EXTERNAL = ("jbr.mixing.cli",)
+_EXTERNAL = ("jbr.mixing.cli", "jbr.rigdesign.cli")
 
 
 def _parse_value(name: str, text: str) -> object:

@@ -1,0 +1,560 @@
+"""Evaluating designs against a duty: the duty and the uncertainty of the empirical
+parameters, the batched robust-pressure search (MODEL.md §9, the operating map's rule,
+across many rigs in one call), and the three stages of :func:`design`: screening at the
+duty's corners, the nominal maps, and the uncertainty stage on Sobol samples."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..metrics import A_MIX_GOOD, STEADY_CLASSES
+from ..opmap import DEFAULT_BAND, RATED_PRESSURE
+from ..params import PSI, Params, psig
+from ..simulate import DEFAULT_DT
+from ..sweep import estimate_seconds, run_grid
+from .catalogue import Catalogue, Design, builtin_catalogue
+
+__all__ = ["Duty", "Uncertainty", "Search", "PointResults", "robust_search", "UNCERTAIN"]
+
+#: The empirical parameters a new rig does not know until it is fitted.
+UNCERTAIN = ("cf", "lv", "fric_beta", "fric_alpha")
+_PERIODIC = STEADY_CLASSES.index("periodic")
+
+
+def _values(x: Any, name: str, unit: str) -> tuple[float, ...]:
+    arr = np.atleast_1d(np.asarray(x, dtype=float))
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"{name}: needs one or more values in {unit}, got {x!r}")
+    bad = ~(np.isfinite(arr) & (arr > 0)) if name != "loads" else ~(np.isfinite(arr) & (arr >= 0))
+    if bad.any():
+        raise ValueError(f"{name}={float(arr[bad][0])!r}: must be finite and "
+                         f"{'>= 0' if name == 'loads' else '> 0'} ({unit})")
+    if len(set(arr.tolist())) != arr.size:
+        raise ValueError(f"{name}: values repeat ({arr.tolist()})")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class Duty:
+    """What the rig must serve: every (load, frequency) pair of ``loads`` (kg) ×
+    ``frequencies`` (Hz), with a_mix ≥ ``a_target`` (m/s²) at a robust pressure
+    (``band``, Pa) at most ``supply`` (Pa gauge), end-stop impacts no faster than
+    ``impact_limit`` (m/s; None: no limit), and a periodic run there."""
+
+    loads: Sequence[float]
+    frequencies: Sequence[float]
+    supply: float = psig(100)
+    a_target: float = A_MIX_GOOD
+    impact_limit: float | None = None
+    band: float = DEFAULT_BAND
+    min_stroke: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "loads", _values(self.loads, "loads", "kg"))
+        object.__setattr__(self, "frequencies", _values(self.frequencies, "frequencies", "Hz"))
+        for name, v, hi in (("supply", self.supply, RATED_PRESSURE), ("band", self.band, psig(50)),
+                            ("a_target", self.a_target, 1e4)):
+            if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and 0 < v <= hi):
+                raise ValueError(f"{name}={v!r}: must be positive and at most {hi:.6g}"
+                                 + (" Pa gauge (use jbr.psig)" if name != "a_target" else " m/s^2"))
+        if self.impact_limit is not None and not (math.isfinite(self.impact_limit)
+                                                  and self.impact_limit >= 0):
+            raise ValueError(f"impact_limit={self.impact_limit!r}: must be a speed >= 0 in m/s "
+                             "or None (no limit)")
+        if self.min_stroke is not None and not (math.isfinite(self.min_stroke)
+                                                and self.min_stroke > 0):
+            raise ValueError(f"min_stroke={self.min_stroke!r}: must be a positive length in m "
+                             "or None (no check)")
+
+    @property
+    def points(self) -> list[tuple[float, float]]:
+        """(frequency, load) of every duty point, frequency-major."""
+        return [(f, m) for f in self.frequencies for m in self.loads]
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """The distribution of the empirical parameters of a rig not yet built: either a
+    normal one (``mean``, ``cov`` over ``names``, e.g. a :class:`jbr.FitResult`'s
+    estimate and covariance) or independent uniform ``ranges``. ``cf`` is relative:
+    a sample's cf multiplies each design's catalogue cf by cf_sample / ``cf_reference``
+    (the cf of the rig the distribution was taken from), since a new valve's cf comes
+    from its catalogue data; the other parameters are taken as they are."""
+
+    names: tuple[str, ...]
+    mean: tuple[float, ...] = ()
+    cov: tuple[tuple[float, ...], ...] = ()
+    ranges: tuple[tuple[float, float], ...] = ()
+    cf_reference: float = 0.8
+
+    @classmethod
+    def from_fit(cls, fit: Any, names: Sequence[str] = UNCERTAIN, scale: float = 1.0) -> Uncertainty:
+        """From a :class:`jbr.FitResult`: its ``values`` and the covariance
+        ``stderr ⊗ stderr · corr`` of ``names`` (those it fitted), widened by ``scale``."""
+        free = list(fit.free)
+        use = [n for n in names if n in free]
+        if not use:
+            raise ValueError(f"the fit has none of {list(names)} free (free: {free})")
+        idx = [free.index(n) for n in use]
+        se = np.array([fit.stderr[n] for n in use]) * scale
+        corr = np.asarray(fit.corr)[np.ix_(idx, idx)]
+        cov = corr * np.outer(se, se)
+        return cls(names=tuple(use), mean=tuple(float(fit.values[n]) for n in use),
+                   cov=tuple(tuple(float(v) for v in r) for r in cov),
+                   cf_reference=float(fit.values.get("cf", fit.params.cf)))
+
+    @classmethod
+    def from_ranges(cls, cf_reference: float = 0.8, **ranges: tuple[float, float]) -> Uncertainty:
+        """Independent uniform ranges, e.g. ``cf=(0.6, 0.9), lv=(0.2, 1.0)``."""
+        for n, r in ranges.items():
+            if n not in UNCERTAIN:
+                raise ValueError(f"unknown uncertain parameter {n!r}; allowed: {', '.join(UNCERTAIN)}")
+            lo, hi = (float(v) for v in r)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"{n}={r!r}: needs (low, high) with low <= high")
+        if not ranges:
+            raise ValueError("give at least one range, e.g. cf=(0.6, 0.9)")
+        return cls(names=tuple(ranges), ranges=tuple((float(a), float(b)) for a, b in ranges.values()),
+                   cf_reference=cf_reference)
+
+    def sample(self, n: int, seed: int = 0) -> np.ndarray:
+        """``n`` scrambled Sobol points (scipy.stats.qmc), one row per sample, one
+        column per name."""
+        from scipy.stats import norm, qmc
+
+        u = qmc.Sobol(d=len(self.names), scramble=True, seed=seed).random(n)
+        if self.ranges:
+            lo = np.array([r[0] for r in self.ranges])
+            hi = np.array([r[1] for r in self.ranges])
+            return lo + u * (hi - lo)
+        z = norm.ppf(np.clip(u, 1e-9, 1 - 1e-9))
+        chol = np.linalg.cholesky(np.asarray(self.cov) + 1e-30 * np.eye(len(self.names)))
+        return np.asarray(self.mean) + z @ chol.T
+
+    def apply(self, p: Params, row: np.ndarray) -> Params:
+        """The rig ``p`` with one sample's values (cf relative, see the class)."""
+        ch = {}
+        for n, v in zip(self.names, row):
+            v = float(v) * p.cf / self.cf_reference if n == "cf" else float(v)
+            lo = {"cf": 1e-3, "lv": 0.0, "fric_beta": 0.0, "fric_alpha": 1e-3}[n]
+            ch[n] = max(v, lo)  # a normal tail below a field's bound is clipped to it
+        return p.replace(**ch)
+
+
+DEFAULT_UNCERTAINTY = Uncertainty.from_ranges(cf=(0.68, 0.92), lv=(0.25, 1.0),
+                                              fric_beta=(15.0, 45.0), fric_alpha=(0.8, 1.2))
+
+
+@dataclass(frozen=True)
+class Search:
+    """The pressure search (the operating map's, MODEL.md §9) and the run settings."""
+
+    p_low: float = psig(5)
+    over_supply: float = psig(10)
+    resolution: float = psig(5)
+    tol: float = psig(0.5)
+    screen_resolution: float = psig(10)
+    drop_margin: float = 0.3
+    dt: float = DEFAULT_DT
+    n_cycles: int = 12
+    n_measure: int = 5
+    fps: float = 1000.0
+
+    def p_range(self, duty: Duty) -> tuple[float, float]:
+        hi = min(duty.supply + max(self.over_supply, duty.band), RATED_PRESSURE)
+        if not self.p_low < hi:
+            raise ValueError(f"p_low={self.p_low!r} Pa: must be below the supply "
+                             f"{duty.supply / PSI:.4g} psig")
+        return (self.p_low, hi)
+
+    def grid(self, duty: Duty, resolution: float | None = None) -> np.ndarray:
+        """The map's pressure grid: the spacing at most ``resolution`` that divides the
+        range evenly (as :func:`jbr.operating_map`)."""
+        lo, hi = self.p_range(duty)
+        res = self.resolution if resolution is None else resolution
+        n = math.ceil((hi - lo) / res - 1e-9) + 1
+        return np.linspace(lo, hi, n)
+
+
+@dataclass(frozen=True)
+class PointResults:
+    """Per (rig, duty point) of a search: the robust pressure (Pa gauge; NaN: none in
+    range) and the metrics of the run there, the best a_mix on the grid at or below
+    the supply, and the scan."""
+
+    p_robust: np.ndarray
+    air_nlpm: np.ndarray
+    impact_speed: np.ndarray
+    steady: np.ndarray
+    a_mix: np.ndarray
+    best_a_mix: np.ndarray
+    a_mix_scan: np.ndarray
+    n_simulations: int
+
+
+def _robust_index(good: np.ndarray, n_band: int) -> np.ndarray:
+    n_p = good.shape[1]
+    out = np.full(good.shape[0], -1)
+    if n_band >= n_p:
+        return out
+    ok = np.ones((good.shape[0], n_p - n_band), dtype=bool)
+    for k in range(n_band + 1):
+        ok &= good[:, k:n_p - n_band + k]
+    has = ok.any(axis=1)
+    out[has] = ok[has].argmax(axis=1)
+    return out
+
+
+def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float, band: float,
+                  tol: float, supply: float, run: dict[str, Any], desc: str,
+                  bisect: bool = True) -> PointResults:
+    """``p_feed_robust`` of every rig (each with its frequency and m_load set) by the
+    rule of :func:`jbr.operating_map`: every rig at every grid pressure in one batched
+    call, the least grid pressure from which a_mix ≥ ``a_target`` holds over ``band``,
+    refined by bisection below it to ``tol`` (all open brackets per batched call)."""
+    n, n_grid = len(rigs), len(scan_p)
+    spacing = float(scan_p[1] - scan_p[0]) if n_grid > 1 else 1.0
+    n_band = math.floor(band / spacing + 1e-9)
+    scan = run_grid([r.replace(p_feed=float(p)) for r in rigs for p in scan_p],
+                    desc=f"{desc}: scan", **run)
+    n_sims = n * n_grid
+    grid = {k: np.asarray(scan[k]).reshape(n, n_grid)
+            for k in ("a_mix", "air_nlpm", "impact_speed_bottom", "impact_speed_top", "steady")}
+    good = grid["a_mix"] >= a_target
+    j = _robust_index(good, n_band)
+    has = j >= 0
+    jj = np.maximum(j, 0)
+    rows = np.arange(n)
+    hi = np.where(has, scan_p[jj], np.nan)
+    lo = np.where(has, scan_p[np.maximum(j - 1, 0)], np.nan)
+    best = {k: np.where(has, v[rows, jj], np.nan if k != "steady" else -1)
+            for k, v in grid.items()}
+    step = 0
+    while bisect:
+        todo = np.flatnonzero(np.isfinite(lo) & (hi - lo > tol))
+        if not todo.size:
+            break
+        step += 1
+        mids = 0.5 * (lo[todo] + hi[todo])
+        res = run_grid([rigs[i].replace(p_feed=float(m)) for i, m in zip(todo, mids)],
+                       desc=f"{desc}: bisection {step}", **run)
+        n_sims += todo.size
+        up = np.asarray(res["a_mix"]) >= a_target
+        for r, i in enumerate(todo):
+            if up[r]:
+                hi[i] = mids[r]
+                for k in best:
+                    best[k][i] = res[k][r]
+            else:
+                lo[i] = mids[r]
+    under = scan_p <= supply * (1 + 1e-12)
+    a_under = np.where(under[None, :], np.nan_to_num(grid["a_mix"], nan=0.0), 0.0)
+    impact = np.fmax(np.nan_to_num(best["impact_speed_bottom"], nan=0.0),
+                     np.nan_to_num(best["impact_speed_top"], nan=0.0))
+    return PointResults(p_robust=hi, air_nlpm=best["air_nlpm"],
+                        impact_speed=np.where(has, impact, np.nan),
+                        steady=best["steady"].astype(np.int64), a_mix=best["a_mix"], best_a_mix=a_under.max(axis=1),
+                        a_mix_scan=grid["a_mix"], n_simulations=n_sims)
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """A design's figures over the duty (arrays over duty points) and the verdict."""
+
+    feasible: bool
+    p_required: float
+    air_mean: float
+    impact_max: float
+    why: str
+    miss_psig: float
+    per_point: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def judge(duty: Duty, pts: PointResults, rows: np.ndarray, p_hi: float) -> Judgement:
+    """Feasibility of one design from its duty points' rows of a search: p_feed_robust
+    ≤ supply everywhere, the impact limit held, periodic; what it misses and by how much."""
+    pts_fm = duty.points
+    p = pts.p_robust[rows]
+    imp = pts.impact_speed[rows]
+    steady = pts.steady[rows]
+    reasons = []
+    none = np.isnan(p)
+    if none.any():
+        k = int(np.flatnonzero(none)[0])
+        f, m = pts_fm[k]
+        reasons.append(f"no robust pressure up to {p_hi / PSI:.4g} psig at {int(none.sum())} "
+                       f"point(s), e.g. {f:g} Hz {m:g} kg (best a_mix at or below the supply "
+                       f"{pts.best_a_mix[rows][k]:.3g} of {duty.a_target:g} m/s^2)")
+    over = ~none & (p > duty.supply)
+    if over.any():
+        k = int(np.argmax(np.where(over, p, -np.inf)))
+        f, m = pts_fm[k]
+        reasons.append(f"needs {p[k] / PSI:.4g} psig > supply {duty.supply / PSI:.4g} psig "
+                       f"at {f:g} Hz {m:g} kg ({int(over.sum())} point(s))")
+    if duty.impact_limit is not None:
+        fast = ~none & (imp > duty.impact_limit)
+        if fast.any():
+            k = int(np.argmax(np.where(fast, imp, -np.inf)))
+            f, m = pts_fm[k]
+            reasons.append(f"impact {imp[k]:.3g} m/s > limit {duty.impact_limit:g} m/s at "
+                           f"{f:g} Hz {m:g} kg ({int(fast.sum())} point(s))")
+    notper = ~none & (steady != _PERIODIC)
+    if notper.any():
+        k = int(np.flatnonzero(notper)[0])
+        f, m = pts_fm[k]
+        lab = STEADY_CLASSES[steady[k]] if steady[k] >= 0 else "failed"
+        reasons.append(f"not periodic at {int(notper.sum())} point(s), e.g. {f:g} Hz {m:g} kg "
+                       f"({lab})")
+    miss = np.inf if none.any() else max(0.0, float(np.max(p) - duty.supply) / PSI)
+    return Judgement(feasible=not reasons, p_required=float(np.max(p)) if not none.any() else np.nan,
+                     air_mean=float(np.mean(pts.air_nlpm[rows])) if not none.any() else np.nan,
+                     impact_max=float(np.nanmax(imp)) if (~none).any() else np.nan,
+                     why="; ".join(reasons), miss_psig=miss,
+                     per_point={"p_robust": p, "air_nlpm": pts.air_nlpm[rows],
+                                "impact_speed": imp, "steady": steady})
+
+
+def check_catalogue(catalogue: Catalogue | None) -> list[Design]:
+    cat = builtin_catalogue() if catalogue is None else catalogue
+    if not isinstance(cat, Catalogue):
+        raise TypeError(f"catalogue must be a jbr.rigdesign.Catalogue (read_catalogue), got "
+                        f"{type(cat).__name__}")
+    designs = cat.designs()
+    if not designs:
+        raise ValueError("the catalogue is empty: it needs at least one cylinder, tube and valve")
+    return designs
+
+
+def estimate(designs: Sequence[Design], duty: Duty, search: Search, n_samples: int,
+             top: int, threads: int | None) -> float:
+    """Seconds on this machine, from the kernel's measured throughput: the screen at
+    the duty's corners, nominal maps for every design (an upper bound) and the
+    uncertainty stage for ``top`` designs."""
+    probe = [d.params.replace(frequency=f, m_load=m) for d in designs[:1] for f, m in duty.points]
+    per_point = estimate_seconds(probe, search.n_cycles + 1, search.dt, threads) / max(len(probe), 1)
+    n_grid = len(search.grid(duty))
+    n_bis = math.ceil(math.log2(max(search.resolution / search.tol, 1.0)))
+    n_screen = len(search.grid(duty, search.screen_resolution)) * 4
+    per_map = len(duty.points) * (n_grid + n_bis)
+    runs = len(designs) * (n_screen + per_map) + min(top, len(designs)) * n_samples * per_map
+    return per_point * runs
+
+
+# ----------------------------------------------------------------------------- stages
+_OBJECTIVES = {"air": "mean air consumption over the duty at the robust pressures, NL/min",
+               "pressure": "highest robust pressure the duty needs, psig",
+               "margin": "margin of the highest robust pressure below the supply, psig"}
+
+
+def _corners(duty: Duty) -> list[tuple[float, float]]:
+    fs, ms = duty.frequencies, duty.loads
+    out = []
+    for f in (min(fs), max(fs)):
+        for m in (max(ms), min(ms)):
+            if (f, m) not in out:
+                out.append((f, m))
+    return out
+
+
+def _at(designs: Sequence[Design], points: Sequence[tuple[float, float]]) -> list[Params]:
+    return [d.params.replace(frequency=f, m_load=m) for d in designs for f, m in points]
+
+
+def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
+           frequencies: Sequence[float], supply: float = psig(100),
+           a_target: float = A_MIX_GOOD, impact_limit: float | None = None,
+           band: float = DEFAULT_BAND, min_stroke: float | None = None, objective: str = "air",
+           uncertainty: Uncertainty | Any | None = DEFAULT_UNCERTAINTY, n_samples: int = 8,
+           top: int = 3, confidence: float = 0.95, search: Search | None = None,
+           threads: int | None = None, executor: Any = None, progress: bool | None = None,
+           yes: bool = False, max_seconds: float = 1800.0, seed: int = 0):
+    """Choose cylinder, valve and tubing from a catalogue for a duty, robust to the
+    empirical parameters a new rig will have.
+
+    Three stages, each one batched call per step across all designs (``executor``: a
+    ``concurrent.futures.Executor`` or Dask client, as :func:`jbr.sweep`):
+
+    1. **screen**: every design at the duty's corners (lightest/heaviest load × lowest/
+       highest frequency) on a coarse grid (``search.screen_resolution``); a design
+       whose best a_mix at or below the supply is short of the target by more than
+       ``search.drop_margin`` at a corner is dropped;
+    2. **nominal**: the operating map's robust pressure (:func:`jbr.operating_map`'s
+       rule, grid ``search.resolution`` over ``search.p_low`` to supply +
+       ``search.over_supply``, bisection to ``search.tol``) at every duty point;
+       feasible: p_feed_robust ≤ supply everywhere, the impact limit held, periodic;
+    3. **uncertainty**: the ``top`` feasible designs by the objective, at
+       ``n_samples`` Sobol samples of ``uncertainty`` (cf, lv, fric_beta, fric_alpha):
+       the probability of meeting the duty and the pressure that meets it with
+       ``confidence`` probability.
+
+    Parameters
+    ----------
+    catalogue : Catalogue, optional
+        From :func:`read_catalogue` (default: the built-in example catalogue).
+    loads, frequencies : sequence of float
+        The duty, kg and Hz: every pair must be served.
+    supply : float
+        Supply pressure available, Pa gauge (default 100 psig, the thesis lab's).
+    a_target : float
+        Mixing target, m/s² (default 55, :data:`jbr.A_MIX_GOOD`).
+    impact_limit : float, optional
+        Largest end-stop impact speed allowed at the robust pressure, m/s (default none).
+    band : float
+        Band of the robust pressure, Pa (default 5 psig).
+    min_stroke : float, optional
+        The stroke the motion needs, m: shorter cylinders are not simulated (and a
+        catalogue with none longer is an error).
+    objective : {"air", "pressure", "margin"}
+        Ranks the feasible designs: least mean air consumption (NL/min) over the duty,
+        least highest pressure needed, or largest margin below the supply.
+    uncertainty : Uncertainty or FitResult, optional
+        Distribution of the empirical parameters (a FitResult: its estimate and
+        covariance); default: stated ranges around the thesis rig's values; None or
+        ``n_samples=0``: nominal only.
+    n_samples, top, confidence
+        Sobol samples per design (a power of 2 is balanced), designs taken to the
+        uncertainty stage, and the probability asked of the robust pressure.
+    search : Search, optional
+        Grids, tolerances, screening margin and run settings.
+    threads, executor, progress
+        As in :func:`jbr.sweep`.
+    yes, max_seconds
+        A local run estimated above ``max_seconds`` (30 min) refuses to start
+        (ValueError with the estimate) unless ``yes``.
+    seed : int
+        Seed of the scrambled Sobol sequence.
+
+    Returns
+    -------
+    DesignResult
+        ``.table()`` ranked, ``.best``, ``.pareto()``, ``.plot_maps()``,
+        ``.report(dir)``.
+    """
+    from .results import DesignResult
+
+    duty = Duty(loads=loads, frequencies=frequencies, supply=supply, a_target=a_target,
+                impact_limit=impact_limit, band=band, min_stroke=min_stroke)
+    if objective not in _OBJECTIVES:
+        raise ValueError(f"objective={objective!r}: must be one of {', '.join(_OBJECTIVES)}")
+    search = Search() if search is None else search
+    if uncertainty is not None and not isinstance(uncertainty, Uncertainty):
+        uncertainty = Uncertainty.from_fit(uncertainty)
+    n_samples = 0 if uncertainty is None else int(n_samples)
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence={confidence!r}: must lie in (0, 1)")
+    designs = check_catalogue(catalogue)
+    p_lo, p_hi = search.p_range(duty)
+    est = estimate(designs, duty, search, n_samples, top, threads)
+    if est > max_seconds and not yes and executor is None:
+        raise ValueError(f"this design run ({len(designs)} designs x {len(duty.points)} duty "
+                         f"points) would take about {est / 3600:.1f} h on this machine "
+                         f"({est / 60:.0f} min); pass yes=True (--yes) to run it anyway, or "
+                         "use a smaller catalogue/duty or an executor (Dask cluster)")
+    run = dict(dt=search.dt, n_cycles=search.n_cycles, n_measure=search.n_measure,
+               fps=search.fps, threads=threads, executor=executor, progress=progress)
+    t0 = time.perf_counter()
+    n_sims = {"screen": 0, "nominal": 0, "uncertainty": 0}
+    rows: dict[int, dict[str, Any]] = {i: {"stage": "not simulated", "why": ""}
+                                       for i in range(len(designs))}
+
+    # ---- 0. a stroke the motion cannot fit in
+    need = duty.min_stroke or 0.0
+    live = []
+    for i, d in enumerate(designs):
+        if d.params.stroke < need:
+            rows[i]["why"] = (f"stroke {d.params.stroke * 1e3:.4g} mm shorter than the "
+                              f"{need * 1e3:.4g} mm the motion needs (min_stroke)")
+        else:
+            live.append(i)
+    if not live:
+        short = ", ".join(sorted({f"{d.cylinder.name!r} ({d.params.stroke * 1e3:.4g} mm)"
+                                  for d in designs}))
+        raise ValueError(f"min_stroke={need!r} m: every cylinder's stroke is shorter than the "
+                         f"{need * 1e3:.4g} mm the motion needs: {short}; allowed: a "
+                         "catalogue with at least one stroke >= min_stroke")
+
+    # ---- 1. screen at the duty's corners, coarse grid, no bisection
+    corners = _corners(duty)
+    scr = robust_search(_at([designs[i] for i in live], corners),
+                        search.grid(duty, search.screen_resolution), a_target=duty.a_target,
+                        band=duty.band, tol=search.tol, supply=duty.supply, run=run,
+                        desc="jbr design: screen", bisect=False)
+    n_sims["screen"] = scr.n_simulations
+    survivors = []
+    for k, i in enumerate(live):
+        best = scr.best_a_mix[k * len(corners):(k + 1) * len(corners)]
+        worst = int(np.argmin(best))
+        rows[i]["best_a_mix_screen"] = float(best[worst])
+        if best[worst] < (1 - search.drop_margin) * duty.a_target:
+            f, m = corners[worst]
+            rows[i]["stage"] = "screened out"
+            rows[i]["why"] = (f"best a_mix at or below the supply {best[worst]:.3g} m/s^2 at "
+                              f"{f:g} Hz {m:g} kg, {100 * (1 - best[worst] / duty.a_target):.0f} % "
+                              f"short of {duty.a_target:g} (dropped: > "
+                              f"{100 * search.drop_margin:.0f} %)")
+        else:
+            survivors.append(i)
+
+    # ---- 2. nominal maps of the survivors, all in one search
+    npt = len(duty.points)
+    nominal = {}
+    if survivors:
+        nom = robust_search(_at([designs[i] for i in survivors], duty.points),
+                            search.grid(duty), a_target=duty.a_target, band=duty.band,
+                            tol=search.tol, supply=duty.supply, run=run,
+                            desc="jbr design: nominal")
+        n_sims["nominal"] = nom.n_simulations
+        for k, i in enumerate(survivors):
+            jd = judge(duty, nom, np.arange(k * npt, (k + 1) * npt), p_hi)
+            nominal[i] = jd
+            rows[i].update(stage="nominal", why=jd.why, feasible=jd.feasible,
+                           p_required=jd.p_required, air=jd.air_mean, impact=jd.impact_max,
+                           miss_psig=jd.miss_psig)
+
+    # ---- 3. uncertainty stage for the best feasible designs
+    feas = [i for i in survivors if nominal[i].feasible]
+    feas.sort(key=lambda i: _objective(rows[i], objective, duty))
+    chosen = feas[:max(int(top), 0)] if n_samples > 0 else []
+    samples = np.empty((0, 0))
+    per_sample: dict[int, list[Judgement]] = {}
+    if chosen:
+        samples = uncertainty.sample(n_samples, seed)
+        rigs = [uncertainty.apply(designs[i].params, s).replace(frequency=f, m_load=m)
+                for i in chosen for s in samples for f, m in duty.points]
+        unc = robust_search(rigs, search.grid(duty), a_target=duty.a_target, band=duty.band,
+                            tol=search.tol, supply=duty.supply, run=run,
+                            desc="jbr design: uncertainty")
+        n_sims["uncertainty"] = unc.n_simulations
+        for c, i in enumerate(chosen):
+            js = [judge(duty, unc, np.arange((c * n_samples + s) * npt,
+                                             (c * n_samples + s + 1) * npt), p_hi)
+                  for s in range(n_samples)]
+            per_sample[i] = js
+            ok = np.array([j.feasible for j in js])
+            preq = np.array([j.p_required if np.isfinite(j.p_required) else np.inf for j in js])
+            q = float(np.quantile(preq, confidence, method="higher"))
+            fails = [j.why for j in js if not j.feasible]
+            rows[i].update(stage="uncertainty", p_meet=float(ok.mean()),
+                           p_confident=q if math.isfinite(q) else np.nan,
+                           why=(f"meets the duty in {int(ok.sum())} of {n_samples} samples; "
+                                f"e.g. {fails[0]}") if fails else "")
+    elapsed = time.perf_counter() - t0
+    return DesignResult.build(designs=tuple(designs), duty=duty, search=search,
+                              objective=objective, confidence=confidence, rows=rows,
+                              nominal=nominal, per_sample=per_sample, samples=samples,
+                              uncertainty=uncertainty if chosen else None,
+                              n_simulations=dict(n_sims), elapsed_s=elapsed,
+                              estimate_s=est, p_range=(p_lo, p_hi))
+
+
+def _objective(row: dict[str, Any], objective: str, duty: Duty) -> float:
+    """Smaller is better: air (NL/min), pressure (Pa) or minus the margin (Pa)."""
+    if objective == "air":
+        return row.get("air", np.inf)
+    return row.get("p_required", np.inf)  # least pressure == largest margin below supply
