@@ -54,6 +54,7 @@ class Duty:
     impact_limit: float | None = None
     band: float = DEFAULT_BAND
     min_stroke: float | None = None
+    require_periodic: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "loads", _values(self.loads, "loads", "kg"))
@@ -304,7 +305,7 @@ def judge(duty: Duty, pts: PointResults, rows: np.ndarray, p_hi: float) -> Judge
             f, m = pts_fm[k]
             reasons.append(f"impact {imp[k]:.3g} m/s > limit {duty.impact_limit:g} m/s at "
                            f"{f:g} Hz {m:g} kg ({int(fast.sum())} point(s))")
-    notper = ~none & (steady != _PERIODIC)
+    notper = ~none & (steady != _PERIODIC) & duty.require_periodic
     if notper.any():
         k = int(np.flatnonzero(notper)[0])
         f, m = pts_fm[k]
@@ -369,7 +370,8 @@ def _at(designs: Sequence[Design], points: Sequence[tuple[float, float]]) -> lis
 def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
            frequencies: Sequence[float], supply: float = psig(100),
            a_target: float = A_MIX_GOOD, impact_limit: float | None = None,
-           band: float = DEFAULT_BAND, min_stroke: float | None = None, objective: str = "air",
+           band: float = DEFAULT_BAND, min_stroke: float | None = None, require_periodic: bool = True,
+           objective: str = "air",
            uncertainty: Uncertainty | Any | None = DEFAULT_UNCERTAINTY, n_samples: int = 8,
            top: int = 3, confidence: float = 0.95, search: Search | None = None,
            threads: int | None = None, executor: Any = None, progress: bool | None = None,
@@ -410,6 +412,9 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
     min_stroke : float, optional
         The stroke the motion needs, m: shorter cylinders are not simulated (and a
         catalogue with none longer is an error).
+    require_periodic : bool
+        The run at every robust pressure must be periodic (default; False accepts
+        period-2 and unsettled runs).
     objective : {"air", "pressure", "margin"}
         Ranks the feasible designs: least mean air consumption (NL/min) over the duty,
         least highest pressure needed, or largest margin below the supply.
@@ -439,7 +444,8 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
     from .results import DesignResult
 
     duty = Duty(loads=loads, frequencies=frequencies, supply=supply, a_target=a_target,
-                impact_limit=impact_limit, band=band, min_stroke=min_stroke)
+                impact_limit=impact_limit, band=band, min_stroke=min_stroke,
+                require_periodic=require_periodic)
     if objective not in _OBJECTIVES:
         raise ValueError(f"objective={objective!r}: must be one of {', '.join(_OBJECTIVES)}")
     search = Search() if search is None else search

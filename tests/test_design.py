@@ -1,0 +1,225 @@
+"""jbr.design (issue 14): the catalogue, the valve conversion, the search against a
+brute-force reference built with jbr.operating_map, robustness and bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jbr
+from jbr import _core
+from jbr.params import C1, PSI
+from jbr.rigdesign import Search, Uncertainty, parse_catalogue, read_catalogue, valve_model
+from jbr.rigdesign.catalogue import RHO0, T0, Valve
+
+SEARCH = Search(resolution=jbr.psig(10), tol=jbr.psig(2), screen_resolution=jbr.psig(20),
+                n_cycles=8, n_measure=4)
+LOADS, FREQS, SUPPLY = [2.0, 4.0], [4.0, 5.0], jbr.psig(80)
+
+CAT = {
+    "cylinder": [
+        {"name": "2 in", "bore": "2 in", "stroke": "12 in", "rod_d": "0.3125 in",
+         "n_rods": 2, "m_piston": "0.5 kg"},
+        {"name": "2.5 in", "bore": "2.5 in", "stroke": "12 in", "rod_d": "0.625 in",
+         "m_piston": "0.9 kg", "port_d": "6 mm"},
+    ],
+    "tube": [{"name": "3/8", "d": "0.375 in", "lengths": ["0.5 m"]}],
+    "valve": [{"name": "thesis", "C": 10.094, "b": 0.528, "port_radius": "6.35 mm"},
+              {"name": "3/8", "C": 5.9, "b": 0.30, "port_radius": "4 mm"}],
+}
+
+
+def _cat(**change):
+    raw = {k: [dict(e) for e in v] for k, v in CAT.items()}
+    for k, v in change.items():
+        raw[k] = v
+    return parse_catalogue(raw)
+
+
+def _brute_force(cat, supply):
+    """Every design mapped directly with jbr.operating_map (not the design search)."""
+    p_lo, p_hi = SEARCH.p_range(jbr.rigdesign.Duty(LOADS, FREQS, supply=supply))
+    out = {}
+    for d in cat.designs():
+        om = jbr.operating_map(d.params, frequency=FREQS, m_load=LOADS, p_range=(p_lo, p_hi),
+                               resolution=SEARCH.resolution, band=jbr.psig(5), tol=SEARCH.tol,
+                               n_cycles=SEARCH.n_cycles, n_measure=SEARCH.n_measure,
+                               progress=False)
+        p = om["p_feed_robust"].values
+        ok = bool(np.all(np.isfinite(p)) and np.all(p <= supply))
+        out[d.name] = (ok, float(np.mean(om["air_nlpm_at_robust"].values)), p)
+    return out
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    cat = _cat()
+    res = jbr.design(cat, loads=LOADS, frequencies=FREQS, supply=SUPPLY, search=SEARCH,
+                     n_samples=0, require_periodic=False, progress=False)
+    return cat, res
+
+
+def test_finds_the_brute_force_best_and_ranks_the_rest(nominal):
+    cat, res = nominal
+    ref = _brute_force(cat, SUPPLY)
+    feasible = sorted((v[1], k) for k, v in ref.items() if v[0])
+    assert feasible, "the test catalogue must have a feasible design"
+    assert len(feasible) >= 2  # a ranking to compare
+    t = res.table()
+    got = [n for n, f in zip(t["design"], t["feasible_nominal"]) if f]
+    assert got == [k for _, k in feasible]
+    assert res.best.name == feasible[0][1]
+    assert set(t["design"][~t["feasible_nominal"]]) == {k for k, v in ref.items() if not v[0]}
+    for k, (ok, air, p) in ref.items():  # mapped figures are the map's, exactly
+        row = t[t["design"] == k].iloc[0]
+        if row["stage"] != "screened out":
+            assert row["p_required_psig"] == pytest.approx(np.max(p) / PSI, rel=1e-12,
+                                                           nan_ok=True)
+            if ok:
+                assert row["air_nlpm_mean"] == pytest.approx(air, rel=1e-12)
+
+
+def test_constraints_hold_in_every_feasible_design(nominal):
+    cat, res = nominal
+    limit = float(np.nanmedian([res.rows[i].get("impact", np.nan) for i in res.nominal]))
+    res2 = jbr.design(cat, loads=LOADS, frequencies=FREQS, supply=SUPPLY, search=SEARCH,
+                      n_samples=0, require_periodic=False, impact_limit=limit, progress=False)
+    for r in (res, res2):
+        for k, i in enumerate(r.ranking):
+            if r.rows[i].get("feasible"):
+                m = r.duty_map(k + 1)
+                assert np.all(m["p_robust_psig"] <= SUPPLY / PSI)
+                if r.duty.impact_limit is not None:
+                    assert np.all(m["impact_speed"] <= limit)
+    n1 = int(res.table()["feasible_nominal"].sum())
+    n2 = int(res2.table()["feasible_nominal"].sum())
+    assert n2 < n1  # the limit bit
+    assert "impact" in " ".join(res2.table()["why"])
+
+
+def test_a_design_failing_at_low_cf_ranks_below_a_robust_one(nominal):
+    cat, res = nominal
+    t = res.table()
+    feas = t[t["feasible_nominal"]]
+    assert len(feas) >= 2
+    # a supply just above the second design's need: it meets the duty nominally only
+    robust, marginal = feas.iloc[0], feas.iloc[1]
+    supply = marginal["p_required_psig"] * PSI + jbr.psig(1)
+    assert robust["p_required_psig"] * PSI < supply - jbr.psig(20)
+    unc = Uncertainty.from_ranges(cf=(0.6, 0.8))  # the low end of cf: 0.75x the nominal
+    r = jbr.design(cat, loads=LOADS, frequencies=FREQS, supply=supply, search=SEARCH,
+                   uncertainty=unc, n_samples=4, top=2, require_periodic=False,
+                   progress=False)
+    tt = r.table().set_index("design")
+    assert tt.loc[marginal["design"], "feasible_nominal"]
+    assert tt.loc[marginal["design"], "p_meet"] < 0.95
+    assert tt.loc[marginal["design"], "stage"] == "uncertainty"
+    assert tt.loc[robust["design"], "p_meet"] > tt.loc[marginal["design"], "p_meet"]
+    assert tt.loc[robust["design"], "rank"] < tt.loc[marginal["design"], "rank"]
+    assert tt.loc[marginal["design"], "p_95_psig"] > tt.loc[marginal["design"],
+                                                            "p_required_psig"]
+
+
+@pytest.mark.parametrize("C,b,rh", [(10.094, 0.528, 6.35e-3), (3.6, 0.32, 3e-3),
+                                    (5.9, 0.30, 4e-3)])
+def test_valve_conversion_reproduces_the_catalogue_choked_flow(C, b, rh):
+    v = Valve("v", C * 1e-8, b, rh)
+    vm = valve_model(v)
+    assert vm.iso_b == b
+    # the model's area at full spool travel, from the kernel's Table 3-2 and segments
+    big = 1.0
+    area = _core.valve_areas(np.array([0.017]), rh, big, 1e6, 1e6, 1.0)[0, 1]
+    pu, T = 101325 + 6e5, 300.0
+    g_model = _core.mass_flow(np.array([pu]), np.array([0.2 * pu]), vm.cf * area, T,
+                              "iso6358", 0.999, b)[0]
+    g_iso = RHO0 * (C * 1e-8) * pu * math.sqrt(T0 / T)  # ISO 6358 choked flow
+    assert g_model == pytest.approx(g_iso, rel=1e-5)
+    assert vm.cf == pytest.approx(C * 1e-8 * RHO0 * math.sqrt(T0) / (area * C1), rel=1e-5)
+
+
+def test_builtin_catalogue_has_the_thesis_rig():
+    cat = jbr.rigdesign.builtin_catalogue()
+    rigs = [d for d in cat.designs() if "rods (thesis)" in d.name and "3/8 in (thesis)" in d.name
+            and "C 10.09" in d.name]
+    assert len(rigs) == 1
+    p, q = rigs[0].params, jbr.Params()
+    for f in ("bore", "stroke", "rod_d", "n_rods", "tube_d", "tube_l", "valve_rh", "m_piston"):
+        assert getattr(p, f) == pytest.approx(getattr(q, f), rel=1e-3), f
+    assert p.cf == pytest.approx(0.8, rel=1e-4)
+    bores = sorted({d.cylinder.bore / 0.0254 for d in cat.designs()})
+    assert bores[0] == pytest.approx(0.75) and bores[-1] == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize("change,match", [
+    ({"cylinder": [{"name": "x", "bore": "2 in", "stroke": "12 in", "rod_d": "5 mm",
+                    "colour": "red"}]}, r"unknown key\(s\) \['colour'\]"),
+    ({"cylinder": [{"name": "x", "bore": "-2 in", "stroke": "12 in", "rod_d": "5 mm"}]},
+     r"bore=-0.0508: must be a positive"),
+    ({"cylinder": []}, r"no \[\[cylinder\]\] entries"),
+    ({"tube": [{"d": "0.375 in", "lengths": []}]}, "lengths is empty"),
+    ({"valve": [{"C": 10.0, "b": 1.5, "port_radius": "6 mm"}]}, "b=1.5"),
+    ({"valve": [{"C": 900.0, "b": 0.3, "port_radius": "2 mm"}]}, "needs cf"),
+    ({"pump": []}, r"unknown key\(s\) \['pump'\]"),
+    ({"cylinder": [{"name": "x", "bore": "2 in", "stroke": "12 kg", "rod_d": "5 mm"}]},
+     "unit 'kg'"),
+])
+def test_bad_catalogue_input(change, match):
+    with pytest.raises(ValueError, match=match):
+        _cat(**change)
+
+
+def test_bad_catalogue_file(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[[cylinder]]\nbore = \n")
+    with pytest.raises(ValueError, match="not valid TOML"):
+        read_catalogue(p)
+    with pytest.raises(ValueError, match="cannot be read"):
+        read_catalogue(tmp_path / "missing.toml")
+
+
+def test_stroke_shorter_than_the_motion_needs():
+    with pytest.raises(ValueError, match=r"min_stroke=0.5 m: every cylinder's stroke"):
+        jbr.design(_cat(), loads=LOADS, frequencies=FREQS, min_stroke=0.5, search=SEARCH)
+
+
+def test_duty_outside_every_design_says_by_how_much():
+    res = jbr.design(_cat(), loads=[60.0], frequencies=[8.0], supply=jbr.psig(20),
+                     search=SEARCH, progress=False)
+    assert res.status == "none" and res.best is None
+    t = res.table()
+    assert (~t["feasible_nominal"]).all()
+    assert all(("short of" in w) or ("psig" in w) for w in t["why"])
+    assert "no design meets the duty" in repr(res)
+
+
+def test_bad_duty_and_refusal():
+    with pytest.raises(ValueError, match="frequencies=-1"):
+        jbr.design(_cat(), loads=LOADS, frequencies=[-1.0])
+    with pytest.raises(ValueError, match="objective='cost'"):
+        jbr.design(_cat(), loads=LOADS, frequencies=FREQS, objective="cost")
+    with pytest.raises(ValueError, match="pass yes=True"):
+        jbr.design(_cat(), loads=LOADS, frequencies=FREQS, max_seconds=1e-3)
+
+
+def test_report_pareto_and_cli(nominal, tmp_path, capsys):
+    _, res = nominal
+    page = res.report(tmp_path / "rep")
+    text = page.read_text()
+    assert "Rig design" in text and "data:image/png;base64" in text
+    assert "<table" in res._repr_html_()
+    fig = res.pareto()
+    assert fig.axes[0].get_xlabel().startswith("highest robust pressure")
+    cat = tmp_path / "cat.toml"
+    cat.write_text('[[cylinder]]\nbore = "0.75 in"\nstroke = "4 in"\nrod_d = "0.25 in"\n'
+                   '[[tube]]\nd = "0.25 in"\nlengths = ["0.5 m"]\n'
+                   '[[valve]]\nC = 3.6\nb = 0.32\nport_radius = "3 mm"\n')
+    from jbr.cli import main
+
+    rc = main(["design", "--catalog", str(cat), "--load", "20", "--frequency", "6",
+               "--supply", "30psig", "--no-progress", "--cycles", "6",
+               "--report", str(tmp_path / "out")])
+    out = capsys.readouterr().out
+    assert rc == 1 and "no design meets the duty" in out
+    assert (tmp_path / "out" / "index.html").exists()
+    assert main(["design", "--catalog", str(tmp_path / "nope.toml"), "--load", "2",
+                 "--frequency", "4"]) == 2
