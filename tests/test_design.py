@@ -116,8 +116,8 @@ def test_a_design_failing_at_low_cf_ranks_below_a_robust_one(nominal):
     assert tt.loc[marginal["design"], "stage"] == "uncertainty"
     assert tt.loc[robust["design"], "p_meet"] > tt.loc[marginal["design"], "p_meet"]
     assert tt.loc[robust["design"], "rank"] < tt.loc[marginal["design"], "rank"]
-    assert tt.loc[marginal["design"], "p_95_psig"] > tt.loc[marginal["design"],
-                                                            "p_required_psig"]
+    p95 = tt.loc[marginal["design"], "p_95_psig"]  # NaN: beyond the range searched
+    assert not p95 <= tt.loc[marginal["design"], "p_required_psig"]
 
 
 @pytest.mark.parametrize("C,b,rh", [(10.094, 0.528, 6.35e-3), (3.6, 0.32, 3e-3),
