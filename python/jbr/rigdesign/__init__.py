@@ -4,9 +4,19 @@ duty, robust to the empirical parameters a new rig will have. The entry point is
 
 from __future__ import annotations
 
-from .catalogue import (Catalogue, Cylinder, Design, Tube, Valve, ValveModel,
-                        builtin_catalogue, full_opening_area, parse_catalogue,
-                        read_catalogue, valve_model)
+from .catalogue import (
+                        Catalogue,
+                        Cylinder,
+                        Design,
+                        Tube,
+                        Valve,
+                        ValveModel,
+                        builtin_catalogue,
+                        full_opening_area,
+                        parse_catalogue,
+                        read_catalogue,
+                        valve_model,
+)
 from .evaluation import DEFAULT_UNCERTAINTY, Duty, Search, Uncertainty, design
 from .results import DesignResult
 
