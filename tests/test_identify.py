@@ -158,3 +158,44 @@ def test_delay_pair_is_a_family_only_when_the_data_cannot_tell_them_apart():
     # only one member passed
     assert workflow._decide([("valve_dead_time", 1.0), ("coulomb_friction", 1.01)], 10.0,
                             0.05) == ("valve_dead_time", None)
+
+
+def test_a_parameter_free_effect_must_beat_its_parametrised_rival():
+    # issue 12: tube_delay (no free parameter) was adopted while valve_dead_time, the
+    # truth, had failed only because its refit had not converged
+    decide = workflow._decide
+    # the rival, refitted, explains clearly more (even though it failed a test): no name
+    assert decide([("tube_delay", 2.0)], 10.0, 0.05,
+                  {"tube_delay": 2.0, "valve_dead_time": 1.0}) == (None, None)
+    # never compared with its rival: not adopted either
+    assert decide([("tube_delay", 2.0)], 10.0, 0.05, {"tube_delay": 2.0}) == (None, None)
+    # the rival within the margin of what tube_delay explains: tube_delay is adopted
+    assert decide([("tube_delay", 2.0)], 10.0, 0.05,
+                  {"tube_delay": 2.0, "valve_dead_time": 1.7}) == ("tube_delay", None)
+    # a parametrised effect needs no such comparison
+    assert decide([("valve_dead_time", 2.0)], 10.0, 0.05, {"valve_dead_time": 2.0}) \
+        == ("valve_dead_time", None)
+
+
+def test_a_profile_point_below_the_fit_is_returned_to_continue_from():
+    # a fit stopped short of the optimum: its profile finds a lower cost, and the
+    # verdict carries that point (the whole vector) instead of only rejecting
+    ms = make_data()
+    rig = jbr.Params(cf=0.9, lv=0.4, leak_cross_area=1.5e-6)
+
+    def make_problem(sub, r, free):
+        return ToyProblem(sub, r, free)
+
+    prob = make_problem(ms, rig, FREE)
+    theta, cost, *_ = optimise(prob, [np.array([1.0, 0.5, 1e-6])], 200)
+    off = theta.copy()
+    off[2] = theta[2] * 0.97  # not converged in the new parameter
+    off_cost = 0.5 * float(np.sum(prob.residuals(off) ** 2))
+    folds = [[k] for k in range(len(ms))]
+    idf, _ = identify.identifiability(prob, off, FREE, NEW, off_cost, make_problem, folds,
+                                      ms, rig)
+    assert not idf.ok and "the refit had not converged" in idf.reason
+    assert idf.not_converged and idf.better_cost < off_cost
+    assert idf.better_theta.shape == theta.shape
+    assert 0.5 * float(np.sum(prob.residuals(idf.better_theta) ** 2)) \
+        == pytest.approx(idf.better_cost, rel=1e-9)

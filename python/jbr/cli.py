@@ -506,7 +506,9 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     from .diagnose.candidates import CANDIDATES
     from .measure import read_measurement
 
-    obs = _observation(args.lag)
+    # the lag is estimated unless the user gives it (then fixed, or only the start of
+    # the estimate with --fit-lag)
+    obs = None if args.lag is None else _observation(args.lag)
     base = params_from_args(args)
     cands = None
     if args.candidates is not None:
@@ -521,7 +523,7 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     print(f"jbr diagnose: {len(runs)} runs, candidates: {', '.join(cands) if cands else 'all of §8'}")
     d = diagnose(runs, base=base, candidates=cands,
-                 observation=obs, fit_lag=args.fit_lag,
+                 observation=obs, fit_lag=args.fit_lag or obs is None,
                  max_effects=args.max_effects, threads=args.threads,
                  progress=False if args.no_progress else None)
     print(d)
@@ -543,8 +545,11 @@ def _add_diagnose(sub: argparse._SubParsersAction) -> None:
     p.add_argument("data", nargs="+", help="measurement CSV files or globs (data/*.csv)")
     p.add_argument("--report", default="diagnosis", help="report folder (default diagnosis)")
     p.add_argument("--candidates", help="comma-separated effect ids (default all)")
-    p.add_argument("--lag", default="2ms", help="pressure-transducer lag (default 2ms)")
-    p.add_argument("--fit-lag", action="store_true", help="fit the lag instead of fixing it")
+    p.add_argument("--lag", default=None,
+                   help="known pressure-transducer lag, fixed, e.g. 2ms (default: "
+                        "estimated within 0-5 ms)")
+    p.add_argument("--fit-lag", action="store_true",
+                   help="estimate the lag even when --lag is given (--lag is its start)")
     p.add_argument("--max-effects", type=_positive_int, default=2,
                    help="effects to add at most (2)")
     p.add_argument("--threads", type=_positive_int, help="kernel threads (default: all cores)")

@@ -61,6 +61,13 @@ class Identifiability:
     per_point: dict[str, list[tuple[str, float, float]]] = field(default_factory=dict)
     q_pvalue: dict[str, float] = field(default_factory=dict)
     spread: dict[str, float] = field(default_factory=dict)
+    better_theta: np.ndarray | None = None
+    better_cost: float = float("nan")
+
+    @property
+    def not_converged(self) -> bool:
+        """A profile point found a lower cost than the fit: continue from it."""
+        return self.better_theta is not None
 
 
 def _covariances(prob: Any, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,22 +155,24 @@ def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequ
             pfree = tuple(free[j] for j in range(len(free)) if j != i)
             pprob = make_problem(ms, rig.replace(**{name: val}), pfree)
             x0 = np.delete(start, i)
-            _, pcost, *_ = optimise(pprob, [x0], PROFILE_NFEV)
+            px, pcost, *_ = optimise(pprob, [x0], PROFILE_NFEV)
             n_sims += pprob.n_sims
             pred = 0.5 * d * d / cov0[i, i] if cov0[i, i] > 0 else 0.0
-            rows.append((val, float(pcost - cost), float(pred)))
-        profile[name] = rows
-        for val, dc, pred in rows:
+            rows.append((val, float(pcost - cost), float(pred), np.insert(px, i, val)))
+        profile[name] = [r[:3] for r in rows]
+        for val, dc, pred, full in rows:
             if dc < -max(0.05 * pred, 1e-6 * cost):
                 return verdict(False, f"profile of {name}: cost falls below the fit at "
                                       f"{val:.3g} (Δ {dc:.3g}); the refit had not converged",
-                               profile=profile)
+                               profile=profile, better_theta=full,
+                               better_cost=float(cost + dc))
             if pred > 0 and dc < MIN_PROFILE_RISE * pred:
                 return verdict(False, f"profile of {name} is flat at {val:.3g}: it rises "
                                       f"{dc:.3g}, {dc / pred:.0%} of the {pred:.3g} the "
                                       "Jacobian predicts", profile=profile)
         if rows:
-            rises.append(f"{name} profile {'/'.join(f'{dc / p:.0%}' for _, dc, p in rows if p > 0)}")
+            rises.append(f"{name} profile "
+                         f"{'/'.join(f'{dc / p:.0%}' for _, dc, p, _ in rows if p > 0)}")
 
     # 3. stability across operating points: the new parameters alone, point by point
     rig_fixed = rig.replace(**{free[j]: float(theta[j]) for j in others

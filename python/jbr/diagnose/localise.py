@@ -5,7 +5,7 @@ of each channel at the command edges."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -81,8 +81,9 @@ def _label(feat: str, k: int, tab: "Any", b: np.ndarray) -> str:
 @dataclass(frozen=True, repr=False)
 class Localisation:
     """Binned residuals: ``table`` (feature, bin, channel, mean residual in noise units,
-    bootstrap standard error, z-score, significant), ``structure`` (Σ z² over all bins
-    minus its expectation: 0 when only noise is left), ``lags`` (s, per channel, at the
+    bootstrap standard error, z-score, significant), ``structure`` (Σ z² over the bins
+    of every feature minus its expectation: 0 when only noise is left;
+    ``structure_by_feature`` its terms), ``lags`` (s, per channel, at the
     command edges) and the per-sample table ``samples``."""
 
     table: Any
@@ -91,6 +92,7 @@ class Localisation:
     lags: dict[str, float]
     samples: Any
     z_crit: float
+    structure_by_feature: dict = field(default_factory=dict)
 
     def __repr__(self) -> str:
         return (f"Localisation({self.n_significant} significant bins, structure "
@@ -189,11 +191,14 @@ def localise(prob: NuisanceProblem, theta: np.ndarray, *, n_boot: int = 200, see
     if q > 0 and sig_z:
         is_z = table["channel"] == "z"
         table.loc[is_z, "significant"] &= table.loc[is_z, "mean"].abs() * sig_z > q / 2
-    # phase bins alone give the structure statistic (the other features re-bin the same
-    # samples); chi-square excess over its expectation under pure noise
-    ph = table[table["feature"] == "phase"]
-    structure = float(np.sum(ph["z"] ** 2) - len(ph))
-    return Localisation(table=table, structure=structure,
+    # the structure statistic: chi-square excess over its expectation under pure noise,
+    # summed over the bins of every feature. The features re-bin the same samples, so
+    # it is not a chi-square itself, but a discrepancy seen only by the dwell or the
+    # position bins (a leak at rest) counts as much as one seen by the phase bins
+    by_feature = {str(f): float(np.sum(g["z"] ** 2) - len(g))
+                  for f, g in table.groupby("feature")}
+    structure = float(sum(by_feature.values()))
+    return Localisation(table=table, structure=structure, structure_by_feature=by_feature,
                         n_significant=int(table["significant"].sum()),
                         lags=edge_lags(prob, theta, tab), samples=tab, z_crit=z_crit)
 

@@ -1,11 +1,14 @@
 """The fitting problem of the discrepancy workflow: jbr.fit's joint output-error least
 squares with the rig's nuisances in the observation model (MODEL.md has none of them):
 
-* a first-order transducer lag (fixed, default 2 ms, or fitted as an outer parameter);
-* a camera–DAQ time offset per run and a pressure offset per transducer, both
-  eliminated inside each residual evaluation (variable projection: the time offset by
-  Gauss–Newton on the model's velocity, the offsets in closed form), so they never
-  compete with the physics for the residual;
+* a first-order transducer lag, fitted by default as an outer parameter within the
+  prior range ``LAG_PRIOR`` (0–5 ms) from ``LAG_START`` (or fixed where the user
+  knows it);
+* a camera–DAQ time offset per run (searched within ±``MAX_TIME_OFFSET``) and a
+  pressure offset per transducer (within ±``MAX_P_OFFSET``), both eliminated inside
+  each residual evaluation (variable projection: the time offset by Gauss–Newton on
+  the model's velocity, the offsets in closed form), so they never compete with the
+  physics for the residual;
 * z quantisation (0.8 mm video) enters through the channel weights, not as signal.
 """
 
@@ -18,9 +21,12 @@ import numpy as np
 from ..fit import Problem
 from ..observe import Observation, observe
 
-__all__ = ["NuisanceProblem", "MAX_TIME_OFFSET"]
+__all__ = ["NuisanceProblem", "MAX_TIME_OFFSET", "MAX_P_OFFSET", "LAG_PRIOR", "LAG_START"]
 
-MAX_TIME_OFFSET = 3e-3  # s, per-run camera offset searched (a few frames)
+MAX_TIME_OFFSET = 3e-3  # s, per-run camera offset searched (a few frames; rigs: ±1 ms)
+MAX_P_OFFSET = 5e3  # Pa, transducer zero offset searched (rigs: ±1 kPa)
+LAG_PRIOR = (0.0, 5e-3)  # s, transducer lag range searched when it is estimated
+LAG_START = 2.5e-3  # s, where its estimate starts (the middle of the prior)
 
 
 class NuisanceProblem(Problem):
@@ -70,7 +76,7 @@ class NuisanceProblem(Problem):
                     if y is not None:
                         num += float(np.sum(y - pred[c]))
                         den += y.size
-                offs[c] = num / den if den else 0.0
+                offs[c] = float(np.clip(num / den, -MAX_P_OFFSET, MAX_P_OFFSET)) if den else 0.0
         for pred in preds:
             for c in ("p_lower", "p_upper"):
                 pred[c] = pred[c] + offs.get(c, 0.0)

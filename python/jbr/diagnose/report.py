@@ -149,6 +149,21 @@ def write_report(diag: Any, path: Any) -> Path:
     parts.append(f"<p>Held-out excess error (mean over runs and channels of MSE/σ² − 1): "
                  f"{diag.gap_before:.3f} before, {diag.gap_after:.3f} after "
                  f"(ratio {diag.gap_ratio:.2f}).</p>")
+    lag = diag.observation.lag * 1e3
+    parts.append(f"<p>Transducer lag {lag:.2f} ms ("
+                 + ("estimated within its prior range" if diag.lag_estimated
+                    else "fixed by the user") + "). "
+                 + (f"Misfit of the baseline: {esc(diag.baseline_misfit.describe())}. "
+                    if diag.baseline_misfit is not None else "")
+                 + (f"Misfit of the final model: {esc(diag.misfit.describe())}."
+                    if diag.misfit is not None else "") + "</p>")
+    if diag.unexplained_misfit:
+        parts.append("<p><b>Unexplained discrepancy</b>: the final model misses the data "
+                     f"by more than {diag.misfit.threshold:g}× the noise on some channel; "
+                     "no library effect explains it.</p>")
+    if diag.checks:
+        parts.append("<p>Final checks:</p><ul>" +
+                     "".join(f"<li>{esc(c)}</li>" for c in diag.checks) + "</ul>")
     if diag.unexplained:
         parts.append("<h2>Unexplained discrepancy</h2><p>Significant structure remains that "
                      "no candidate explains:</p><ul>" +

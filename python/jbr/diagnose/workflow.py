@@ -1,6 +1,9 @@
 """The discrepancy workflow: observation model, baseline fit, localisation, candidate
 ranking, nested refits, leave-one-operating-point-out cross-validation, honest decision,
-adoption and repetition (issue 5)."""
+adoption and repetition (issue 5), without being handed the instrument truth (issue
+12): the transducer lag is estimated unless the user fixes it, a refit that a profile
+or a fold shows unconverged is continued, and a misfit well above the noise is
+reported even when no candidate explains it."""
 
 from __future__ import annotations
 
@@ -19,9 +22,23 @@ from ..simulate import DEFAULT_DT
 from .candidates import CANDIDATES, FAMILIES
 from .identify import Identifiability, identifiability
 from .localise import RES_CHANNELS, Localisation, localise, quantum
-from .problem import NuisanceProblem
+from .problem import LAG_PRIOR, LAG_START, NuisanceProblem
 
-__all__ = ["diagnose", "Diagnosis", "Step", "ModelSpec"]
+__all__ = ["diagnose", "Diagnosis", "Step", "ModelSpec", "Misfit", "MISFIT_RATIO",
+           "SIZE_FLOOR"]
+
+#: in-sample RMSE of a channel, in units of its noise level (for z at least the
+#: quantisation floor q/√12), above which the misfit is an unexplained discrepancy:
+#: repaired models reach about 1 on data from an independent model with unmodelled
+#: errors of a few per cent; a missed effect leaves several
+MISFIT_RATIO = 2.0
+#: an effect is named only if its contribution to the fitted model's observed
+#: trajectories (the RMS change, in noise units, when it is switched off with all other
+#: values kept) reaches this on some channel: below it the effect changes the records
+#: by less than their noise, whatever a test statistic over many samples says
+SIZE_FLOOR = 1.0
+#: times a refit is continued from a lower-cost point that a profile or a fold found
+MAX_CONTINUE = 2
 
 
 @dataclass(frozen=True)
@@ -60,6 +77,34 @@ class CVResult:
 
 
 @dataclass(frozen=True)
+class Misfit:
+    """How far a fitted model is from the data, per channel: in-sample ``rmse`` (SI:
+    m, Pa), the ``noise`` level it is judged against (SI) and their ``ratio``; ``large``
+    when some ratio exceeds ``threshold`` (:data:`MISFIT_RATIO`)."""
+
+    rmse: dict[str, float]
+    noise: dict[str, float]
+    threshold: float = MISFIT_RATIO
+
+    @property
+    def ratio(self) -> dict[str, float]:
+        return {c: self.rmse[c] / self.noise[c] for c in self.rmse}
+
+    @property
+    def large(self) -> bool:
+        return any(r > self.threshold for r in self.ratio.values())
+
+    def describe(self) -> str:
+        """One line: each channel's RMSE against its noise level."""
+        parts = []
+        for c, r in self.ratio.items():
+            scale, unit = (1e3, "mm") if c == "z" else (1e-3, "kPa")
+            parts.append(f"{c} {self.rmse[c] * scale:.3g} {unit} = {r:.2f}× noise "
+                         f"{self.noise[c] * scale:.3g} {unit}")
+        return ", ".join(parts)
+
+
+@dataclass(frozen=True)
 class Step:
     """One round of the workflow: the ranking, the refits and the decision."""
 
@@ -70,6 +115,7 @@ class Step:
     family: tuple[str, ...] | None
     reasons: dict[str, str]
     identifiability: dict[str, Identifiability] = field(default_factory=dict)
+    misfit: Misfit | None = None
 
 
 @dataclass(frozen=True, repr=False)
@@ -83,7 +129,15 @@ class Diagnosis:
     ranking : the ranking table of the first round
     before, after : held-out (leave-one-operating-point-out) RMSE per (run, channel)
         in SI units with bootstrap intervals, for the baseline and the repaired model
-    unexplained : plain-language places of significant structure that remains
+    unexplained : plain-language places of significant structure that remains, and
+        the misfit when it is well above the noise
+    misfit, baseline_misfit : in-sample RMSE per channel against the noise level, of
+        the final and of the baseline model (:class:`Misfit`)
+    unexplained_misfit : the final model's misfit is well above the noise
+        (``misfit.large``): a discrepancy no library effect explains
+    observation : the instrument nuisances as used (the lag as estimated, unless
+        fixed: ``lag_estimated``)
+    checks : what the final checks decided (two effects against each alone)
     """
 
     effect: str | None
@@ -108,6 +162,15 @@ class Diagnosis:
     p_offsets: dict[str, float] = field(default_factory=dict)
     baseline_time_offsets: np.ndarray = field(default_factory=lambda: np.zeros(0))
     baseline_p_offsets: dict[str, float] = field(default_factory=dict)
+    misfit: Misfit | None = None
+    baseline_misfit: Misfit | None = None
+    lag_estimated: bool = False
+    checks: tuple[str, ...] = ()
+
+    @property
+    def unexplained_misfit(self) -> bool:
+        """The final model misses the data by well above the noise (:data:`MISFIT_RATIO`)."""
+        return bool(self.misfit is not None and self.misfit.large)
 
     @property
     def gap_ratio(self) -> float:
@@ -120,10 +183,21 @@ class Diagnosis:
                                           "cannot tell them apart)" if self.family else ""),
                  f"  held-out excess error (noise units): {self.gap_before:.3f} -> "
                  f"{self.gap_after:.3f}"]
+        lag = self.observation.lag * 1e3
+        lines.append(f"  transducer lag {lag:.2f} ms " + (
+            f"(estimated, prior {LAG_PRIOR[0] * 1e3:g}-{LAG_PRIOR[1] * 1e3:g} ms)"
+            if self.lag_estimated else "(fixed by the user)"))
+        if self.baseline_misfit is not None:
+            lines.append(f"  baseline misfit: {self.baseline_misfit.describe()}")
+        if self.misfit is not None:
+            lines.append(f"  final misfit: {self.misfit.describe()}"
+                         + (" — UNEXPLAINED DISCREPANCY" if self.misfit.large else ""))
         for st in self.steps:
             lines.append(f"  round: accepted={st.accepted}")
             for cid, why in st.reasons.items():
                 lines.append(f"    {cid:18s} {why}")
+        for c in self.checks:
+            lines.append(f"  check: {c}")
         if self.unexplained:
             lines.append("  unexplained discrepancy remains:")
             lines += [f"    {w}" for w in self.unexplained]
@@ -141,10 +215,10 @@ class Diagnosis:
 class _Workflow:
     def __init__(self, ms: list, base: Params, obs: Observation, free: tuple[str, ...],
                  dt: float, threads: int | None, max_nfev: int, n_boot: int, seed: int,
-                 show: bool):
+                 show: bool, margin: float = 0.05):
         self.ms, self.base, self.obs, self.free0 = ms, base, obs, free
         self.dt, self.threads, self.max_nfev, self.n_boot, self.seed = dt, threads, max_nfev, n_boot, seed
-        self.show = show
+        self.show, self.margin = show, margin
         self.n_sims = 0
         # folds: runs grouped by operating point
         keys: dict[tuple, list[int]] = {}
@@ -175,8 +249,13 @@ class _Workflow:
         if self.show:
             print(f"jbr diagnose: {msg}", file=sys.stderr)
 
-    def problem(self, ms: list, rig: Params, free: Sequence[str], **kw: Any) -> NuisanceProblem:
-        return NuisanceProblem(ms, free, rig, observation=self.obs, dt=self.dt,
+    def problem(self, ms: list, rig: Params, free: Sequence[str], lag: float | None = None,
+                **kw: Any) -> NuisanceProblem:
+        """The fitting problem; the lag, where free, searched within LAG_PRIOR;
+        ``lag`` (s) the observation's lag where it is not free (a fitted value)."""
+        obs = self.obs if lag is None else self.obs.replace(lag=float(lag))
+        bounds = {"lag": LAG_PRIOR} if "lag" in free else None
+        return NuisanceProblem(ms, free, rig, observation=obs, dt=self.dt, bounds=bounds,
                                threads=self.threads, weights=self.w, **kw)
 
     def refit(self, spec: ModelSpec, ms: list | None = None, max_nfev: int | None = None,
@@ -289,21 +368,198 @@ class _Workflow:
         return ModelSpec(rig, free, theta, spec.effects + (cid,))
 
 
-def _decide(passing: Sequence[tuple[str, float]], error0: float, margin: float
+
+    # ------------------------------------------------------------------ judgements
+    def lag_of(self, spec: ModelSpec) -> float:
+        """The transducer lag of a model (fitted, or the fixed one), s."""
+        return float(spec.theta[spec.free.index("lag")]) if "lag" in spec.free else self.obs.lag
+
+    def misfit(self, prob: NuisanceProblem, theta: np.ndarray) -> Misfit:
+        """In-sample RMSE per channel of ``prob`` at ``theta`` against the noise level."""
+        r = prob.residuals(theta)
+        self.n_sims += len(prob.ms)
+        sq: dict[str, list[float]] = {}
+        k = 0
+        for _, c, mask, _ in prob.blocks:
+            n = int(mask.sum())
+            sq.setdefault(c, []).extend(r[k:k + n] ** 2)
+            k += n
+        rmse = {c: math.sqrt(float(np.mean(v))) * self.w[c] for c, v in sq.items()}
+        return Misfit(rmse, {c: self.w[c] for c in rmse})
+
+    def lower_fold(self, spec: ModelSpec, cost: float, cv: CVResult
+                   ) -> tuple[np.ndarray, float] | None:
+        """A fold's estimate whose cost on all runs is below the fit's: the fit had not
+        converged (a fold started from it and went further downhill)."""
+        prob = self.problem(self.ms, spec.rig, spec.free)
+        best: tuple[np.ndarray, float] | None = None
+        for th in cv.fold_theta:
+            try:
+                c = 0.5 * float(np.sum(prob.residuals(th) ** 2))
+            except FloatingPointError:
+                continue
+            if c < cost - max(1e-6 * cost, 1e-9) and (best is None or c < best[1]):
+                best = (np.asarray(th, float), c)
+        self.n_sims += prob.n_sims
+        return best
+
+    def contribution(self, spec: ModelSpec, cid: str) -> float:
+        """The size of effect ``cid`` in the fitted model ``spec``: the RMS change of the
+        observed channels, in noise units (largest over channels), when it is switched
+        off and every other value kept (nuisances refitted to each)."""
+        cand = CANDIDATES[cid]
+        off = {n: (False if isinstance(v, bool) else 0.0) for n, v in cand.switch.items()}
+        keep = [j for j, n in enumerate(spec.free) if n not in cand.free]
+        on_p = self.problem(self.ms, spec.rig, spec.free)
+        rig_off = spec.params.replace(**off)
+        off_p = self.problem(self.ms, rig_off, tuple(spec.free[j] for j in keep))
+        try:
+            on = on_p.predictions(*on_p.simulate_at(spec.theta))
+            offp = off_p.predictions(*off_p.simulate_at(spec.theta[keep]))
+        except FloatingPointError:
+            return float("inf")  # switching it off breaks the model: it matters
+        self.n_sims += on_p.n_sims + off_p.n_sims
+        size = 0.0
+        for c in RES_CHANNELS:
+            d = [a[c] - b[c] for a, b, m in zip(on, offp, self.ms) if getattr(m, c, None) is not None]
+            if d:
+                size = max(size, math.sqrt(float(np.mean(np.concatenate(d) ** 2))) / self.w[c])
+        return size
+
+    def trial(self, spec: ModelSpec, cv: CVResult, loc: Localisation, cid: str, step: float,
+              theta0: Sequence[float], free0: Sequence[str]) -> "_Trial":
+        """Add ``cid`` to ``spec``, refit (continuing from any lower-cost point a fold or
+        a profile finds), cross-validate, and test: held-out improvement in most folds,
+        structure weakens, identifiable, and a size that matters."""
+        self.log(f"nested refit + cross-validation: {cid}")
+        cspec = self.candidate_spec(spec, cid, step)
+        # a second start from the user's base values: the baseline fit may have bent
+        # the empirical parameters to mimic the missing effect
+        fresh = cspec.theta.copy()
+        for j, n in enumerate(spec.free):
+            fresh[j] = theta0[list(free0).index(n)] if n in free0 else fresh[j]
+        notes: list[str] = []
+        try:
+            cspec, cprob, ccost = self.refit(cspec, max_nfev=2 * self.max_nfev,
+                                             extra_starts=[fresh], continuation=True)
+            new = tuple(n for n in cspec.free if n not in spec.free)
+            idf = None
+            for attempt in range(MAX_CONTINUE + 1):
+                ccv = self.cross_validate(cspec)
+                last = attempt == MAX_CONTINUE
+                lower = None if last else self.lower_fold(cspec, ccost, ccv)
+                if lower is not None:
+                    notes.append(f"a fold's estimate costs {lower[1]:.5g} < {ccost:.5g} on "
+                                 "all runs: fit continued from it")
+                    cspec, cprob, ccost = self.refit(cspec.with_theta(lower[0]),
+                                                     max_nfev=2 * self.max_nfev)
+                    continue
+                improve = (cv.error - ccv.error) / cv.error
+                folds_better = int(np.sum(ccv.fold_error < cv.fold_error))
+                promising = improve >= self.margin and folds_better > len(self.folds) / 2
+                if not (new and promising):
+                    break
+                lag = self.lag_of(cspec)
+
+                def make_problem(ms: list, rig: Params, free: Sequence[str]) -> NuisanceProblem:
+                    return self.problem(ms, rig, free, lag=lag)
+
+                idf, n_id = identifiability(cprob, cspec.theta, cspec.free, new, ccost,
+                                            make_problem, self.folds, self.ms, cspec.rig,
+                                            labels=self.fold_labels)
+                self.n_sims += n_id
+                if idf.not_converged and not last:
+                    notes.append(f"{idf.reason}: fit continued from there")
+                    cspec, cprob, ccost = self.refit(cspec.with_theta(idf.better_theta),
+                                                     max_nfev=2 * self.max_nfev)
+                    continue
+                break
+        except FloatingPointError as exc:
+            return _Trial(cid, False, -math.inf, spec, None, math.nan, None, None,
+                          f"refit failed: {exc}", None, 0.0, tuple(notes))
+        cloc = localise(cprob, cspec.theta, n_boot=self.n_boot, seed=self.seed)
+        size = self.contribution(cspec, cid)
+        if not new:
+            ident, why_id = True, "no new parameter (its size is the known geometry)"
+        elif idf is None:
+            ident, why_id = False, "identifiability not checked (held-out test failed)"
+        else:
+            ident = idf.ok
+            why_id = idf.summary if idf.ok else f"not identifiable: {idf.reason}"
+        improve = (cv.error - ccv.error) / cv.error
+        folds_better = int(np.sum(ccv.fold_error < cv.fold_error))
+        weakens = (cloc.structure < 0.75 * loc.structure
+                   or cloc.structure < 0.1 * max(loc.structure, 1.0))
+        big = size >= SIZE_FLOOR
+        ok = (improve >= self.margin and folds_better > len(self.folds) / 2 and weakens
+              and ident and big)
+        reason = (f"{'PASS' if ok else 'fail'}: held-out error {cv.error:.3f} -> "
+                  f"{ccv.error:.3f} ({improve:+.1%}, better in {folds_better}/"
+                  f"{len(self.folds)} folds), structure {loc.structure:.0f} -> "
+                  f"{cloc.structure:.0f}{'' if weakens else ' (does not weaken)'}, size "
+                  f"{size:.2g} noise units{'' if big else f' (< floor {SIZE_FLOOR:g})'}; "
+                  f"{why_id}" + "".join(f"; {n}" for n in notes))
+        return _Trial(cid, ok, improve, cspec, cprob, ccost, ccv, cloc, reason, idf, size,
+                      tuple(notes))
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """One candidate's nested refit and its tests."""
+
+    cid: str
+    ok: bool
+    improve: float
+    spec: ModelSpec
+    prob: Any
+    cost: float
+    cv: CVResult | None
+    loc: Localisation | None
+    reason: str
+    ident: Identifiability | None
+    size: float
+    notes: tuple[str, ...]
+
+    @property
+    def error(self) -> float:
+        return self.cv.error if self.cv is not None else math.inf
+
+
+def _family_of(cid: str) -> tuple[str, ...] | None:
+    return next((tuple(m) for m in FAMILIES.values() if cid in m), None)
+
+
+def _decide(passing: Sequence[tuple[str, float]], error0: float, margin: float,
+            refitted: dict[str, float] | None = None
             ) -> tuple[str | None, tuple[str, ...] | None]:
     """The accepted candidate and its family, from the candidates that passed every
     test, as ``(id, held-out error)`` best first, and the held-out error ``error0``
-    without them. A family is reported when another member of the best one's family
-    passed too and explains all but ``margin`` of the gap the best one explains: these
-    data cannot tell them apart."""
+    without them; ``refitted`` the held-out errors of every candidate refitted (passed
+    or not).
+
+    * A parameter-free candidate (its size is the known geometry) is adopted only if
+      it beats the parametrised members of its family: if one of them, refitted,
+      explains more than ``margin`` of the gap beyond it (even one that failed another
+      test), nothing is named this round.
+    * A family is reported when another member of the best one's family passed too
+      and explains all but ``margin`` of the gap the best one explains: these data
+      cannot tell them apart."""
     if not passing:
         return None, None
     best, e_best = passing[0]
-    for members in FAMILIES.values():
-        if best in members:
-            others = [e for cid, e in passing if cid in members and cid != best]
-            if others and others[0] - e_best <= margin * (error0 - e_best):
-                return best, tuple(members)
+    errs = dict(passing)
+    errs.update(refitted or {})
+    fam = _family_of(best)
+    if fam is not None and not CANDIDATES[best].free:
+        rivals = [errs[m] for m in fam if m != best and CANDIDATES[m].free and m in errs]
+        if len(rivals) < sum(1 for m in fam if m != best and CANDIDATES[m].free):
+            return None, None  # not compared with its parametrised rival: not adopted
+        if rivals and min(rivals) < e_best - margin * (error0 - e_best):
+            return None, None
+    if fam is not None:
+        others = [e for cid, e in passing if cid in fam and cid != best]
+        if others and others[0] - e_best <= margin * (error0 - e_best):
+            return best, fam
     return best, None
 
 
@@ -315,50 +571,69 @@ def _aic_bic(cost: float, k: int, n_cycles: int, n_res: int) -> tuple[float, flo
 
 def diagnose(measurements: Any, *, base: Params | None = None,
              candidates: Sequence[str] | None = None, observation: Observation | None = None,
-             fit_lag: bool = False, free: Sequence[str] = DEFAULT_FREE, margin: float = 0.05,
-             max_effects: int = 2, top: int = 2, screen: float = 9.0, n_boot: int = 200,
-             seed: int = 0,
-             dt: float = DEFAULT_DT, threads: int | None = None, max_nfev: int = 30,
-             n_starts: int = 3, progress: bool | None = None) -> Diagnosis:
+             fit_lag: bool = True, free: Sequence[str] = DEFAULT_FREE, margin: float = 0.05,
+             max_effects: int = 2, top: int | None = None, screen: float = 9.0,
+             n_boot: int = 200, seed: int = 0, dt: float = DEFAULT_DT,
+             threads: int | None = None, max_nfev: int = 30, n_starts: int = 3,
+             progress: bool | None = None) -> Diagnosis:
     """Find where the model and the measurements disagree, name the missing effect, add
     it, and show the held-out gap shrink.
 
-    1. Observation model: a transducer lag (``observation.lag``, default 2 ms; fitted
-       with ``fit_lag=True``), a camera time offset per run and a pressure offset per
-       transducer (projected out of every fit), z quantisation in the weights.
+    1. Observation model: the pressure-transducer lag is estimated by default
+       (``fit_lag=True``: a fitted nuisance within ``LAG_PRIOR`` = 0–5 ms, starting at
+       ``observation.lag`` if given, else 2.5 ms); ``fit_lag=False`` fixes it at
+       ``observation.lag``, which must then be given. A camera time offset per run
+       (within ±3 ms) and a pressure offset per transducer (within ±5 kPa) are
+       projected out of every fit; z quantisation enters the weights.
     2. Baseline: the empirical parameters ``free`` fitted jointly on all runs, from the
-       base values and ``n_starts − 1`` random starts, by horizon continuation.
+       base values and ``n_starts − 1`` random starts, by horizon continuation. Its
+       in-sample misfit against the noise level is measured.
     3. Localise: residuals binned by phase per direction, position, velocity, pressure
        difference, time since the command edge, dwell/motion; block-bootstrap
        significance over cycles; channel lags at the edges.
     4. Name: candidates (MODEL.md §8; all by default) ranked by a score test of their
-       signature against the residuals; the ``top`` ones whose score-test chi-square
-       reaches ``screen`` are refitted (nested).
+       signature against the residuals; every one whose score-test chi-square reaches
+       ``screen`` (or the ``top`` best of them) is refitted (nested) — all of them when
+       the misfit is well above the noise (:data:`MISFIT_RATIO`), since an effect the
+       baseline absorbed can leave no score. A refit that a fold or a profile point
+       shows unconverged (a lower cost) is continued from there and judged again.
     5. Decide: accept only if the leave-one-operating-point-out error (normalised per
        channel) improves by ``margin`` overall and in most folds, the structure of the
-       localised residuals weakens, and the new parameters are identifiable; the delay
-       pair is reported as a family when both pass alike. AIC/BIC (cycles as N) are
-       reported as supporting evidence.
-    6. Adopt and repeat up to ``max_effects``; remaining significant structure is
+       localised residuals (all features) weakens, the new parameters are
+       identifiable, and the effect's contribution to the fitted records reaches
+       :data:`SIZE_FLOOR` noise units; a parameter-free effect must beat the
+       parametrised members of its family; the delay pair is reported as a family
+       when both pass alike. AIC/BIC (cycles as N) are reported as supporting evidence.
+    6. Adopt and repeat up to ``max_effects``; a final model with two effects is
+       checked against each effect alone (the simpler kept if it explains as well).
+       Remaining significant structure, and a misfit still well above the noise, are
        reported as an unexplained discrepancy.
     7. Before/after held-out errors with intervals; ``Diagnosis.report(folder)``.
     """
     t0 = time.perf_counter()
     ms = _as_list(measurements)
     base = Params() if base is None else base
-    obs = observation or Observation(lag=2e-3)
     pool = list(CANDIDATES) if candidates is None else list(candidates)
     for c in pool:
         if c not in CANDIDATES:
-            raise ValueError(f"unknown candidate {c!r}; the library is {', '.join(CANDIDATES)}")
+            raise ValueError(f"candidates: unknown candidate {c!r}; the library is "
+                             f"{', '.join(CANDIDATES)}")
+    if not fit_lag and observation is None:
+        raise ValueError("fit_lag=False fixes the transducer lag: give it as "
+                         "observation=Observation(lag=...), or let it be estimated")
+    obs = observation or Observation(lag=LAG_START)
+    if fit_lag and not LAG_PRIOR[0] <= obs.lag <= LAG_PRIOR[1]:
+        raise ValueError(f"observation.lag={obs.lag!r} starts the lag estimate: must lie "
+                         f"in its prior range {LAG_PRIOR[0]:g}-{LAG_PRIOR[1]:g} s")
     already = set(base.effects)
     pool = [c for c in pool if c not in already]
     if not 0 < margin < 1:
         raise ValueError(f"margin={margin!r}: must be in (0, 1)")
+    if top is not None and (int(top) != top or top < 1):
+        raise ValueError(f"top={top!r}: must be a whole number >= 1, or None for all")
     free = tuple(free) + (("lag",) if fit_lag else ())
     show = progress if progress is not None else sys.stderr.isatty()
-    wf = _Workflow(ms, base, obs, free, dt, threads, max_nfev, n_boot, seed, show)
-    n_cycles = int(sum(math.floor(m.t[-1] * m.params.frequency + 1e-9) for m in ms))
+    wf = _Workflow(ms, base, obs, free, dt, threads, max_nfev, n_boot, seed, show, margin)
 
     theta0 = np.array([getattr(base, n) if n != "lag" else obs.lag for n in free], float)
     wf.log("baseline fit")
@@ -372,8 +647,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
     spec, prob, cost = wf.refit(ModelSpec(base, free, theta0), max_nfev=max(max_nfev, 40),
                                 extra_starts=extra, continuation=True)
     baseline = spec
-    prob.residuals(spec.theta)  # the nuisances (time and pressure offsets) at the fit
-    wf.n_sims += len(ms)
+    base_misfit = wf.misfit(prob, spec.theta)  # also sets the nuisances at the fit
     base_offsets = (prob.last_time_offsets.copy(), dict(prob.last_p_offsets))
     loc = localise(prob, spec.theta, n_boot=n_boot, seed=seed)
     base_loc = loc
@@ -384,78 +658,104 @@ def diagnose(measurements: Any, *, base: Params | None = None,
     named: list[str] = []
     family: tuple[str, ...] | None = None
     first_ranking = None
+    first_trials: dict[str, _Trial] = {}
+    misfit = base_misfit
     while pool and len(named) < max_effects:
-        if steps and loc.n_significant == 0:
+        if steps and loc.n_significant == 0 and not misfit.large:
             break  # nothing significant left to explain: no candidate could pass
         ranking = wf.rank(spec, prob, pool)
         if first_ranking is None:
             first_ranking = ranking
         reasons: dict[str, str] = {}
-        idents: dict[str, Identifiability] = {}
-        trials = []
-        for cid in ranking["candidate"].head(top):
+        trials: dict[str, _Trial] = {}
+        order = list(ranking["candidate"])
+        passed_screen = [c for c in order
+                         if float(ranking.loc[ranking["candidate"] == c, "score"].iloc[0]) > 0
+                         and float(ranking.loc[ranking["candidate"] == c, "chi2_gain"].iloc[0])
+                         >= screen]
+        if top is not None:
+            passed_screen = passed_screen[:int(top)]
+        for cid in order:
             row = ranking.loc[ranking["candidate"] == cid].iloc[0]
-            if float(row["score"]) <= 0 or float(row["chi2_gain"]) < screen:
+            if cid not in passed_screen and not misfit.large:
                 reasons[cid] = (f"signature does not match the residuals (score-test "
                                 f"chi-square {float(row['chi2_gain']):.1f} < {screen:g})")
                 continue
-            wf.log(f"nested refit + cross-validation: {cid}")
-            cspec = wf.candidate_spec(spec, cid, float(row["step"]))
-            # a second start from the user's base values: the baseline fit may have bent
-            # the empirical parameters to mimic the missing effect
-            fresh = cspec.theta.copy()
-            for j, n in enumerate(spec.free):
-                fresh[j] = theta0[free.index(n)] if n in free else fresh[j]
-            try:
-                cspec, cprob, ccost = wf.refit(cspec, max_nfev=2 * max_nfev, extra_starts=[fresh],
-                                               continuation=True)
-                ccv = wf.cross_validate(cspec)
-            except FloatingPointError as exc:
-                reasons[cid] = f"refit failed: {exc}"
-                continue
-            cloc = localise(cprob, cspec.theta, n_boot=n_boot, seed=seed)
-            new = tuple(n for n in cspec.free if n not in spec.free)
-            if new:
-                idf, n_id = identifiability(cprob, cspec.theta, cspec.free, new, ccost,
-                                            wf.problem, wf.folds, wf.ms, cspec.rig,
-                                            labels=wf.fold_labels)
-                wf.n_sims += n_id
-                idents[cid] = idf
-                ident = idf.ok
-                why_id = idf.summary if idf.ok else f"not identifiable: {idf.reason}"
-            else:
-                ident, why_id = True, "no new parameter (its size is the known geometry)"
-            improve = (cv.error - ccv.error) / cv.error
-            folds_better = int(np.sum(ccv.fold_error < cv.fold_error))
-            weakens = cloc.structure < 0.75 * loc.structure or cloc.structure < 0.1 * max(loc.structure, 1.0)
-            aic_b, bic_b = _aic_bic(cost, len(spec.free), n_cycles, prob.n_res)
-            aic_c, bic_c = _aic_bic(ccost, len(cspec.free), n_cycles, cprob.n_res)
-            ok = (improve >= margin and folds_better > len(wf.folds) / 2 and weakens and ident)
-            reasons[cid] = (f"{'PASS' if ok else 'fail'}: held-out error {cv.error:.3f} -> "
-                            f"{ccv.error:.3f} ({improve:+.1%}, better in {folds_better}/"
-                            f"{len(wf.folds)} folds), structure {loc.structure:.0f} -> "
-                            f"{cloc.structure:.0f}, ΔBIC(cycles) {bic_c - bic_b:+.1f}, "
-                            f"ΔAIC {aic_c - aic_b:+.1f}; {why_id}")
-            trials.append((ok, improve, cid, cspec, cprob, ccost, ccv, cloc))
-        passing = sorted([t for t in trials if t[0]], key=lambda t: -t[1])
-        accepted, fam = _decide([(t[2], t[6].error) for t in passing], cv.error, margin)
-        if passing:
-            best = passing[0]
-            _, _, cid, spec, prob, cost, cv, loc = best
-            named.append("|".join(fam) if fam else cid)
+            t = wf.trial(spec, cv, loc, cid, float(row["step"]), theta0, free)
+            trials[cid] = t
+            reasons[cid] = t.reason if cid in passed_screen else (
+                t.reason + f" (refitted despite the screen, chi-square "
+                f"{float(row['chi2_gain']):.1f}: the misfit is well above the noise)")
+        # a parameter-free effect is compared with its family's parametrised members
+        for t in list(trials.values()):
+            fam = _family_of(t.cid)
+            if t.ok and fam and not CANDIDATES[t.cid].free:
+                for m in fam:
+                    if m != t.cid and m in pool and m not in trials and CANDIDATES[m].free:
+                        row = ranking.loc[ranking["candidate"] == m].iloc[0]
+                        tm = wf.trial(spec, cv, loc, m, float(row["step"]), theta0, free)
+                        trials[m] = tm
+                        reasons[m] = tm.reason + f" (refitted to compare with {t.cid})"
+        if not steps:
+            first_trials = trials
+        passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
+        accepted, fam = _decide([(t.cid, t.error) for t in passing], cv.error, margin,
+                                {t.cid: t.error for t in trials.values()})
+        if passing and accepted is None:
+            rival = min((t for t in trials.values() if t.cid != passing[0].cid
+                         and t.cid in (_family_of(passing[0].cid) or ())),
+                        key=lambda t: t.error, default=None)
+            reasons[passing[0].cid] += (
+                f"; NOT adopted: a parameter-free effect must beat its family's "
+                f"parametrised member, and {rival.cid if rival else 'none'} explains more "
+                f"(held-out error {rival.error if rival else float('nan'):.3f})")
+        idents = {c: t.ident for c, t in trials.items() if t.ident is not None}
+        if accepted is not None:
+            won = trials[accepted]
+            spec, prob, cost, cv, loc = won.spec, won.prob, won.cost, won.cv, won.loc
+            misfit = wf.misfit(prob, spec.theta)
+            named.append("|".join(fam) if fam else accepted)
             family = family or fam
-            for m in (fam or (cid,)):
+            for m in (fam or (accepted,)):
                 if m in pool:
                     pool.remove(m)
-        steps.append(Step(spec, loc, ranking, accepted, fam, reasons, idents))
+        steps.append(Step(spec, loc, ranking, accepted, fam, reasons, idents, misfit))
         if accepted is None:
             break
-    # remaining structure nobody explains
+    checks: list[str] = []
+    if len(named) == 2 and family is None:
+        # two effects against each alone: the second alone may explain all of it
+        first = first_trials.get(named[0])
+        second = first_trials.get(named[1])
+        if second is None:
+            row = first_ranking.loc[first_ranking["candidate"] == named[1]].iloc[0]
+            second = wf.trial(baseline, base_cv, base_loc, named[1], float(row["step"]),
+                              theta0, free)
+        singles = [t for t in (first, second) if t is not None and t.ok]
+        if singles:
+            alone = min(singles, key=lambda t: t.error)
+            gain = (alone.error - cv.error) / alone.error
+            if gain < margin:
+                checks.append(f"{' + '.join(named)} (held-out error {cv.error:.3f}) against "
+                              f"{alone.cid} alone ({alone.error:.3f}): {gain:+.1%} < "
+                              f"{margin:.0%}, so {alone.cid} alone is kept")
+                named = [alone.cid]
+                spec, prob, cost, cv, loc = (alone.spec, alone.prob, alone.cost, alone.cv,
+                                             alone.loc)
+            else:
+                checks.append(f"{' + '.join(named)} (held-out error {cv.error:.3f}) against "
+                              f"{alone.cid} alone ({alone.error:.3f}): {gain:+.1%} ≥ "
+                              f"{margin:.0%}, both kept")
+        else:
+            checks.append("neither effect passed alone: both kept")
+    misfit = wf.misfit(prob, spec.theta)  # the nuisances at the final fit, too
+    # remaining structure nobody explains, and a misfit well above the noise
     unexplained: tuple[str, ...] = ()
     if loc.n_significant:
         unexplained = tuple(loc.where(5))
-    prob.residuals(spec.theta)
-    wf.n_sims += len(ms)
+    if misfit.large:
+        unexplained = (f"misfit well above the noise (> {MISFIT_RATIO:g}×): "
+                       f"{misfit.describe()}",) + unexplained
     before = _error_table(wf, base_cv)
     after = _error_table(wf, cv)
     gap_b = float(np.mean([max(v - 1.0, 0.0) for v in base_cv.channel_mse.values()]))
@@ -465,12 +765,13 @@ def diagnose(measurements: Any, *, base: Params | None = None,
         params=spec.params, baseline=baseline.params,
         ranking=first_ranking, steps=tuple(steps), before=before, after=after,
         gap_before=gap_b, gap_after=gap_a, unexplained=unexplained,
-        observation=obs.replace(lag=float(spec.theta[spec.free.index("lag")]))
-        if "lag" in spec.free else obs,
+        observation=obs.replace(lag=wf.lag_of(spec)),
         measurements=tuple(ms), final_localisation=loc, baseline_localisation=base_loc,
         elapsed_s=time.perf_counter() - t0, n_simulations=wf.n_sims,
         time_offsets=prob.last_time_offsets.copy(), p_offsets=dict(prob.last_p_offsets),
-        baseline_time_offsets=base_offsets[0], baseline_p_offsets=base_offsets[1])
+        baseline_time_offsets=base_offsets[0], baseline_p_offsets=base_offsets[1],
+        misfit=misfit, baseline_misfit=base_misfit, lag_estimated=fit_lag,
+        checks=tuple(checks))
 
 
 def _error_table(wf: _Workflow, cv: CVResult) -> Any:
