@@ -1,22 +1,29 @@
-"""Discrepancy-workflow benchmark of issue 5: the larger tier and the performance figure.
+"""Discrepancy-workflow benchmark of issues 5 and 12: the larger tier and the
+performance figure.
 
 1. **Tier.** ``--per-effect N`` hidden-effect cases for each MODEL.md §8 effect and
-   ``--nulls M`` null cases (nuisances only), each diagnosed by ``jbr.diagnose`` against
-   all §8 candidates, without being told the effect or its magnitude. Every case draws,
-   from its own seeded generator (master seed ``MASTER_SEED``, the effect and the case
-   index, so a case does not change when the tier grows):
+   ``--nulls M`` null cases (nuisances and unmodelled errors only), each diagnosed by
+   ``jbr.diagnose`` with its default settings (the lag estimated) against all §8
+   candidates, without being told the effect, its magnitude or the instruments. The
+   data come from the independent reference model (``tests/reference_cases.py``:
+   SciPy on the MODEL.md RHS, instruments written there), not from the kernel. Every
+   case draws, from its own seeded generator (master seed ``MASTER_SEED``, the effect
+   and the case index, so a case does not change when the tier grows):
 
    - the magnitude, log-uniform in ×0.5…×2 around ``synthetic.HIDDEN`` (each field of
-     supply droop on its own); for ``tube_delay``, whose switch is a bool, the tube
-     length (the transit time tube_l/c is its magnitude), log-uniform in 2–4.5 m around
-     the 3 m of ``synthetic.LONG_TUBE``, the same in the truth and in ``base``
-     (geometry is known);
+     supply droop on its own; ``tube_delay`` is a switch, its size the tube's transit);
+   - the tube length, log-uniform in 1–4 m in *every* case (known: in the truth and in
+     ``base``), so geometry alone does not tell the delay pair apart;
+   - the transducer lag, uniform in 0–4 ms; for the odd-numbered nulls ("lag
+     mismatch") in 0–1 ms or 3–4 ms, at least 1 ms from the 2 ms that used to be the
+     workflow's default;
    - ``--points`` (default 4) of the six ``synthetic.OPERATING_POINTS``, each perturbed
      (feed ×0.9…1.1, frequency ×0.9…1.1, load ×0.85…1.15);
-   - the noise seed of ``synthetic.make_runs`` (0.8 mm rounding, 0.5 kPa noise, 2 ms
-     lag, a random sub-frame camera offset per run).
+   - the noise seed of ``reference_cases.make_case``, which draws the camera offset per
+     run (±1 ms), the offset per transducer (±1 kPa), the unmodelled error (the
+     polytropic exponents each within ±2 %), 0.8 mm rounding, 0.5 kPa noise.
 
-   The truth is ``synthetic.TRUE_RIG`` with the effect; ``base`` has the geometry only.
+   The truth is ``reference_cases.RIG`` with the effect; ``base`` has the geometry only.
    Per case the size of the effect is recorded (largest relative change of a_mix and
    amplitude over the case's points, 12 cycles, truth with vs without the effect), so a
    miss can be told from an effect too weak to matter.
@@ -33,8 +40,9 @@ matrix (rows: true effect incl. null; columns: named incl. none; the delay famil
 rate on nulls, gap reduction per effect, every miss with the Diagnosis repr, the timing
 and the load average — goes to the ``diagnose`` section of ``bench/RESULTS.md``.
 
-    python bench/diagnose_benchmark.py                                # full tier (~1 h)
-    python bench/diagnose_benchmark.py --per-effect 2 --nulls 3 --jobs 2
+    python bench/diagnose_benchmark.py                          # full tier (10/effect, 20 nulls)
+    python bench/diagnose_benchmark.py --quick --jobs 2         # reduced tier (1/effect, 2 nulls)
+    python bench/diagnose_benchmark.py --per-effect 2 --nulls 4 --jobs 2
     python bench/diagnose_benchmark.py --timing --per-effect 0 --nulls 0
     python bench/diagnose_benchmark.py --report-only --per-effect 2 --nulls 3
 
@@ -62,23 +70,28 @@ from typing import Any
 import numpy as np
 
 import jbr
+from jbr.diagnose.workflow import MISFIT_RATIO
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent / "tests"))
 
-from synthetic import HIDDEN, LONG_TUBE, OPERATING_POINTS, TRUE_RIG, make_runs  # noqa: E402
+import reference_cases as rc  # noqa: E402
+from synthetic import HIDDEN, LONG_TUBE, OPERATING_POINTS  # noqa: E402
 
 MASTER_SEED = 20250505
 EFFECTS = list(HIDDEN)
 FAMILY = "valve_dead_time|tube_delay"
 DELAY = ("valve_dead_time", "tube_delay")
 SPAN = (0.5, 2.0)  # magnitude factor, log-uniform
-TUBE_SPAN = (2.0, 4.5)  # m, tube_delay cases
+TUBE_SPAN = rc.TUBE_RANGE  # m, every case
+LAG_SPAN = rc.LAG_RANGE  # s
+MISMATCH = ((0.0, 1e-3), (3e-3, 4e-3))  # s, lag of the "lag mismatch" nulls
 C_SOUND = math.sqrt(1.4 * 287.0 * 293.15)  # MODEL.md §1, m/s
 CSV_PATH = HERE / "diagnose_cases.csv"
 TIMING_TARGET_S = 600.0
-FIELDS = ["case_id", "kind", "workflow", "true", "spec", "magnitude", "tube_l", "delay_ms", "points",
+FIELDS = ["case_id", "kind", "workflow", "true", "spec", "magnitude", "tube_l", "lag_ms",
+          "lag_est_ms", "mismatch", "misfit", "delay_ms", "points",
           "n_cycles", "d_a_mix", "d_amplitude", "named", "effects", "family", "correct",
           "extra", "gap_before", "gap_after", "gap_ratio", "unexplained", "where",
           "fitted", "elapsed_s", "cpu_s", "n_simulations", "load_start", "load_end",
@@ -118,17 +131,18 @@ class Case:
     ops: tuple[dict, ...]
     n_cycles: int
     noise_seed: int
+    lag: float = 2e-3
+    mismatch: bool = False
 
     @property
     def spec(self) -> str:
         return json.dumps(asdict(self), sort_keys=True, default=float)
 
     def data(self) -> tuple[list, jbr.Params, jbr.Params]:
-        geometry = {"tube_l": self.tube_l}
-        truth = TRUE_RIG.replace(**geometry, **self.fields)
-        runs = make_runs(truth, list(self.ops), n_cycles=self.n_cycles, seed=self.noise_seed,
-                         time_offset=None)
-        return runs, jbr.Params(**geometry), truth
+        runs, base, truth = rc.make_case(self.fields, seed=self.noise_seed,
+                                         points=list(self.ops), n_cycles=self.n_cycles,
+                                         lag=self.lag, tube_l=self.tube_l)
+        return runs, base, jbr.Params.from_dict(truth.rig)
 
 
 def _loguniform(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -140,10 +154,15 @@ def make_case(effect: str | None, k: int, n_points: int, n_cycles: int) -> Case:
     idx = len(EFFECTS) if effect is None else EFFECTS.index(effect)
     rng = np.random.default_rng([MASTER_SEED, idx, k])
     fields: dict = {}
-    tube_l = jbr.Params().tube_l
+    tube_l = round(_loguniform(rng, *TUBE_SPAN), 4)
+    mismatch = effect is None and k % 2 == 1
+    if mismatch:
+        lo, hi = MISMATCH[int(rng.integers(2))]
+        lag = round(float(rng.uniform(lo, hi)), 6)
+    else:
+        lag = round(float(rng.uniform(*LAG_SPAN)), 6)
     if effect == "tube_delay":
         fields = {"tube_delay": True}
-        tube_l = round(_loguniform(rng, *TUBE_SPAN), 4)
     elif effect is not None:
         fields = {n: float(f"{v * _loguniform(rng, *SPAN):.4g}") for n, v in HIDDEN[effect].items()}
     pts = tuple(int(i) for i in np.sort(rng.choice(len(OPERATING_POINTS), n_points, replace=False)))
@@ -155,7 +174,8 @@ def make_case(effect: str | None, k: int, n_points: int, n_cycles: int) -> Case:
                         m_load=round(op["m_load"] * rng.uniform(0.85, 1.15), 3)))
     seed = int(rng.integers(2**31))
     cid = f"{effect or 'null'}-{k:02d}"
-    return Case(cid, "tier", effect, fields, tube_l, pts, tuple(ops), n_cycles, seed)
+    return Case(cid, "tier", effect, fields, tube_l, pts, tuple(ops), n_cycles, seed, lag,
+                mismatch)
 
 
 def timing_case(effect: str | None) -> Case:
@@ -163,7 +183,7 @@ def timing_case(effect: str | None) -> Case:
     fields = dict(HIDDEN[effect]) if effect else {}
     tube_l = LONG_TUBE["tube_l"] if effect == "tube_delay" else jbr.Params().tube_l
     return Case(f"timing-6x12-{effect or 'null'}", "timing", effect, fields, tube_l,
-                tuple(range(6)), tuple(OPERATING_POINTS), 12, 0)
+                tuple(range(6)), tuple(OPERATING_POINTS), 12, 0, 1.7e-3)
 
 
 def tier(per_effect: int, nulls: int, n_points: int, n_cycles: int) -> list[Case]:
@@ -211,6 +231,7 @@ def run_case(case: Case, threads: int | None) -> dict:
                      "valve_dead_time" else case.tube_l / C_SOUND * 1e3
                      if case.effect == "tube_delay" else ""),
         "points": " ".join(map(str, case.points)), "n_cycles": case.n_cycles,
+        "lag_ms": round(case.lag * 1e3, 3), "mismatch": int(case.mismatch),
         "load_start": round(load0, 2), "error": ""}
     try:
         runs, base, truth = case.data()
@@ -228,6 +249,8 @@ def run_case(case: Case, threads: int | None) -> dict:
                    extra=int(len(d.effects) > 1),
                    gap_before=f"{d.gap_before:.5g}", gap_after=f"{d.gap_after:.5g}",
                    gap_ratio=f"{d.gap_ratio:.4g}", unexplained=int(bool(d.unexplained)),
+                   lag_est_ms=round(d.observation.lag * 1e3, 3),
+                   misfit=int(d.unexplained_misfit),
                    where=" ; ".join(d.unexplained), fitted=json.dumps(fitted, default=float),
                    elapsed_s=round(wall, 1), cpu_s=round(cpu, 1),
                    n_simulations=d.n_simulations, repr=repr(d))
@@ -313,22 +336,28 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
     spec_ok = {c.case_id: c for c in cases}
     got = [rows[c.case_id] for c in cases if c.case_id in rows
            and rows[c.case_id]["spec"] == spec_ok[c.case_id].spec]
-    full = args.per_effect >= 10 and args.nulls >= 10
+    full = args.per_effect >= 10 and args.nulls >= 20
     n_eff = {e: sum(r["true"] == e for r in got) for e in EFFECTS + ["null"]}
-    out = ["## diagnose: `jbr.diagnose` on hidden-effect data (issue 5)", ""]
+    out = ["## diagnose: `jbr.diagnose` on hidden-effect data (issues 5, 12)", ""]
     tier_name = ("the **full tier**" if full else "a **reduced tier**, not the full one "
-                 "(≥ 10 per effect + 10 nulls, `python bench/diagnose_benchmark.py`)")
+                 "(≥ 10 per effect + 20 nulls, `python bench/diagnose_benchmark.py`)")
     out.append(
         f"Run: {tier_name} — requested `--per-effect {args.per_effect} --nulls {args.nulls}`"
         f" ({args.points} operating points × {args.cycles} cycles per case), "
         f"{len(got)} of {len(cases)} cases complete"
         + (": " + ", ".join(f"{e} {n}" for e, n in n_eff.items()) if got else "") + ". "
-        f"Cases are drawn from master seed {MASTER_SEED}: magnitudes log-uniform "
-        f"×{SPAN[0]}…×{SPAN[1]} around `synthetic.HIDDEN` (tube_delay: tube length "
-        f"{TUBE_SPAN[0]}–{TUBE_SPAN[1]} m, transit {TUBE_SPAN[0] / C_SOUND * 1e3:.1f}–"
-        f"{TUBE_SPAN[1] / C_SOUND * 1e3:.1f} ms), {args.points} of the 6 operating points "
+        f"Cases are drawn from master seed {MASTER_SEED} and generated by the independent "
+        "reference model (`tests/reference_cases.py`, SciPy on the MODEL.md RHS, not the "
+        f"kernel): magnitudes log-uniform ×{SPAN[0]}…×{SPAN[1]} around `synthetic.HIDDEN`; "
+        f"in every case a tube length log-uniform {TUBE_SPAN[0]}–{TUBE_SPAN[1]} m (transit "
+        f"{TUBE_SPAN[0] / C_SOUND * 1e3:.1f}–{TUBE_SPAN[1] / C_SOUND * 1e3:.1f} ms, known "
+        f"to the user), a transducer lag uniform {LAG_SPAN[0] * 1e3:g}–{LAG_SPAN[1] * 1e3:g}"
+        " ms that the workflow estimates (odd-numbered nulls, \"lag mismatch\": 0–1 or "
+        "3–4 ms), a camera offset per run within ±1 ms, an offset per transducer within "
+        "±1 kPa, the polytropic exponents of the truth each off by up to 2 % (unmodelled); "
+        f"{args.points} of the 6 operating points "
         "each perturbed (feed and frequency ×0.9–1.1, load ×0.85–1.15), truth "
-        "`synthetic.TRUE_RIG` + effect, base = geometry only, all §8 candidates, "
+        "`reference_cases.RIG` + effect, base = geometry only, all §8 candidates, "
         "default settings of `jbr.diagnose` (seed 0). Per-case rows (with the Diagnosis "
         f"repr): `bench/{CSV_PATH.name}`. Code (last commit of python/jbr and cpp when "
         f"the cases ran): {_versions(got)}.")
@@ -364,6 +393,28 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
         out.append(f"**False-positive rate on nulls**: {fp}/{len(nulls)} ({_pct(fp, len(nulls))}"
                    f", 95 % Wilson interval {lo:.0%}–{hi:.0%}); nulls flagged `unexplained`: "
                    f"{sum(int(r['unexplained'] or 0) for r in nulls)}/{len(nulls)}.")
+        mm = [r for r in nulls if str(r.get("mismatch")) == "1"]
+        fp_mm = sum(r["named"] != "none" for r in mm)
+        lo3, hi3 = wilson(fp_mm, len(mm))
+        out.append(f"Of them with a lag mismatch (truth 0–1 or 3–4 ms): {fp_mm}/{len(mm)} "
+                   f"false positives (Wilson {lo3:.0%}–{hi3:.0%}).")
+        lag_err = [abs(_f(r["lag_est_ms"]) - _f(r["lag_ms"])) for r in got
+                   if r["named"] != "error" and r.get("lag_est_ms") not in (None, "")]
+        if lag_err:
+            out.append(f"Lag estimate: median |error| {statistics.median(lag_err):.2f} ms, "
+                       f"largest {max(lag_err):.2f} ms.")
+        named_ok = [r for r in eff_rows if int(r["correct"])]
+        halved = [r for r in named_ok if _f(r["gap_ratio"]) <= 0.5]
+        out.append(f"Every named case halves its held-out gap: {len(halved)}/{len(named_ok)}"
+                   + (" (yes)." if len(halved) == len(named_ok) else " (NO)."))
+        mis = sum(int(r.get("misfit") or 0) for r in got)
+        out.append(f"Cases reported with an unexplained misfit (> {MISFIT_RATIO:g}× noise "
+                   f"after the final fit): {mis}/{len(got)}; among the misses: "
+                   f"{sum(int(r.get('misfit') or 0) for r in eff_rows if not int(r['correct']))}"
+                   f"/{len(eff_rows) - ok}.")
+        targets = (ok / max(len(eff_rows), 1) >= 0.9, fp / max(len(nulls), 1) <= 0.1)
+        out.append(f"Targets (≥ 90 % named correctly, ≤ 10 % false positives on nulls): "
+                   f"{'met' if targets[0] else 'missed'} / {'met' if targets[1] else 'missed'}.")
         out.append("")
         out += ["**Gap reduction** (held-out excess error, `1 − gap_ratio`; ≥ 50 % is the "
                 "issue's bar) and effect size per effect:", "",
@@ -481,7 +532,9 @@ def main(argv: list[str] | None = None) -> int:
     global CSV_PATH
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--per-effect", type=int, default=10, help="cases per §8 effect")
-    ap.add_argument("--nulls", type=int, default=10, help="null cases")
+    ap.add_argument("--nulls", type=int, default=20, help="null cases")
+    ap.add_argument("--quick", action="store_true",
+                    help="reduced tier: 1 case per effect, 2 nulls (one with a lag mismatch)")
     ap.add_argument("--points", type=int, default=4, help="operating points per case")
     ap.add_argument("--cycles", type=int, default=4, help="cycles per run")
     ap.add_argument("--jobs", type=int, default=1, help="processes (1-2 on this machine)")
@@ -492,6 +545,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
     ap.add_argument("--csv", type=Path, default=CSV_PATH, help="per-case results file")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.per_effect, args.nulls = 1, 2
     CSV_PATH = args.csv.resolve()
     if not 3 <= args.points <= len(OPERATING_POINTS):
         ap.error("--points: 3 to 6 (the workflow cross-validates over operating points)")

@@ -426,11 +426,14 @@ class _Workflow:
                 size = max(size, math.sqrt(float(np.mean(np.concatenate(d) ** 2))) / self.w[c])
         return size
 
-    def trial(self, spec: ModelSpec, cv: CVResult, loc: Localisation, cid: str, step: float,
-              theta0: Sequence[float], free0: Sequence[str]) -> "_Trial":
-        """Add ``cid`` to ``spec``, refit (continuing from any lower-cost point a fold or
-        a profile finds), cross-validate, and test: held-out improvement in most folds,
-        structure weakens, identifiable, and a size that matters."""
+    def trial(self, spec: ModelSpec, cost: float, cv: CVResult, loc: Localisation, cid: str,
+              step: float, theta0: Sequence[float], free0: Sequence[str]) -> "_Trial":
+        """Add ``cid`` to ``spec`` (in-sample cost ``cost``), refit (continuing from any
+        lower-cost point a fold or a profile finds), cross-validate, and test: held-out
+        improvement in most folds, structure weakens, identifiable, and a size that
+        matters. A refit whose in-sample cost falls by less than half the margin is not
+        cross-validated: the held-out error, which the fit did not see, cannot fall by
+        the margin when the fitted one does not fall by half of it."""
         self.log(f"nested refit + cross-validation: {cid}")
         cspec = self.candidate_spec(spec, cid, step)
         # a second start from the user's base values: the baseline fit may have bent
@@ -444,6 +447,12 @@ class _Workflow:
                                              extra_starts=[fresh], continuation=True)
             new = tuple(n for n in cspec.free if n not in spec.free)
             idf = None
+            gain = (cost - ccost) / cost if cost > 0 else 0.0
+            if gain < 0.5 * self.margin:
+                return _Trial(cid, False, -math.inf, cspec, cprob, ccost, None, None,
+                              f"fail: in-sample cost falls {gain:+.1%} (< half the "
+                              f"{self.margin:.0%} margin), not cross-validated",
+                              None, 0.0, ())
             for attempt in range(MAX_CONTINUE + 1):
                 ccv = self.cross_validate(cspec)
                 last = attempt == MAX_CONTINUE
@@ -646,7 +655,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
              for _ in range(max(int(n_starts) - 1, 0))]
     spec, prob, cost = wf.refit(ModelSpec(base, free, theta0), max_nfev=max(max_nfev, 40),
                                 extra_starts=extra, continuation=True)
-    baseline = spec
+    baseline, base_cost = spec, cost
     base_misfit = wf.misfit(prob, spec.theta)  # also sets the nuisances at the fit
     base_offsets = (prob.last_time_offsets.copy(), dict(prob.last_p_offsets))
     loc = localise(prob, spec.theta, n_boot=n_boot, seed=seed)
@@ -681,7 +690,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
                 reasons[cid] = (f"signature does not match the residuals (score-test "
                                 f"chi-square {float(row['chi2_gain']):.1f} < {screen:g})")
                 continue
-            t = wf.trial(spec, cv, loc, cid, float(row["step"]), theta0, free)
+            t = wf.trial(spec, cost, cv, loc, cid, float(row["step"]), theta0, free)
             trials[cid] = t
             reasons[cid] = t.reason if cid in passed_screen else (
                 t.reason + f" (refitted despite the screen, chi-square "
@@ -693,7 +702,8 @@ def diagnose(measurements: Any, *, base: Params | None = None,
                 for m in fam:
                     if m != t.cid and m in pool and m not in trials and CANDIDATES[m].free:
                         row = ranking.loc[ranking["candidate"] == m].iloc[0]
-                        tm = wf.trial(spec, cv, loc, m, float(row["step"]), theta0, free)
+                        tm = wf.trial(spec, cost, cv, loc, m, float(row["step"]), theta0,
+                                      free)
                         trials[m] = tm
                         reasons[m] = tm.reason + f" (refitted to compare with {t.cid})"
         if not steps:
@@ -729,8 +739,8 @@ def diagnose(measurements: Any, *, base: Params | None = None,
         second = first_trials.get(named[1])
         if second is None:
             row = first_ranking.loc[first_ranking["candidate"] == named[1]].iloc[0]
-            second = wf.trial(baseline, base_cv, base_loc, named[1], float(row["step"]),
-                              theta0, free)
+            second = wf.trial(baseline, base_cost, base_cv, base_loc, named[1],
+                              float(row["step"]), theta0, free)
         singles = [t for t in (first, second) if t is not None and t.ok]
         if singles:
             alone = min(singles, key=lambda t: t.error)
