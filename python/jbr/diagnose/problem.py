@@ -4,7 +4,7 @@ squares with the rig's nuisances in the observation model (MODEL.md has none of 
 * a first-order transducer lag, fitted by default as an outer parameter within the
   prior range ``LAG_PRIOR`` (0–5 ms) from ``LAG_START`` (or fixed where the user
   knows it);
-* a camera–DAQ time offset per run (searched within ±``MAX_TIME_OFFSET``) and a
+* a camera–DAQ time offset per run (searched within ±``MAX_TIME_OFFSET``, 1 ms) and a
   pressure offset per transducer (within ±``MAX_P_OFFSET``), both eliminated inside
   each residual evaluation (variable projection: the time offset by Gauss–Newton on
   the model's velocity, the offsets in closed form), so they never compete with the
@@ -23,7 +23,10 @@ from ..observe import Observation, observe
 
 __all__ = ["NuisanceProblem", "MAX_TIME_OFFSET", "MAX_P_OFFSET", "LAG_PRIOR", "LAG_START"]
 
-MAX_TIME_OFFSET = 3e-3  # s, per-run camera offset searched (a few frames; rigs: ±1 ms)
+#: s, per-run camera offset searched: the rig's sync prior (±1 ms). A wider search lets
+#: the per-run offsets absorb part of a delay effect in z (with ±3 ms, 3 of an 8 ms
+#: valve dead time vanished from the camera's edge lag)
+MAX_TIME_OFFSET = 1e-3
 MAX_P_OFFSET = 5e3  # Pa, transducer zero offset searched (rigs: ±1 kPa)
 LAG_PRIOR = (0.0, 5e-3)  # s, transducer lag range searched when it is estimated
 LAG_START = 2.5e-3  # s, where its estimate starts (the middle of the prior)

@@ -592,7 +592,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
        (``fit_lag=True``: a fitted nuisance within ``LAG_PRIOR`` = 0–5 ms, starting at
        ``observation.lag`` if given, else 2.5 ms); ``fit_lag=False`` fixes it at
        ``observation.lag``, which must then be given. A camera time offset per run
-       (within ±3 ms) and a pressure offset per transducer (within ±5 kPa) are
+       (within ±1 ms) and a pressure offset per transducer (within ±5 kPa) are
        projected out of every fit; z quantisation enters the weights.
     2. Baseline: the empirical parameters ``free`` fitted jointly on all runs, from the
        base values and ``n_starts − 1`` random starts, by horizon continuation. Its
