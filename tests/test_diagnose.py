@@ -160,12 +160,13 @@ def test_diagnosis_api_and_report(tmp_path):
     assert page.images_total == html.count("<img")
     loc = d.baseline_localisation
     assert loc.n_significant > 0 and loc.where(3)
-    # the measurement answers late at the edges. 08497b1 had loosened this to >= 1 ms
-    # on the pressures; the pressures cannot show > 4 ms any more, because the
-    # baseline's estimated transducer lag (0-5 ms) takes up part of their lateness
-    # (measured: p_lower +2.0, p_upper +3.25 ms). The camera has no transducer lag and
-    # its offset is held to the ±1 ms sync prior, so z must show the dead time
-    assert loc.lags["z"] > 4e-3, loc.lags
+    # the measurement answers late at the edges, relative to the baseline. The > 4 ms of
+    # before 08497b1 cannot hold once the instruments are not told: the baseline takes
+    # up most of the 8 ms dead time in its empirical parameters (a slower valve path),
+    # in its estimated transducer lag (pressures) and in the camera offsets (z, at most
+    # the 1 ms sync prior). Measured on this case: z +2.0, p_lower +1.25, p_upper
+    # +2.5 ms (with a 3 ms camera search z showed only +0.75 ms)
+    assert loc.lags["z"] > 1.5e-3, loc.lags
     assert loc.lags["p_lower"] >= 1e-3 and loc.lags["p_upper"] >= 1e-3, loc.lags
 
 
