@@ -160,7 +160,16 @@ def write_report(diag: Any, path: Any) -> Path:
     if diag.unexplained_misfit:
         parts.append("<p><b>Unexplained discrepancy</b>: the final model misses the data "
                      f"by more than {diag.misfit.threshold:g}× the noise on some channel; "
-                     "no library effect explains it.</p>")
+                     "no library effect explains it, nor does refitting the model's "
+                     "constants.</p>")
+    if diag.calibrated_misfit is not None:
+        ks = ", ".join(f"{n} {getattr(diag.params, n):g} → {v:.4f}"
+                       for n, v in diag.calibration.items())
+        parts.append("<p>" + ("<b>Calibration error</b>: " if diag.calibration_error else "")
+                     + f"with the model's literature constants refitted ({esc(ks)}) the "
+                     f"misfit is {esc(diag.calibrated_misfit.describe())}"
+                     + (": the model's constants, not a missing library effect."
+                        if diag.calibration_error else ".") + "</p>")
     if diag.checks:
         parts.append("<p>Final checks:</p><ul>" +
                      "".join(f"<li>{esc(c)}</li>" for c in diag.checks) + "</ul>")

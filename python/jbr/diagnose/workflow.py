@@ -25,7 +25,7 @@ from .localise import RES_CHANNELS, Localisation, localise, quantum
 from .problem import LAG_PRIOR, LAG_START, NuisanceProblem
 
 __all__ = ["diagnose", "Diagnosis", "Step", "ModelSpec", "Misfit", "MISFIT_RATIO",
-           "SIZE_FLOOR"]
+           "SIZE_FLOOR", "CALIBRATION"]
 
 #: in-sample RMSE of a channel, in units of its noise level (for z at least the
 #: quantisation floor q/√12), above which the misfit is an unexplained discrepancy:
@@ -39,6 +39,12 @@ MISFIT_RATIO = 2.0
 SIZE_FLOOR = 1.0
 #: times a refit is continued from a lower-cost point that a profile or a fold found
 MAX_CONTINUE = 2
+#: the model's own constants that are literature values, not properties measured on
+#: this rig (MODEL.md §2: the polytropic exponents of Richer & Hurmuzlu), refitted
+#: within jbr.fit's physical bounds as the rival explanation of every discrepancy: an
+#: effect is named only if it still gains the margin held out once they are refitted
+#: too, and a misfit that refitting them removes is a calibration error, not an effect
+CALIBRATION = ("k_in", "k_out", "k_vol")
 
 
 @dataclass(frozen=True)
@@ -166,11 +172,26 @@ class Diagnosis:
     baseline_misfit: Misfit | None = None
     lag_estimated: bool = False
     checks: tuple[str, ...] = ()
+    calibrated_misfit: Misfit | None = None
+    calibration: dict[str, float] = field(default_factory=dict)
 
     @property
     def unexplained_misfit(self) -> bool:
-        """The final model misses the data by well above the noise (:data:`MISFIT_RATIO`)."""
-        return bool(self.misfit is not None and self.misfit.large)
+        """The final model misses the data by well above the noise (:data:`MISFIT_RATIO`)
+        and refitting the model's literature constants (:data:`CALIBRATION`) does not
+        bring it down: a discrepancy neither a library effect nor a calibration of the
+        model explains."""
+        return bool(self.misfit is not None and self.misfit.large
+                    and (self.calibrated_misfit is None or self.calibrated_misfit.large))
+
+    @property
+    def calibration_error(self) -> bool:
+        """The final model misses the data by well above the noise, and refitting the
+        model's literature constants (:data:`CALIBRATION`, values in ``calibration``)
+        removes it: the model's constants, not a missing effect."""
+        return bool(self.misfit is not None and self.misfit.large
+                    and self.calibrated_misfit is not None
+                    and not self.calibrated_misfit.large)
 
     @property
     def gap_ratio(self) -> float:
@@ -191,7 +212,14 @@ class Diagnosis:
             lines.append(f"  baseline misfit: {self.baseline_misfit.describe()}")
         if self.misfit is not None:
             lines.append(f"  final misfit: {self.misfit.describe()}"
-                         + (" — UNEXPLAINED DISCREPANCY" if self.misfit.large else ""))
+                         + (" — UNEXPLAINED DISCREPANCY" if self.unexplained_misfit else ""))
+        if self.calibrated_misfit is not None:
+            ks = ", ".join(f"{n} {getattr(self.params, n):g} -> {v:.4f}"
+                           for n, v in self.calibration.items())
+            lines.append(f"  with the model's constants refitted ({ks}): "
+                         f"{self.calibrated_misfit.describe()}"
+                         + (" — a calibration error, not a library effect"
+                            if self.calibration_error else ""))
         for st in self.steps:
             lines.append(f"  round: accepted={st.accepted}")
             for cid, why in st.reasons.items():
@@ -426,6 +454,42 @@ class _Workflow:
                 size = max(size, math.sqrt(float(np.mean(np.concatenate(d) ** 2))) / self.w[c])
         return size
 
+    def recalibrated(self, spec: ModelSpec, start: ModelSpec | None = None,
+                     cross_validate: bool = True
+                     ) -> tuple[ModelSpec, NuisanceProblem, float, CVResult | None]:
+        """``spec`` with the model's literature constants (:data:`CALIBRATION`) refitted
+        too, from their values in ``start`` (default: ``spec``'s rig), and its
+        leave-one-operating-point-out errors."""
+        add = tuple(n for n in CALIBRATION if n not in spec.free)
+        src = start if start is not None else spec
+        vals = [float(src.theta[src.free.index(n)]) if n in src.free
+                else float(getattr(spec.rig, n)) for n in add]
+        rspec = ModelSpec(spec.rig, spec.free + add, np.concatenate([spec.theta, vals]),
+                          spec.effects)
+        rspec, rprob, rcost = self.refit(rspec, max_nfev=2 * self.max_nfev)
+        return rspec, rprob, rcost, (self.cross_validate(rspec) if cross_validate else None)
+
+    def beyond_calibration(self, t: "_Trial", rival: tuple[ModelSpec, CVResult]
+                           ) -> tuple[bool, str]:
+        """Does candidate ``t`` still gain the margin held out when the model's
+        constants are refitted with it? ``rival``: the current model with them refitted
+        (its spec and held-out errors). Nested, like every other test: the effect added
+        to the recalibrated model, against the recalibrated model."""
+        rspec, rcv = rival
+        self.log(f"against the recalibrated model: {t.cid}")
+        try:
+            bspec, _, _, bcv = self.recalibrated(t.spec, start=rspec)
+        except FloatingPointError as exc:
+            return False, f"refit with the model's constants failed: {exc}"
+        improve = (rcv.error - bcv.error) / rcv.error
+        folds_better = int(np.sum(bcv.fold_error < rcv.fold_error))
+        ok = improve >= self.margin and folds_better > len(self.folds) / 2
+        ks = ", ".join(f"{n} {float(rspec.theta[rspec.free.index(n)]):.4f}" for n in CALIBRATION)
+        why = (f"with the model's constants refitted ({ks}) the held-out error is "
+               f"{rcv.error:.3f}; adding {t.cid} takes it to {bcv.error:.3f} ({improve:+.1%}, "
+               f"better in {folds_better}/{len(self.folds)} folds)")
+        return ok, why
+
     def trial(self, spec: ModelSpec, cost: float, cv: CVResult, loc: Localisation, cid: str,
               step: float, theta0: Sequence[float], free0: Sequence[str]) -> "_Trial":
         """Add ``cid`` to ``spec`` (in-sample cost ``cost``), refit (continuing from any
@@ -532,6 +596,12 @@ class _Trial:
     @property
     def error(self) -> float:
         return self.cv.error if self.cv is not None else math.inf
+
+
+def _replace_ok(t: _Trial, ok: bool) -> _Trial:
+    from dataclasses import replace
+
+    return replace(t, ok=ok)
 
 
 def _family_of(cid: str) -> tuple[str, ...] | None:
@@ -669,6 +739,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
     first_ranking = None
     first_trials: dict[str, _Trial] = {}
     misfit = base_misfit
+    rival: tuple[ModelSpec, CVResult, NuisanceProblem] | None = None
     while pool and len(named) < max_effects:
         if steps and loc.n_significant == 0 and not misfit.large:
             break  # nothing significant left to explain: no candidate could pass
@@ -706,6 +777,25 @@ def diagnose(measurements: Any, *, base: Params | None = None,
                                       free)
                         trials[m] = tm
                         reasons[m] = tm.reason + f" (refitted to compare with {t.cid})"
+        # the rival of every effect: the model's literature constants refitted; an
+        # effect is named only if it still gains the margin beyond them
+        passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
+        if passing:
+            if rival is None or rival[0].effects != spec.effects:
+                wf.log("refitting the model's constants (the rival of every effect)")
+                try:
+                    r_spec, r_prob, _, r_cv = wf.recalibrated(spec)
+                    rival = (r_spec, r_cv, r_prob)
+                except FloatingPointError:
+                    rival = None
+            for t in passing:
+                if rival is None:
+                    break
+                ok, why = wf.beyond_calibration(t, rival[:2])
+                reasons[t.cid] += ("; beyond the model's constants: " if ok else
+                                   "; NOT beyond the model's constants: ") + why
+                if not ok:
+                    trials[t.cid] = _replace_ok(t, False)
         if not steps:
             first_trials = trials
         passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
@@ -759,13 +849,31 @@ def diagnose(measurements: Any, *, base: Params | None = None,
         else:
             checks.append("neither effect passed alone: both kept")
     misfit = wf.misfit(prob, spec.theta)  # the nuisances at the final fit, too
+    # a misfit well above the noise: does refitting the model's constants remove it?
+    cal_misfit: Misfit | None = None
+    calibration: dict[str, float] = {}
+    if misfit.large:
+        try:
+            if rival is not None and rival[0].effects == spec.effects:
+                r_spec, r_prob = rival[0], rival[2]
+            else:
+                wf.log("refitting the model's constants of the final model")
+                r_spec, r_prob, _, _ = wf.recalibrated(spec, cross_validate=False)
+            cal_misfit = wf.misfit(r_prob, r_spec.theta)
+            calibration = {n: float(r_spec.theta[r_spec.free.index(n)]) for n in CALIBRATION}
+        except FloatingPointError:
+            pass
+        misfit = wf.misfit(prob, spec.theta)  # the reported nuisances are the final fit's
     # remaining structure nobody explains, and a misfit well above the noise
     unexplained: tuple[str, ...] = ()
     if loc.n_significant:
         unexplained = tuple(loc.where(5))
     if misfit.large:
+        cal = ("" if cal_misfit is None else
+               f"; with the model's constants refitted: {cal_misfit.describe()}"
+               + ("" if cal_misfit.large else " (a calibration error, not a library effect)"))
         unexplained = (f"misfit well above the noise (> {MISFIT_RATIO:g}×): "
-                       f"{misfit.describe()}",) + unexplained
+                       f"{misfit.describe()}{cal}",) + unexplained
     before = _error_table(wf, base_cv)
     after = _error_table(wf, cv)
     gap_b = float(np.mean([max(v - 1.0, 0.0) for v in base_cv.channel_mse.values()]))
@@ -781,7 +889,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
         time_offsets=prob.last_time_offsets.copy(), p_offsets=dict(prob.last_p_offsets),
         baseline_time_offsets=base_offsets[0], baseline_p_offsets=base_offsets[1],
         misfit=misfit, baseline_misfit=base_misfit, lag_estimated=fit_lag,
-        checks=tuple(checks))
+        checks=tuple(checks), calibrated_misfit=cal_misfit, calibration=calibration)
 
 
 def _error_table(wf: _Workflow, cv: CVResult) -> Any:
