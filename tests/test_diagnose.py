@@ -20,41 +20,54 @@ from _browser import check_page
 
 workflow = importlib.import_module("jbr.diagnose.workflow")
 
-#: effect -> (fields, seed); the seed fixes lag, tube length, offsets and noise
+#: effect -> (fields, seed, candidates); the seed fixes lag, tube length, offsets and
+#: noise. ``None``: the whole library; a list: the effect and its nearest rival (the
+#: per-effect cases test the naming of one effect, not the screen; the full-library
+#: cases are valve_dead_time, the null and the out-of-library case)
 HIDDEN = {
-    "cross_leakage": (dict(leak_cross_area=1.5e-6), 2),
-    "rod_leakage": (dict(leak_rod_area=1.5e-6), 5),
-    "valve_dead_time": (dict(valve_dead_time=8e-3), 4),
-    "coulomb_friction": (dict(coulomb_force=12.0), 9),
-    "supply_droop": (dict(supply_volume=1.5e-4, supply_area=3e-6), 8),
-    "tube_delay": (dict(tube_delay=True), 13),
+    "cross_leakage": (dict(leak_cross_area=1.5e-6), 2, ["cross_leakage", "rod_leakage"]),
+    "rod_leakage": (dict(leak_rod_area=1.5e-6), 5, ["rod_leakage", "cross_leakage"]),
+    "valve_dead_time": (dict(valve_dead_time=8e-3), 4, None),
+    "coulomb_friction": (dict(coulomb_force=12.0), 9, ["coulomb_friction", "rod_leakage"]),
+    "supply_droop": (dict(supply_volume=1.5e-4, supply_area=3e-6), 8,
+                     ["supply_droop", "cross_leakage"]),
+    "tube_delay": (dict(tube_delay=True), 13, ["tube_delay", "valve_dead_time"]),
 }
+#: in CI (the rest are ``slow``: each diagnosis costs about a minute of one core)
+CI_EFFECTS = ("valve_dead_time", "rod_leakage")
 NULL_SEED = 3  # lag 0.34 ms: 2.2 ms from where the estimate starts
 OOL_SEED = 11
+#: CI-sized cases: three operating points (the fewest the cross-validation takes),
+#: three cycles each, one round (each test checks one decision)
+POINTS = rc.POINTS[:3]
+N_CYCLES = 3
+SETTINGS = dict(max_effects=1, n_boot=100, progress=False)
 
 
 @functools.cache
 def case(name):
     if name == "null":
-        return rc.make_case(None, seed=NULL_SEED)
+        return rc.make_case(None, seed=NULL_SEED, points=POINTS, n_cycles=N_CYCLES)
     if name == "out_of_library":
         # polytropic exponents far from the model's 1.4/1.0/1.2 (not a §8 effect)
         rig = rc.RIG.replace(k_in=1.2, k_out=1.2, k_vol=1.4)
-        return rc.make_case(None, seed=OOL_SEED, rig=rig, k_error=0.0)
+        return rc.make_case(None, seed=OOL_SEED, rig=rig, k_error=0.0, points=POINTS,
+                            n_cycles=N_CYCLES)
     if name == "convergence":
         # issue 12's user case, shortened: valve dead time at about the 10 ms it had,
         # five operating points; max_nfev below is small so that the nested refit
         # stops short of the optimum, as its 16-minute run did
         return rc.make_case(dict(valve_dead_time=9.98e-3), seed=10, points=rc.POINTS[:5],
                             n_cycles=4)
-    fields, seed = HIDDEN[name]
-    return rc.make_case(fields, seed=seed)
+    fields, seed, _ = HIDDEN[name]
+    return rc.make_case(fields, seed=seed, points=POINTS, n_cycles=N_CYCLES)
 
 
 @functools.cache
 def diagnosis(name, **kw):
     runs, base, _ = case(name)
-    return jbr.diagnose(runs, base=base, progress=False, **kw)
+    cands = HIDDEN[name][2] if name in HIDDEN else None
+    return jbr.diagnose(runs, base=base, candidates=cands, **{**SETTINGS, **kw})
 
 
 def test_the_cases_do_not_tell_the_workflow_the_truth():
@@ -67,7 +80,8 @@ def test_the_cases_do_not_tell_the_workflow_the_truth():
     assert truth.lag < 1e-3  # the null case's lag mismatch
 
 
-@pytest.mark.parametrize("effect", list(HIDDEN))
+@pytest.mark.parametrize("effect", [
+    e if e in CI_EFFECTS else pytest.param(e, marks=pytest.mark.slow) for e in HIDDEN])
 def test_hidden_effect_is_named_and_the_gap_halves(effect):
     d = diagnosis(effect)
     named = d.effect is not None and (d.effect == effect or effect in (d.family or ()))
@@ -97,14 +111,24 @@ def test_the_lag_is_estimated_not_assumed():
 
 
 def test_null_case_with_a_lag_mismatch_names_nothing():
+    """The ±2 % error of the polytropic exponents leaves a misfit well above the noise
+    (on the 4-point case 2.8× on z, 2.2× on p_lower; the true exponents take it to
+    0.86/1.00/1.00×): before the constants were a rival, rod_leakage mimicked it (held
+    out 52 -> 5.2) and was named. Now it must be reported as the calibration error it
+    is: nothing named, and the refitted constants remove the misfit."""
     d = diagnosis("null")
     assert d.effect is None and d.effects == (), repr(d)
     assert d.family is None
     assert not d.unexplained_misfit, repr(d)
+    if d.misfit.large:
+        assert d.calibration_error, repr(d)
+        assert max(d.calibrated_misfit.ratio.values()) < workflow.MISFIT_RATIO, repr(d)
+        assert "calibration error" in repr(d)
     _, _, truth = case("null")
     assert d.observation.lag == pytest.approx(truth.lag, abs=5e-4), repr(d)
 
 
+@pytest.mark.slow  # five points of four cycles, the whole library: ~5 min of one core
 def test_a_profile_that_finds_a_lower_cost_does_not_reject_the_right_effect():
     """Issue 12: valve_dead_time was rejected because its profile found a cost below
     the unconverged refit, and the parameter-free tube_delay adopted instead."""
@@ -199,14 +223,23 @@ def test_bad_input():
 def test_cli_diagnose(tmp_path, capsys):
     from jbr.cli import main
 
-    runs, base, _ = case("coulomb_friction")
+    runs, base, truth = case("rod_leakage")
     for m in runs:
         m.to_csv(tmp_path / f"{m.name}.csv")
-    rc_ = main(["diagnose", str(tmp_path / "*.csv"), "--candidates",
-                "coulomb_friction,rod_leakage", "--report", str(tmp_path / "rep"),
-                "--no-progress", "--max-effects", "1", "--set", f"tube_l={base.tube_l}"])
+    rc_ = main(["diagnose", str(tmp_path / "*.csv"), "--candidates", "rod_leakage",
+                "--report", str(tmp_path / "rep"), "--no-progress", "--max-effects", "1",
+                "--set", f"tube_l={base.tube_l}"])
     assert rc_ == 0
     out = capsys.readouterr().out
-    assert "Diagnosis: coulomb_friction" in out
+    assert "Diagnosis: rod_leakage" in out, out
     assert "(estimated, prior 0-5 ms)" in out  # no --lag: the lag is estimated
-    assert (tmp_path / "rep" / "report.html").exists()
+    # the values, not only the words: the lag printed is the truth's within 0.5 ms, and
+    # the gap printed shrank by at least half
+    import re
+
+    lag = float(re.search(r"transducer lag ([0-9.]+) ms", out).group(1))
+    assert lag == pytest.approx(truth.lag * 1e3, abs=0.5), out
+    before, after = map(float, re.search(r"noise units\): ([0-9.]+) -> ([0-9.]+)", out).groups())
+    assert after <= 0.5 * before, out
+    html = (tmp_path / "rep" / "report.html").read_text()
+    assert "rod_leakage" in html and "data:image/png;base64" in html

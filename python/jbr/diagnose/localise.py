@@ -81,8 +81,9 @@ def _label(feat: str, k: int, tab: "Any", b: np.ndarray) -> str:
 @dataclass(frozen=True, repr=False)
 class Localisation:
     """Binned residuals: ``table`` (feature, bin, channel, mean residual in noise units,
-    bootstrap standard error, z-score, significant), ``structure`` (Σ z² over the bins
-    of every feature minus its expectation: 0 when only noise is left;
+    bootstrap standard error, z-score, significant), ``structure`` (per feature the
+    sample-weighted squared bin means beyond their sampling error, in noise units²,
+    summed over the features: 0 when only noise is left;
     ``structure_by_feature`` its terms), ``lags`` (s, per channel, at the
     command edges) and the per-sample table ``samples``."""
 
@@ -191,12 +192,20 @@ def localise(prob: NuisanceProblem, theta: np.ndarray, *, n_boot: int = 200, see
     if q > 0 and sig_z:
         is_z = table["channel"] == "z"
         table.loc[is_z, "significant"] &= table.loc[is_z, "mean"].abs() * sig_z > q / 2
-    # the structure statistic: chi-square excess over its expectation under pure noise,
-    # summed over the bins of every feature. The features re-bin the same samples, so
-    # it is not a chi-square itself, but a discrepancy seen only by the dwell or the
-    # position bins (a leak at rest) counts as much as one seen by the phase bins
-    by_feature = {str(f): float(np.sum(g["z"] ** 2) - len(g))
-                  for f, g in table.groupby("feature")}
+    # the structure statistic: the size of the systematic residual, not its
+    # significance. Per feature, the mean over samples of the squared bin means beyond
+    # their sampling error, Σ n (mean² − se²) / Σ n (noise units², 0 when only noise is
+    # left), summed over every feature (a discrepancy seen only by the dwell or the
+    # position bins, a leak at rest, counts as much as one seen by the phase bins).
+    # A z² sum would not do: a residual that repeats every cycle has a large z however
+    # small it is, so a small unmodelled error left after a repair (a per-cent error of
+    # the polytropic exponents) kept the z² sum as high as the 40× larger misfit before
+    # it (measured: held-out error 1706 -> 1.6 with a rod leak, z² sum 927 -> 1111)
+    by_feature = {}
+    for f, g in table.groupby("feature"):
+        n = g["n"].to_numpy(float)
+        by_feature[str(f)] = float(np.sum(n * (g["mean"].to_numpy() ** 2 - g["se"].to_numpy() ** 2))
+                                   / np.sum(n)) if n.sum() > 0 else 0.0
     structure = float(sum(by_feature.values()))
     return Localisation(table=table, structure=structure, structure_by_feature=by_feature,
                         n_significant=int(table["significant"].sum()),

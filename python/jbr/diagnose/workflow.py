@@ -561,6 +561,8 @@ class _Workflow:
             why_id = idf.summary if idf.ok else f"not identifiable: {idf.reason}"
         improve = (cv.error - ccv.error) / cv.error
         folds_better = int(np.sum(ccv.fold_error < cv.fold_error))
+        # structure in noise units²: weakens by a quarter, or falls below a tenth of
+        # the noise variance
         weakens = (cloc.structure < 0.75 * loc.structure
                    or cloc.structure < 0.1 * max(loc.structure, 1.0))
         big = size >= SIZE_FLOOR
@@ -568,8 +570,8 @@ class _Workflow:
               and ident and big)
         reason = (f"{'PASS' if ok else 'fail'}: held-out error {cv.error:.3f} -> "
                   f"{ccv.error:.3f} ({improve:+.1%}, better in {folds_better}/"
-                  f"{len(self.folds)} folds), structure {loc.structure:.0f} -> "
-                  f"{cloc.structure:.0f}{'' if weakens else ' (does not weaken)'}, size "
+                  f"{len(self.folds)} folds), structure {loc.structure:.3g} -> "
+                  f"{cloc.structure:.3g}{'' if weakens else ' (does not weaken)'}, size "
                   f"{size:.2g} noise units{'' if big else f' (< floor {SIZE_FLOOR:g})'}; "
                   f"{why_id}" + "".join(f"; {n}" for n in notes))
         return _Trial(cid, ok, improve, cspec, cprob, ccost, ccv, cloc, reason, idf, size,
@@ -740,9 +742,29 @@ def diagnose(measurements: Any, *, base: Params | None = None,
     first_trials: dict[str, _Trial] = {}
     misfit = base_misfit
     rival: tuple[ModelSpec, CVResult, NuisanceProblem] | None = None
+
+    def rival_of(spec: ModelSpec) -> tuple[ModelSpec, CVResult, NuisanceProblem] | None:
+        """The current model with the model's constants refitted (cached per model)."""
+        nonlocal rival
+        if rival is None or rival[0].effects != spec.effects:
+            wf.log("refitting the model's constants (the rival of every effect)")
+            try:
+                r_spec, r_prob, _, r_cv = wf.recalibrated(spec)
+                rival = (r_spec, r_cv, r_prob)
+            except FloatingPointError:
+                rival = None
+        return rival
+
     while pool and len(named) < max_effects:
         if steps and loc.n_significant == 0 and not misfit.large:
             break  # nothing significant left to explain: no candidate could pass
+        # a misfit well above the noise that refitting the model's constants does not
+        # remove: an effect the baseline absorbed may leave no score, so every
+        # candidate is refitted; one the constants remove is theirs, not an effect's
+        refit_all = misfit.large
+        if refit_all:
+            riv = rival_of(spec)
+            refit_all = riv is None or wf.misfit(riv[2], riv[0].theta).large
         ranking = wf.rank(spec, prob, pool)
         if first_ranking is None:
             first_ranking = ranking
@@ -757,7 +779,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
             passed_screen = passed_screen[:int(top)]
         for cid in order:
             row = ranking.loc[ranking["candidate"] == cid].iloc[0]
-            if cid not in passed_screen and not misfit.large:
+            if cid not in passed_screen and not refit_all:
                 reasons[cid] = (f"signature does not match the residuals (score-test "
                                 f"chi-square {float(row['chi2_gain']):.1f} < {screen:g})")
                 continue
@@ -765,7 +787,8 @@ def diagnose(measurements: Any, *, base: Params | None = None,
             trials[cid] = t
             reasons[cid] = t.reason if cid in passed_screen else (
                 t.reason + f" (refitted despite the screen, chi-square "
-                f"{float(row['chi2_gain']):.1f}: the misfit is well above the noise)")
+                f"{float(row['chi2_gain']):.1f}: the misfit is well above the noise, "
+                f"with the model's constants refitted too)")
         # a parameter-free effect is compared with its family's parametrised members
         for t in list(trials.values()):
             fam = _family_of(t.cid)
@@ -780,22 +803,15 @@ def diagnose(measurements: Any, *, base: Params | None = None,
         # the rival of every effect: the model's literature constants refitted; an
         # effect is named only if it still gains the margin beyond them
         passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
-        if passing:
-            if rival is None or rival[0].effects != spec.effects:
-                wf.log("refitting the model's constants (the rival of every effect)")
-                try:
-                    r_spec, r_prob, _, r_cv = wf.recalibrated(spec)
-                    rival = (r_spec, r_cv, r_prob)
-                except FloatingPointError:
-                    rival = None
-            for t in passing:
-                if rival is None:
-                    break
-                ok, why = wf.beyond_calibration(t, rival[:2])
-                reasons[t.cid] += ("; beyond the model's constants: " if ok else
-                                   "; NOT beyond the model's constants: ") + why
-                if not ok:
-                    trials[t.cid] = _replace_ok(t, False)
+        riv = rival_of(spec) if passing else None
+        for t in passing:
+            if riv is None:
+                break
+            ok, why = wf.beyond_calibration(t, riv[:2])
+            reasons[t.cid] += ("; beyond the model's constants: " if ok else
+                               "; NOT beyond the model's constants: ") + why
+            if not ok:
+                trials[t.cid] = _replace_ok(t, False)
         if not steps:
             first_trials = trials
         passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
