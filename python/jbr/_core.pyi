@@ -14,11 +14,9 @@ C1: float
 C2: float
 OMEGA: float
 
-class SimulationError(RuntimeError): ...
-
 def run_batch(
     params: npt.ArrayLike, dt: float, sample_every: int, n_samples: npt.ArrayLike,
-    threads: int = 0,
+    threads: int = 0, y0: npt.ArrayLike | None = None,
 ) -> dict[str, Any]: ...
 def valve_kink_times(params: npt.ArrayLike, t_end: float) -> np.ndarray: ...
 def rhs(

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,8 +38,9 @@ __all__ = [
 #: bench/RESULTS.md (engine).
 DEFAULT_DT = 2.5e-5
 
-#: A run blew up numerically (a non-finite or non-positive state); a RuntimeError.
-SimulationError = _core.SimulationError
+class SimulationError(RuntimeError):
+    """A run blew up numerically: its state became non-finite or a pressure
+    non-positive. The message names the run, the time and the state."""
 
 CHANNELS = ("t", "z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply",
             "m_supply")
@@ -163,7 +165,7 @@ class Trajectory:
         """Channel name -> array (p_supply only when present)."""
         return {c: getattr(self, c) for c in CHANNELS if getattr(self, c) is not None}
 
-    def to_pandas(self) -> "pd.DataFrame":
+    def to_pandas(self) -> pd.DataFrame:
         """A DataFrame indexed by t (s), one column per channel."""
         import pandas as pd
 
@@ -171,7 +173,7 @@ class Trajectory:
         t = ch.pop("t")
         return pd.DataFrame(ch, index=pd.Index(t, name="t"))
 
-    def to_xarray(self) -> "xr.Dataset":
+    def to_xarray(self) -> xr.Dataset:
         """An xarray Dataset along t with units in attrs and the Params in attrs."""
         import xarray as xr
 
@@ -203,11 +205,14 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class BatchResult:
-    """The runs of one batch, in input order, with per-run success and message."""
+    """The runs of one batch, in input order: ``success`` and ``status`` per run (codes
+    of ``Trajectory.status``), and ``messages``, the kernel's account of each failure
+    ("" where the run succeeded; each Trajectory's ``message`` adds the run index)."""
 
     runs: tuple[Trajectory, ...]
     success: np.ndarray = field(repr=False)
     messages: tuple[str, ...] = field(repr=False)
+    status: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, dtype=int))
 
     def __len__(self) -> int:
         return len(self.runs)
@@ -308,7 +313,7 @@ def _check_run_args(p: Params, t_end: float, dt: float, sample_dt: float,
     if n_steps > 5e8:
         raise ValueError(f"t_end={t_end:g} s at dt={dt:g} s is {n_steps:.3g} steps; "
                          "allowed up to 5e8 per run")
-    return int(math.ceil(t_end / sample_dt - 1e-9)) + 1
+    return math.ceil(t_end / sample_dt - 1e-9) + 1
 
 
 def _check_common(dt: float, sample_dt: float, n_cycles: float) -> int:
@@ -321,7 +326,7 @@ def _check_common(dt: float, sample_dt: float, n_cycles: float) -> int:
     every = sample_dt / dt
     if abs(every - round(every)) > 1e-6 * every or round(every) < 1:
         raise ValueError(f"sample_dt={sample_dt!r}: must be a whole multiple of dt={dt!r}")
-    return int(round(every))
+    return round(every)
 
 
 def simulate_batch(
@@ -334,6 +339,7 @@ def simulate_batch(
     threads: int | None = None,
     throw: bool = False,
     check_stability: bool = True,
+    y0: Any = None,
 ) -> BatchResult:
     """Integrate many parameter sets in one kernel call (all cores, GIL released).
 
@@ -362,6 +368,10 @@ def simulate_batch(
         Refuse a ``dt`` beyond the stability estimate of :func:`stable_dt_limit`
         (default). With False the run goes ahead; a blow-up is still detected and
         reported for that run.
+    y0 : array_like of shape (4,) or (n_runs, 4), optional
+        Initial state (z m, v m/s, p_lower Pa abs, p_upper Pa abs), for analysis (a
+        piston dropped from a height, a restart); default MODEL.md §7's: at rest on the
+        bottom stop, both chambers atmospheric.
 
     Returns
     -------
@@ -389,8 +399,31 @@ def simulate_batch(
             raise type(exc)(f"run {i}: {exc}") from None
     if not plist:
         return BatchResult((), np.zeros(0, dtype=bool), ())
-    raw = _core.run_batch(pack_params(plist), dt, every, n_samples, int(threads or 0))
+    y0_arr = None if y0 is None else _check_y0(y0, plist)
+    raw = _core.run_batch(pack_params(plist), dt, every, n_samples, int(threads or 0),
+                          y0_arr)
     return _unpack(raw, plist, dt, every * dt, throw)
+
+
+def _check_y0(y0: Any, plist: list[Params]) -> np.ndarray:
+    """Initial states as an (n_runs, 4) array: z within the stroke, v finite, both
+    pressures finite and positive (absolute)."""
+    arr = np.array(y0, dtype=float)
+    if arr.shape == (4,):
+        arr = np.tile(arr, (len(plist), 1))
+    if arr.shape != (len(plist), 4):
+        raise ValueError(f"y0 has shape {np.shape(y0)}; allowed: (4,) or ({len(plist)}, 4) "
+                         "rows of (z m, v m/s, p_lower Pa, p_upper Pa)")
+    for i, (p, (z, v, pl, pu)) in enumerate(zip(plist, arr.tolist())):
+        if not (np.isfinite(z) and 0.0 <= z <= p.stroke):
+            raise ValueError(f"run {i}: y0 z={z!r} m: must lie in [0, stroke={p.stroke:g}] m")
+        if not np.isfinite(v):
+            raise ValueError(f"run {i}: y0 v={v!r} m/s: must be finite")
+        for name, x in (("p_lower", pl), ("p_upper", pu)):
+            if not (np.isfinite(x) and x > 0):
+                raise ValueError(f"run {i}: y0 {name}={x!r} Pa: must be a finite positive "
+                                 "absolute pressure")
+    return arr
 
 
 def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: bool
@@ -416,7 +449,7 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
             keep = ev_t < raw["fail_time"][i]
             ev_t, ev_v, ev_k = ev_t[keep], ev_v[keep], ev_k[keep]
         order = np.argsort(ev_t, kind="stable")
-        n_grid = (n - 1) * int(round(sample_dt / dt))
+        n_grid = (n - 1) * round(sample_dt / dt)
         plan = {"dt": dt, "grid_steps": n_grid,
                 "kink_substeps": int(raw["n_substeps"][i]),
                 "contact_splits": int(raw["n_contact_splits"][i])}
@@ -428,7 +461,9 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
             stop_events=StopEvents(ev_t[order], ev_v[order], ev_k[order]), params=p,
             success=bool(ok), message=msg, dt=dt, n_steps=n_grid, step_plan=plan,
             status=int(status[i])))
-    return BatchResult(tuple(runs), status == 0, tuple(r.message for r in runs))
+    return BatchResult(tuple(runs), status == 0,
+                       tuple("" if s == 0 else str(m) for s, m in zip(status, raw["message"])),
+                       np.asarray(status, dtype=int))
 
 
 def simulate(
@@ -439,6 +474,7 @@ def simulate(
     n_cycles: float = 12,
     *,
     throw: bool = True,
+    y0: Any = None,
 ) -> Trajectory:
     """Simulate one parameter set with fixed-step RK4.
 
@@ -460,10 +496,14 @@ def simulate(
         Raise :class:`SimulationError` when the run blows up (default); with False the
         returned Trajectory has ``success=False`` and a message, and holds the samples
         before the failure.
+    y0 : (z, v, p_lower, p_upper), optional
+        Initial state in SI (default MODEL.md §7's rest state); see
+        :func:`simulate_batch`.
     """
     p = Params() if params is None else params
     res = simulate_batch([p], t_end=None if t_end is None else [t_end], dt=dt,
-                         sample_dt=sample_dt, n_cycles=n_cycles, threads=1, throw=throw)
+                         sample_dt=sample_dt, n_cycles=n_cycles, threads=1, throw=throw,
+                         y0=y0)
     return res.runs[0]
 
 

@@ -9,8 +9,9 @@ import itertools
 import math
 import os
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import Executor, Future, as_completed
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -64,7 +65,7 @@ _measured_rate: list[float] = []
 
 
 def lane_steps_per_second() -> float:
-    """This machine's kernel throughput (lane-steps per second per thread), measured
+    """The kernel throughput of this machine (lane-steps per second per thread), measured
     once per process on one block of the default rig (a few milliseconds)."""
     if not _measured_rate:
         from . import _core
@@ -108,7 +109,7 @@ def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: 
     groups: dict[tuple[float, float, int], list[int]] = {}
     for k, (i, tr) in enumerate(zip(ok_idx, res.runs)):
         out["success"][i] = tr.success
-        out["message"][i] = tr.message.split(": ", 1)[-1] if not tr.success else ""
+        out["message"][i] = res.messages[k]
         if tr.success:
             groups.setdefault((params[i].frequency, params[i].duty, len(tr.t)), []).append(k)
     for (f, duty, _), ks in groups.items():
@@ -292,7 +293,7 @@ def metric_variables(dims: Sequence[str], shape: tuple[int, ...], res: Mapping[s
     for k in METRIC_NAMES:
         data[k + suffix] = (dims, np.asarray(res[k], dtype=float).reshape(shape),
                             {"units": METRIC_UNITS[k], "long_name": METRIC_DOCS[k] + where})
-    labels = np.array(list(STEADY_CLASSES) + [""], dtype=object)
+    labels = np.array([*list(STEADY_CLASSES), ""], dtype=object)
     data["steady" + suffix] = (dims, labels[np.asarray(res["steady"])].astype(str).reshape(shape),
                                {"long_name": "steady-state class (periodic, period-2, "
                                              "unsettled; empty: run failed)" + where})
