@@ -4,8 +4,8 @@ researcher would recognise."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 from ..params import EFFECTS
 

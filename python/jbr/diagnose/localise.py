@@ -5,7 +5,7 @@ of each channel at the command edges."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -20,7 +20,7 @@ N_PHASE = 12  # bins per half cycle
 MIN_EFFECT = 0.3  # noise units: smaller bin means are not called a discrepancy
 
 
-def sample_table(prob: NuisanceProblem, theta: np.ndarray) -> "Any":
+def sample_table(prob: NuisanceProblem, theta: np.ndarray) -> Any:
     """One row per measured sample: run, cycle, phase, direction, time since the last
     command edge, model z/v/Δp and the normalised residuals (measured − model)/σ."""
     import pandas as pd
@@ -47,7 +47,7 @@ def sample_table(prob: NuisanceProblem, theta: np.ndarray) -> "Any":
     return pd.concat(frames, ignore_index=True)
 
 
-def _bins(tab: "Any") -> dict[str, np.ndarray]:
+def _bins(tab: Any) -> dict[str, np.ndarray]:
     """Feature -> integer bin per sample (-1: outside)."""
     out = {}
     # phase within each half (UP bins first), N_PHASE bins per half
@@ -63,7 +63,7 @@ def _bins(tab: "Any") -> dict[str, np.ndarray]:
     return out
 
 
-def _label(feat: str, k: int, tab: "Any", b: np.ndarray) -> str:
+def _label(feat: str, k: int, tab: Any, b: np.ndarray) -> str:
     if feat == "phase":
         half = "UP" if k < N_PHASE else "DOWN"
         j = k % N_PHASE
@@ -81,8 +81,10 @@ def _label(feat: str, k: int, tab: "Any", b: np.ndarray) -> str:
 @dataclass(frozen=True, repr=False)
 class Localisation:
     """Binned residuals: ``table`` (feature, bin, channel, mean residual in noise units,
-    bootstrap standard error, z-score, significant), ``structure`` (Σ z² over all bins
-    minus its expectation: 0 when only noise is left), ``lags`` (s, per channel, at the
+    bootstrap standard error, z-score, significant), ``structure`` (per feature the
+    sample-weighted squared bin means beyond their sampling error, in noise units²,
+    summed over the features: 0 when only noise is left;
+    ``structure_by_feature`` its terms), ``lags`` (s, per channel, at the
     command edges) and the per-sample table ``samples``."""
 
     table: Any
@@ -91,6 +93,7 @@ class Localisation:
     lags: dict[str, float]
     samples: Any
     z_crit: float
+    structure_by_feature: dict = field(default_factory=dict)
 
     def __repr__(self) -> str:
         return (f"Localisation({self.n_significant} significant bins, structure "
@@ -189,11 +192,22 @@ def localise(prob: NuisanceProblem, theta: np.ndarray, *, n_boot: int = 200, see
     if q > 0 and sig_z:
         is_z = table["channel"] == "z"
         table.loc[is_z, "significant"] &= table.loc[is_z, "mean"].abs() * sig_z > q / 2
-    # phase bins alone give the structure statistic (the other features re-bin the same
-    # samples); chi-square excess over its expectation under pure noise
-    ph = table[table["feature"] == "phase"]
-    structure = float(np.sum(ph["z"] ** 2) - len(ph))
-    return Localisation(table=table, structure=structure,
+    # the structure statistic: the size of the systematic residual, not its
+    # significance. Per feature, the mean over samples of the squared bin means beyond
+    # their sampling error, Σ n (mean² − se²) / Σ n (noise units², 0 when only noise is
+    # left), summed over every feature (a discrepancy seen only by the dwell or the
+    # position bins, a leak at rest, counts as much as one seen by the phase bins).
+    # A z² sum would not do: a residual that repeats every cycle has a large z however
+    # small it is, so a small unmodelled error left after a repair (a per-cent error of
+    # the polytropic exponents) kept the z² sum as high as the 40× larger misfit before
+    # it (measured: held-out error 1706 -> 1.6 with a rod leak, z² sum 927 -> 1111)
+    by_feature = {}
+    for f, g in table.groupby("feature"):
+        n = g["n"].to_numpy(float)
+        by_feature[str(f)] = float(np.sum(n * (g["mean"].to_numpy() ** 2 - g["se"].to_numpy() ** 2))
+                                   / np.sum(n)) if n.sum() > 0 else 0.0
+    structure = float(sum(by_feature.values()))
+    return Localisation(table=table, structure=structure, structure_by_feature=by_feature,
                         n_significant=int(table["significant"].sum()),
                         lags=edge_lags(prob, theta, tab), samples=tab, z_crit=z_crit)
 
@@ -209,7 +223,7 @@ def edge_lags(prob: NuisanceProblem, theta: np.ndarray, tab: Any,
     for c in RES_CHANNELS:
         sse = np.zeros(lags.size)
         used = False
-        for m, tr, pred in zip(prob.ms, runs, preds):
+        for m, _, pred in zip(prob.ms, runs, preds):
             y = getattr(m, c, None)
             if y is None:
                 continue
