@@ -13,12 +13,25 @@ import jbr
 from _results import write_section
 
 
+def markdown(df) -> str:
+    """A pandas table as Markdown (without the optional tabulate package)."""
+    cols = list(df.columns)
+    rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, r in df.iterrows():
+        rows.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v)
+                                      for v in r) + " |")
+    return "\n".join(rows)
+
+
 def main() -> None:
+    rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                         text=True).stdout.strip()  # the code the figures come from
     kw = dict(loads=np.linspace(2, 10, 5), frequencies=np.linspace(4, 8, 5),
               supply=jbr.psig(100), n_samples=8, top=2, progress=False, yes=True)
     t0 = time.perf_counter()
     local = jbr.design(**kw)
     t_local = time.perf_counter() - t0
+    print(f"local: {t_local:.1f} s", flush=True)
     from dask.distributed import Client, LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as lc, \
@@ -28,8 +41,6 @@ def main() -> None:
         t_dask = time.perf_counter() - t0
     a, b = local.table(), remote.table()
     same = a.equals(b)
-    rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                         text=True).stdout.strip()
     n = local.n_simulations
     top = a.head(5)[["rank", "design", "stage", "p_required_psig", "air_nlpm_mean", "p_meet",
                      "why"]]
@@ -39,7 +50,7 @@ def main() -> None:
             f"{local.estimate_s:.0f} s), {sum(n.values())} simulations (screen {n['screen']}, "
             f"nominal {n['nominal']}, uncertainty {n['uncertainty']}); on a 2-worker Dask "
             f"LocalCluster {t_dask:.1f} s, tables identical: **{same}**. Code `{rev}`.\n\n"
-            f"{local.summary()}\n\n" + top.to_markdown(index=False))
+            f"{local.summary()}\n\n" + markdown(top))
     write_section("design", body)
     print(body)
     assert same
