@@ -294,7 +294,7 @@ def stable_dt_limit(p: Params) -> tuple[float, str]:
     return min(modes, key=lambda t: t[0])
 
 
-def _check_run_args(p: Params, t_end: float, dt: float, sample_dt: float,
+def check_run_args(p: Params, t_end: float, dt: float, sample_dt: float,
                     check_stability: bool = True) -> int:
     if not isinstance(p, Params):
         raise TypeError(f"expected jbr.Params, got {type(p).__name__}")
@@ -394,7 +394,7 @@ def simulate_batch(
     n_samples = np.empty(len(plist), dtype=np.int64)
     for i, (p, te) in enumerate(zip(plist, ends)):
         try:
-            n_samples[i] = _check_run_args(p, te, dt, sample_dt, check_stability)
+            n_samples[i] = check_run_args(p, te, dt, sample_dt, check_stability)
         except (ValueError, TypeError) as exc:
             raise type(exc)(f"run {i}: {exc}") from None
     if not plist:

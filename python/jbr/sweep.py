@@ -92,14 +92,14 @@ def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: 
                    n_measure: int, fps: float, threads: int | None) -> dict[str, np.ndarray]:
     """Simulate one chunk and reduce it to §9 metrics (runs on a worker). Runs that
     cannot be integrated at this dt, or blow up, get success=False and a message."""
-    from .simulate import _check_run_args
+    from .simulate import check_run_args
 
     n = len(params)
     out = _empty_result(n)
     ok_idx = []
     for i, p in enumerate(params):
         try:
-            _check_run_args(p, (n_cycles + 1) / p.frequency, dt, sample_dt)
+            check_run_args(p, (n_cycles + 1) / p.frequency, dt, sample_dt)
             ok_idx.append(i)
         except ValueError as exc:
             out["message"][i] = str(exc)

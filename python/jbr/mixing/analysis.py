@@ -22,8 +22,8 @@ import numpy as np
 from .._util import progress_bar
 from .concentration import (
     ConcentrationStats,
-    _check_cell,
     cell_counts,
+    check_cell,
     histogram,
     resolve_threshold,
     stats_from_sums,
@@ -415,7 +415,7 @@ def analyse(
                          "least one frame") from None
     box, mk, tracker = _region(first, vessel, marker, margin, threshold, max_shift,
                                min_score)
-    cell = _check_cell(cell, (box.h, box.w))
+    cell = check_cell(cell, (box.h, box.w))
     want_hist = isinstance(threshold, str)
     resolve_threshold(threshold, np.ones(256) if want_hist else None)  # validate early
     bar = _progress(progress, src.n_hint, "jbr mixing")

@@ -169,7 +169,7 @@ def classify(gray: Any, threshold: Any = "otsu") -> np.ndarray:
 # ---------------------------------------------------------------- cells and statistics
 
 
-def _check_cell(cell: Any, shape: tuple[int, int]) -> int:
+def check_cell(cell: Any, shape: tuple[int, int]) -> int:
     if isinstance(cell, bool) or not isinstance(cell, (int, np.integer)) or cell < 1:
         raise ValueError(f"cell={cell!r}; allowed: a positive integer (cell side, pixels)")
     h, w = shape
@@ -213,7 +213,7 @@ def cell_concentration(binary: Any, cell: int = 1) -> np.ndarray:
     b = np.asarray(binary, dtype=bool)
     if b.ndim < 2:
         raise ValueError(f"binary has shape {b.shape}; allowed: (..., H, W)")
-    cell = _check_cell(cell, b.shape[-2:])
+    cell = check_cell(cell, b.shape[-2:])
     return cell_counts(b, cell).astype(np.float64) / float(cell * cell)
 
 

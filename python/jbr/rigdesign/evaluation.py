@@ -525,7 +525,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
 
     # ---- 3. uncertainty stage for the best feasible designs
     feas = [i for i in survivors if nominal[i].feasible]
-    feas.sort(key=lambda i: _objective(rows[i], objective, duty))
+    feas.sort(key=lambda i: objective_value(rows[i], objective, duty))
     chosen = feas[:max(int(top), 0)] if n_samples > 0 else []
     samples = np.empty((0, 0))
     per_sample: dict[int, list[Judgement]] = {}
@@ -559,7 +559,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                               estimate_s=est, p_range=(p_lo, p_hi))
 
 
-def _objective(row: dict[str, Any], objective: str, duty: Duty) -> float:
+def objective_value(row: dict[str, Any], objective: str, duty: Duty) -> float:
     """Smaller is better: air (NL/min), pressure (Pa) or minus the margin (Pa)."""
     if objective == "air":
         return row.get("air", np.inf)

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..params import PSI
 from .catalogue import Design
-from .evaluation import Duty, Judgement, Search, Uncertainty, _objective
+from .evaluation import Duty, Judgement, Search, Uncertainty, objective_value
 
 __all__ = ["DesignResult", "STAGES"]
 
@@ -59,9 +59,9 @@ class DesignResult:
         def key(i: int) -> tuple:
             r = rows[i]
             if r["tier"] in (0, 2):
-                return (r["tier"], 0.0, _objective(r, obj, duty))
+                return (r["tier"], 0.0, objective_value(r, obj, duty))
             if r["tier"] == 1:
-                return (1, -r["p_meet"], _objective(r, obj, duty))
+                return (1, -r["p_meet"], objective_value(r, obj, duty))
             if r["tier"] == 3:
                 return (3, r["miss_psig"], -np.nanmin([r.get("impact", 0.0), 0.0]))
             return (r["tier"], -r.get("best_a_mix_screen", 0.0), 0.0)
