@@ -15,7 +15,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["read_rig", "rig_text", "parse_quantity"]
+__all__ = ["read_rig", "read_toml", "rig_text", "parse_quantity"]
 
 PSI = 6894.757293168361  # Pa per psi
 
@@ -54,20 +54,27 @@ def parse_quantity(name: str, text: str, unit: str) -> float:
     return value * accepted[u]
 
 
+def read_toml(path: str | Path, what: str) -> tuple[dict[str, Any], str]:
+    """A TOML file's table and text; ValueError naming ``what`` (e.g. "rig file") and
+    the path when it cannot be read or is not TOML."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValueError(f"{what} {str(p)!r}: cannot be read ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text), text
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{what} {str(p)!r}: not valid TOML: {exc}") from None
+
+
 def read_rig(path: str | Path, fields: dict[str, Any]) -> tuple[dict[str, Any], str]:
     """The field values of a rig file (SI) and its text; ``fields`` maps the Params
     field names to their dataclass fields. ValueError on a file that is not TOML, a
     table or array where a value belongs, or a quantity in a wrong unit. Unknown keys
     and out-of-range values are left to Params (the same errors)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValueError(f"rig file {str(p)!r}: cannot be read ({exc.strerror})") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"rig file {str(p)!r}: not valid TOML: {exc}") from None
+    raw, text = read_toml(p, "rig file")
     values: dict[str, Any] = {}
     for key, v in raw.items():
         if isinstance(v, (dict, list)):

@@ -65,7 +65,7 @@ def _check_search(base: Params, a_target: float, p_range: tuple[float, float],
     return p_lo, p_hi
 
 
-def _robust_index(good: np.ndarray, n_band: int) -> np.ndarray:
+def robust_index(good: np.ndarray, n_band: int) -> np.ndarray:
     """Least grid index j with good[j..j+n_band] all true (and in range), else -1."""
     n_p = good.shape[1]
     out = np.full(good.shape[0], -1)
@@ -189,7 +189,7 @@ def operating_map(
     grid_of = {k: np.asarray(v).reshape(npts, n_grid) for k, v in scan.items()
                if k in METRIC_NAMES or k == "steady"}
     good = grid_of["a_mix"] >= a_target  # NaN (failed run) counts as not good
-    answers = {"min": _first_index(good), "robust": _robust_index(good, n_band)}
+    answers = {"min": _first_index(good), "robust": robust_index(good, n_band)}
 
     # ---- 2. bisection below each grid answer, all open brackets per batched call
     best = {name: {k: np.full(npts, np.nan) for k in METRIC_NAMES} for name in answers}

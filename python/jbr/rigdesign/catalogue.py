@@ -6,18 +6,12 @@ from __future__ import annotations
 
 import itertools
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .._rig import parse_quantity
+from .._rig import parse_quantity, read_toml
 from ..params import C1, FIELDS, Params
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 __all__ = ["Cylinder", "Tube", "Valve", "ValveModel", "Design", "Catalogue",
            "read_catalogue", "builtin_catalogue", "valve_model", "full_opening_area",
@@ -292,14 +286,7 @@ def read_catalogue(path: str | Path) -> Catalogue:
     pressure ratio. Unknown keys, missing keys, sizes that are not positive and empty
     sections are ValueErrors naming the entry, the key and what is allowed."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValueError(f"catalogue {str(p)!r}: cannot be read ({exc.strerror})") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"catalogue {str(p)!r}: not valid TOML: {exc}") from None
+    raw, _ = read_toml(p, "catalogue")
     return parse_catalogue(raw, repr(str(p)))
 
 

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..metrics import A_MIX_GOOD, STEADY_CLASSES
-from ..opmap import DEFAULT_BAND, RATED_PRESSURE
+from ..opmap import DEFAULT_BAND, RATED_PRESSURE, robust_index
 from ..params import PSI, Params, psig
 from ..simulate import DEFAULT_DT
 from ..sweep import estimate_seconds, run_grid
@@ -199,19 +199,6 @@ class PointResults:
     n_simulations: int
 
 
-def _robust_index(good: np.ndarray, n_band: int) -> np.ndarray:
-    n_p = good.shape[1]
-    out = np.full(good.shape[0], -1)
-    if n_band >= n_p:
-        return out
-    ok = np.ones((good.shape[0], n_p - n_band), dtype=bool)
-    for k in range(n_band + 1):
-        ok &= good[:, k:n_p - n_band + k]
-    has = ok.any(axis=1)
-    out[has] = ok[has].argmax(axis=1)
-    return out
-
-
 def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float, band: float,
                   tol: float, supply: float, run: dict[str, Any], desc: str,
                   bisect: bool = True) -> PointResults:
@@ -228,7 +215,7 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
     grid = {k: np.asarray(scan[k]).reshape(n, n_grid)
             for k in ("a_mix", "air_nlpm", "impact_speed_bottom", "impact_speed_top", "steady")}
     good = grid["a_mix"] >= a_target
-    j = _robust_index(good, n_band)
+    j = robust_index(good, n_band)
     has = j >= 0
     jj = np.maximum(j, 0)
     rows = np.arange(n)
