@@ -190,6 +190,9 @@ def test_diagnosis_api_and_report(tmp_path):
     text = repr(d)
     assert "Diagnosis: valve_dead_time" in text and "held-out" in text
     assert "transducer lag" in text and "estimated" in text and "misfit" in text
+    html = d._repr_html_()  # a Jupyter cell's table
+    assert html.startswith("<table") and ">valve_dead_time<" in html
+    assert "new valve_dead_time" in html
     assert list(d.ranking.columns)[:3] == ["candidate", "score", "step"]
     assert {"run", "channel", "heldout_rmse", "ci_low", "ci_high"} <= set(d.before.columns)
     assert np.all(d.before["ci_low"] <= d.before["heldout_rmse"] + 1e-12)

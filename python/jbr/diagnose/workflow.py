@@ -199,6 +199,26 @@ class Diagnosis:
         """Held-out excess error after / before (≤ 0.5: the gap shrank by half)."""
         return self.gap_after / self.gap_before if self.gap_before > 0 else float("nan")
 
+    def _repr_html_(self) -> str:
+        from .._repr_html import table
+
+        verdict = (self.effect or ("family " + "/".join(self.family) if self.family
+                                   else "nothing to add"))
+        rows = [("named", verdict), ("effects adopted", ", ".join(self.effects) or "none"),
+                ("held-out gap before", self.gap_before), ("held-out gap after", self.gap_after),
+                ("gap ratio", self.gap_ratio),
+                ("transducer lag, ms", self.observation.lag * 1e3),
+                ("lag estimated", self.lag_estimated),
+                ("unexplained misfit", self.unexplained_misfit),
+                ("calibration error", self.calibration_error),
+                ("simulations", self.n_simulations), ("time, s", self.elapsed_s)]
+        rows += [(f"new {k}", v) for k, v in self.params.to_dict().items()
+                 if k not in self.baseline.to_dict() or v != getattr(self.baseline, k)]
+        return table(f"Diagnosis of {len(self.measurements)} runs", rows,
+                     header=("", "value"),
+                     note="how the workflow decides: README, Measured data; the evidence: "
+                          "Diagnosis.report(dir)")
+
     def __repr__(self) -> str:
         name = self.effect or "no library effect"
         lines = [f"Diagnosis: {name}" + (f" (family {' / '.join(self.family)}: these data "
