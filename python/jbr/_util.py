@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["as_1d", "show_progress", "progress_bar"]
+__all__ = ["as_1d", "show_progress", "progress_bar", "require_cv2"]
 
 
 def as_1d(x: Any, name: str, *, finite: bool = False) -> np.ndarray:
@@ -26,6 +26,19 @@ def as_1d(x: Any, name: str, *, finite: bool = False) -> np.ndarray:
         if bad.size:
             raise ValueError(f"{name}[{bad[0]}] = {a[bad[0]]}; allowed: finite values")
     return a
+
+
+def require_cv2(what: str) -> Any:
+    """Import OpenCV (the one loader of jbr's video code), or raise an ImportError that
+    says ``what`` needs it and how to install it."""
+    try:
+        import cv2
+    except ImportError as exc:
+        raise ImportError(
+            f"{what} needs OpenCV, which is not installed: pip install jbr[video] "
+            f"(or pip install opencv-python-headless) ({exc})"
+        ) from exc
+    return cv2
 
 
 def show_progress(progress: bool | None, long: bool = True) -> bool:

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._util import show_progress
+from .._util import require_cv2, show_progress
 from ..params import Params
 from .measurement import Measurement
 
@@ -48,17 +48,6 @@ __all__ = ["track_led", "TrackResult", "RejectedFrame", "THESIS_PX_PER_MM"]
 #: equivalent to 1 mm").
 THESIS_PX_PER_MM = 1.25
 _AUTO_PROGRESS_FRAMES = 200  # show a bar on a terminal from this many frames
-
-
-def _cv2() -> Any:
-    try:
-        import cv2
-    except ImportError as exc:
-        raise ImportError(
-            "jbr.measure.track_led needs OpenCV, which is not installed: "
-            "pip install jbr[video]  (or pip install opencv-python-headless)"
-        ) from exc
-    return cv2
 
 
 def _ro(a: Any) -> np.ndarray:
@@ -457,7 +446,7 @@ def track_led(
         Bad options, an unreadable video, frames of the wrong shape or dtype, or no
         frame with a usable LED when the calibration needs one.
     """
-    cv2 = _cv2()
+    cv2 = require_cv2("jbr.measure.track_led")
     px_per_m = _scale(px_per_mm, stroke_px, stroke)
     if fps is not None:
         fps = _positive("fps", fps)

@@ -21,22 +21,16 @@ from typing import Any
 
 import numpy as np
 
+from .._util import require_cv2
+
 __all__ = ["read_video", "write_video", "FrameSource", "open_frames"]
 
-_VIDEO_HINT = "pip install jbr[video]"
 
 
-def require_cv2() -> Any:
-    """Import OpenCV, or raise an ImportError that says how to install it."""
-    try:
-        import cv2
-    except ImportError as exc:
-        raise ImportError(
-            f"jbr.mixing needs OpenCV to read or write video files: {_VIDEO_HINT} "
-            f"(or pip install opencv-python-headless); arrays of frames work without it "
-            f"({exc})"
-        ) from exc
-    return cv2
+
+def _opencv() -> Any:
+    return require_cv2("jbr.mixing (reading or writing video files; arrays of frames "
+                       "work without it)")
 
 
 def to_gray(frame: np.ndarray, *, name: str = "frame") -> np.ndarray:
@@ -163,7 +157,7 @@ def _open_video(path: str, max_frames: int | None) -> FrameSource:
     if os.path.isfile(path) and os.path.getsize(path) == 0:
         raise ValueError(f"video file {path!r} is empty (0 bytes); allowed: a video with "
                          "at least one frame")
-    cv2 = require_cv2()
+    cv2 = _opencv()
     cap = cv2.VideoCapture(path)
     if not cap.isOpened():
         cap.release()
@@ -237,7 +231,7 @@ def write_video(path: str | os.PathLike[str], frames: Any, fps: float, *,
         raise ValueError(f"fps={fps!r}; allowed: a positive frame rate in Hz")
     if not (isinstance(codec, str) and len(codec) == 4):
         raise ValueError(f"codec={codec!r}; allowed: a four-character code like 'mp4v'")
-    cv2 = require_cv2()
+    cv2 = _opencv()
     writer = None
     try:
         for k, f in enumerate(frames):
