@@ -104,16 +104,38 @@ struct BlockConst {
          any_delay = false;
 
     void set(int l, const RunConst& c) {
-#define JBR_SET(f) f[l] = c.f;
-        JBR_SET(p_reg)
-        JBR_SET(p_atm) JBR_SET(inv_sqrt_t) JBR_SET(rt) JBR_SET(a_l) JBR_SET(a_u) JBR_SET(a_r)
-            JBR_SET(inv_m) JBR_SET(vd_l) JBR_SET(vd_u) JBR_SET(stroke) JBR_SET(k_in) JBR_SET(k_out)
-                JBR_SET(k_vol) JBR_SET(beta) JBR_SET(alpha) JBR_SET(alpha_is_one) JBR_SET(fc)
-                    JBR_SET(inv_veps) JBR_SET(stop_k) JBR_SET(stop_c) JBR_SET(leak_x)
-                        JBR_SET(leak_r) JBR_SET(rt_over_vs) JBR_SET(sup_area) JBR_SET(droop)
-                            JBR_SET(delay) JBR_SET(tau)
+        // per-run constants copied lane by lane, one field each
+#define JBR_SET(f) f[l] = c.f
+        JBR_SET(p_reg);
+        JBR_SET(p_atm);
+        JBR_SET(inv_sqrt_t);
+        JBR_SET(rt);
+        JBR_SET(a_l);
+        JBR_SET(a_u);
+        JBR_SET(a_r);
+        JBR_SET(inv_m);
+        JBR_SET(vd_l);
+        JBR_SET(vd_u);
+        JBR_SET(stroke);
+        JBR_SET(k_in);
+        JBR_SET(k_out);
+        JBR_SET(k_vol);
+        JBR_SET(beta);
+        JBR_SET(alpha);
+        JBR_SET(alpha_is_one);
+        JBR_SET(fc);
+        JBR_SET(inv_veps);
+        JBR_SET(stop_k);
+        JBR_SET(stop_c);
+        JBR_SET(leak_x);
+        JBR_SET(leak_r);
+        JBR_SET(rt_over_vs);
+        JBR_SET(sup_area);
+        JBR_SET(droop);
+        JBR_SET(delay);
+        JBR_SET(tau);
 #undef JBR_SET
-                                inv_p_reg[l] = 1.0 / c.p_reg;
+        inv_p_reg[l] = 1.0 / c.p_reg;
         inv_p_atm[l] = 1.0 / c.p_atm;
         ka[l] = c.tube.ka;
         lam[l] = c.tube.lam;
