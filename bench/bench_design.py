@@ -18,8 +18,8 @@ def markdown(df) -> str:
     cols = list(df.columns)
     rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for _, r in df.iterrows():
-        rows.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v)
-                                      for v in r) + " |")
+        rows.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float)
+                                      else str(v).replace("|", "\\|") for v in r) + " |")
     return "\n".join(rows)
 
 
