@@ -15,6 +15,24 @@ from pathlib import Path
 RESULTS = Path(__file__).with_name("RESULTS.md")
 
 
+def _revision() -> str:
+    """The checked-out commit (and whether tracked files differ from it)."""
+    here = Path(__file__).parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], capture_output=True,
+                             text=True, check=False, cwd=here).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=False,
+                               cwd=here).stdout.strip()
+    except OSError:
+        return "unknown"
+    return (rev or "unknown") + (" (with uncommitted changes)" if dirty else "")
+
+
+#: the code a benchmark runs: read when the benchmark imports this module, before it runs
+REVISION = _revision()
+
+
 def machine() -> str:
     """CPU model, core count and Python version of this machine."""
     cpu = platform.processor() or platform.machine()
@@ -31,7 +49,8 @@ def machine() -> str:
 def write_section(name: str, body: str) -> None:
     """Replace (or append) the section ``name`` of RESULTS.md with ``body``."""
     begin, end = f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
-    block = f"{begin}\n{body.rstrip()}\n\nMachine: {machine()}\n{end}"
+    block = (f"{begin}\n{body.rstrip()}\n\nCode revision: {REVISION}. Machine: {machine()}\n"
+             f"{end}")
     text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
     if begin in text and end in text:
         pre, rest = text.split(begin, 1)
