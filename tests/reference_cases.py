@@ -37,6 +37,7 @@ from scipy.signal import StateSpace, lsim
 
 import jbr
 import reference_model as rm
+from synthetic import OPERATING_POINTS, TRUE_RIG
 
 REF_DT = 1e-4  # s, output grid of the reference solutions
 FPS = 1000.0  # Hz, camera and DAQ rate
@@ -50,16 +51,10 @@ TUBE_RANGE = (1.0, 4.0)  # m, log-uniform
 C_SOUND = math.sqrt(1.4 * 287.0 * 293.15)  # MODEL.md §1, m/s
 
 #: empirical parameters of the rig (away from jbr.Params' defaults, which base keeps)
-RIG = jbr.Params(cf=0.65, lv=0.9, fric_beta=45.0, fric_alpha=1.15)
-
-POINTS = [
-    dict(p_feed=jbr.psig(25), frequency=5.3, m_load=3.951),
-    dict(p_feed=jbr.psig(35), frequency=7.0, m_load=3.0),
-    dict(p_feed=jbr.psig(45), frequency=4.0, m_load=6.0),
-    dict(p_feed=jbr.psig(30), frequency=6.0, m_load=5.0),
-    dict(p_feed=jbr.psig(50), frequency=8.0, m_load=2.5),
-    dict(p_feed=jbr.psig(20), frequency=4.5, m_load=2.0),
-]
+#: and the operating points: those of the kernel-made synthetic runs, so the two kinds
+#: of case differ only in who made them
+RIG = TRUE_RIG
+POINTS = OPERATING_POINTS
 
 
 @dataclass(frozen=True)

@@ -732,6 +732,25 @@ def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
     return res
 
 
+def _step_history(hl: list[float], hu: list[float], dt: float
+                  ) -> Callable[[float], tuple[float, float]]:
+    """G_v(s) of the lower and upper path from values stored at step starts (lists the
+    caller appends to), linear between steps, 0 before t = 0 (the kernel's convention
+    for the tube delay)."""
+
+    def delayed(s: float) -> tuple[float, float]:
+        if s < 0.0:
+            return 0.0, 0.0
+        u = s / dt
+        i = min(int(u), len(hl) - 1)
+        w = u - i
+        if i + 1 < len(hl):
+            return hl[i] + w * (hl[i + 1] - hl[i]), hu[i] + w * (hu[i + 1] - hu[i])
+        return hl[i], hu[i]
+
+    return delayed
+
+
 def rk4_solve(p: Mapping[str, Any], t_end: float, dt: float = 2e-5,
               sample_dt: float = 1e-3) -> dict[str, Any]:
     """Fixed-step classical RK4 of *this* reference RHS (a diagnostic, not the kernel).
@@ -754,16 +773,7 @@ def rk4_solve(p: Mapping[str, Any], t_end: float, dt: float = 2e-5,
     out[:, 0] = y
     hl: list[float] = []
     hu: list[float] = []
-
-    def delayed(s: float) -> tuple[float, float]:
-        if s < 0.0:
-            return 0.0, 0.0
-        u = s / dt
-        i = min(int(u), len(hl) - 1)
-        w = u - i
-        if i + 1 < len(hl):
-            return hl[i] + w * (hl[i + 1] - hl[i]), hu[i] + w * (hu[i + 1] - hu[i])
-        return hl[i], hu[i]
+    delayed = _step_history(hl, hu, dt)
 
     for i in range(n):
         t = i * dt
@@ -842,16 +852,7 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 2.5e-5,
     out[:, 0] = y
     hl: list[float] = []
     hu: list[float] = []
-
-    def delayed(s: float) -> tuple[float, float]:
-        if s < 0.0:
-            return 0.0, 0.0
-        u = s / dt
-        i = min(int(u), len(hl) - 1)
-        w = u - i
-        if i + 1 < len(hl):
-            return hl[i] + w * (hl[i + 1] - hl[i]), hu[i] + w * (hu[i + 1] - hu[i])
-        return hl[i], hu[i]
+    delayed = _step_history(hl, hu, dt)
 
     def f(tt: float, yy: np.ndarray) -> np.ndarray:
         gd = delayed(tt - m.tau) if m.delay else None
