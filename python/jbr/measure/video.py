@@ -26,9 +26,8 @@ OpenCV is an optional dependency: ``pip install jbr[video]``.
 from __future__ import annotations
 
 import math
-import os
 import sys
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._util import require_cv2, show_progress
+from .._video import open_frames
 from ..params import Params
 from .measurement import Measurement
 
@@ -316,54 +316,7 @@ def _interp_pressures(pressures: Any, t: np.ndarray) -> dict[str, np.ndarray]:
     return {k: np.interp(t, tp, df[k].to_numpy(dtype=np.float64)) for k in keys}
 
 
-# ------------------------------------------------------------------- frames
-def _frames_from(
-    video: Any, cv2: Any
-) -> tuple[Iterator[np.ndarray], int | None, float | None, str, Any]:
-    """(frame iterator, frame count or None, file fps or None, source, closer)."""
-    if isinstance(video, (str, os.PathLike)):
-        path = Path(video)
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: no such video file")
-        cap = cv2.VideoCapture(str(path))
-        if not cap.isOpened():
-            raise ValueError(
-                f"{path}: OpenCV could not open this video (unknown "
-                "container or codec?)"
-            )
-        count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        file_fps = float(cap.get(cv2.CAP_PROP_FPS))
-
-        def gen() -> Iterator[np.ndarray]:
-            while True:
-                ok, frame = cap.read()
-                if not ok:
-                    return
-                yield frame
-
-        return (
-            gen(),
-            count if count > 0 else None,
-            file_fps if math.isfinite(file_fps) and file_fps > 0 else None,
-            str(path),
-            cap.release,
-        )
-    if isinstance(video, np.ndarray):
-        if video.ndim != 4:
-            raise ValueError(
-                f"video: an array of frames must have shape (n, height, "
-                f"width, 3), got {video.shape}"
-            )
-        return iter(video), int(video.shape[0]), None, "<frames>", None
-    if isinstance(video, Iterable):
-        count = len(video) if hasattr(video, "__len__") else None
-        return iter(video), count, None, "<frames>", None
-    raise ValueError(
-        f"video={video!r}: must be a video path, an array (n, h, w, 3) "
-        "or an iterable of frames"
-    )
-
-
+# ------------------------------------------------------------------- tracking
 def _show_progress(progress: bool | None, count: int | None) -> bool:
     return show_progress(progress, long=count is None or count >= _AUTO_PROGRESS_FRAMES)
 
@@ -450,20 +403,18 @@ def track_led(
     px_per_m = _scale(px_per_mm, stroke_px, stroke)
     if fps is not None:
         fps = _positive("fps", fps)
-    _check_track_options(channel_order, hue_tol, s_min, v_min, min_area, max_area, pad,
-                         max_frames, t0)
+    _check_track_options(channel_order, hue_tol, s_min, v_min, min_area, max_area, pad, t0)
 
-    frames, count, file_fps, source, close = _frames_from(video, cv2)
-    try:
+    with open_frames(video, colour=True, max_frames=max_frames, arg="video",
+                     label="<frames>") as frames:
+        source = frames.name
         if fps is None:
-            if file_fps is None:
+            if frames.file_fps is None:
                 raise ValueError(
                     "fps: required for frames (and for a video that does "
                     "not store its frame rate), Hz"
                 )
-            fps = file_fps
-        if max_frames is not None and count is not None:
-            count = min(count, int(max_frames))
+            fps = frames.file_fps
         xs, ys, rejected = _track(
             frames,
             cv2,
@@ -477,16 +428,10 @@ def track_led(
             max_area=max_area,
             pad=pad,
             rgb=channel_order == "rgb",
-            max_frames=max_frames,
-            show=_show_progress(progress, count),
-            total=count,
+            show=_show_progress(progress, frames.n_hint),
+            total=frames.n_hint,
         )
-    finally:
-        if close is not None:
-            close()
-    n = xs.size
-    if n == 0:
-        raise ValueError(f"{source}: no frames could be read")
+    n = xs.size  # >= 1: a source without frames raises ValueError when read
     x = np.asarray(xs)
     y = np.asarray(ys)
     px_per_m, y0 = _calibrate(y, px_per_m, stroke, y0_px, source)
@@ -525,8 +470,7 @@ def _scale(px_per_mm: Any, stroke_px: Any, stroke: Any) -> float:
 
 
 def _check_track_options(channel_order: str, hue_tol: Any, s_min: Any, v_min: Any,
-                         min_area: Any, max_area: Any, pad: Any, max_frames: Any,
-                         t0: Any) -> None:
+                         min_area: Any, max_area: Any, pad: Any, t0: Any) -> None:
     """The LED detector's options, each against what is allowed."""
     if channel_order not in ("bgr", "rgb"):
         raise ValueError(f"channel_order={channel_order!r}: must be 'bgr' or 'rgb'")
@@ -541,10 +485,6 @@ def _check_track_options(channel_order: str, hue_tol: Any, s_min: Any, v_min: An
         raise ValueError(f"max_area={max_area!r}: must be >= min_area={min_area}")
     if pad is not None and not (isinstance(pad, (int, np.integer)) and pad >= 0):
         raise ValueError(f"pad={pad!r}: must be an integer >= 0 px")
-    if max_frames is not None and not (
-        isinstance(max_frames, (int, np.integer)) and max_frames >= 1
-    ):
-        raise ValueError(f"max_frames={max_frames!r}: must be an integer >= 1")
     if not math.isfinite(float(t0)):
         raise ValueError(f"t0={t0!r}: must be finite")
 
@@ -585,7 +525,7 @@ def _positive(name: str, v: Any) -> float:
 
 
 def _track(
-    frames: Iterator[np.ndarray],
+    frames: Iterable[np.ndarray],
     cv2: Any,
     *,
     fps: float,
@@ -598,7 +538,6 @@ def _track(
     max_area: int | None,
     pad: int | None,
     rgb: bool,
-    max_frames: int | None,
     show: bool,
     total: int | None,
 ) -> tuple[np.ndarray, np.ndarray, list[RejectedFrame]]:
@@ -618,15 +557,7 @@ def _track(
         total=total, disable=not show, unit="frame", desc="track_led", file=sys.stderr
     )
     try:
-        for i, frame in enumerate(frames):
-            if max_frames is not None and i >= max_frames:
-                break
-            frame = np.asarray(frame)
-            if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-                raise ValueError(
-                    f"frame {i}: must be a colour image (height, width, 3) "
-                    f"of uint8, got shape {frame.shape} dtype {frame.dtype}"
-                )
+        for i, frame in enumerate(frames):  # (H, W, 3) uint8, checked by the source
             if shape is None:
                 shape = frame.shape
                 x_off, y_off, sub = _roi(roi, shape)

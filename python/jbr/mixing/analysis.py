@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from .._util import progress_bar
+from .._video import open_frames
 from .concentration import (
     ConcentrationStats,
     cell_counts,
@@ -29,7 +30,6 @@ from .concentration import (
     stats_from_sums,
 )
 from .vessel import MIN_SCORE, Marker, VesselBox, VesselTracker, Wrap, find_wrap, resolve_marker
-from .video import open_frames
 
 __all__ = ["analyse", "MixingResult"]
 
@@ -405,24 +405,18 @@ def analyse(
     The cropped gray frames of the vessel region are kept in memory (one byte per
     pixel per frame) so that Otsu's threshold can use all of them.
     """
-    src = open_frames(video_or_frames, max_frames=max_frames)
-    fps_ = _resolve_fps(fps, src.file_fps, repr(src.name), check_fps)
-    it = iter(src)
-    try:
-        first = next(it)
-    except StopIteration:
-        raise ValueError(f"video_or_frames {src.name!r} contains no frames; allowed: at "
-                         "least one frame") from None
-    box, mk, tracker = _region(first, vessel, marker, margin, threshold, max_shift,
-                               min_score)
-    cell = check_cell(cell, (box.h, box.w))
-    want_hist = isinstance(threshold, str)
-    resolve_threshold(threshold, np.ones(256) if want_hist else None)  # validate early
-    bar = _progress(progress, src.n_hint, "jbr mixing")
-    try:
-        frames = _read_vessel(_chain(first, it), first.shape, box, tracker, want_hist, bar)
-    finally:
-        bar.close()
+    with open_frames(video_or_frames, max_frames=max_frames, arg="video_or_frames") as src:
+        fps_ = _resolve_fps(fps, src.file_fps, repr(src.name), check_fps)
+        it = iter(src)
+        first = next(it)  # a source without frames raises ValueError here
+        box, mk, tracker = _region(first, vessel, marker, margin, threshold, max_shift,
+                                   min_score)
+        cell = check_cell(cell, (box.h, box.w))
+        want_hist = isinstance(threshold, str)
+        resolve_threshold(threshold, np.ones(256) if want_hist else None)  # validate early
+        with _progress(progress, src.n_hint, "jbr mixing") as bar:
+            frames = _read_vessel(_chain(first, it), first.shape, box, tracker, want_hist,
+                                  bar)
     n = len(frames.offsets)
     thr = _threshold(threshold, frames.hist if want_hist else None, src.name, n, box)
     k0, k1 = _window_frames(window, fps_, n)

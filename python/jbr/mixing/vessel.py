@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from .._video import to_gray
 from .concentration import classify
-from .video import to_gray
 
 __all__ = ["VesselBox", "Wrap", "Marker", "find_wrap", "find_vessel", "VesselTracker",
            "track_vessel", "TrackMatch", "VesselTrack", "TrackLostError", "MIN_SCORE"]
