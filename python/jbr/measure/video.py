@@ -26,7 +26,6 @@ OpenCV is an optional dependency: ``pip install jbr[video]``.
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._util import require_cv2, show_progress
+from .._util import progress_bar, require_cv2
 from .._video import open_frames
 from ..params import Params
 from .measurement import Measurement
@@ -317,10 +316,6 @@ def _interp_pressures(pressures: Any, t: np.ndarray) -> dict[str, np.ndarray]:
 
 
 # ------------------------------------------------------------------- tracking
-def _show_progress(progress: bool | None, count: int | None) -> bool:
-    return show_progress(progress, long=count is None or count >= _AUTO_PROGRESS_FRAMES)
-
-
 def track_led(
     video: Any,
     *,
@@ -428,7 +423,7 @@ def track_led(
             max_area=max_area,
             pad=pad,
             rgb=channel_order == "rgb",
-            show=_show_progress(progress, frames.n_hint),
+            progress=progress,
             total=frames.n_hint,
         )
     n = xs.size  # >= 1: a source without frames raises ValueError when read
@@ -538,11 +533,9 @@ def _track(
     max_area: int | None,
     pad: int | None,
     rgb: bool,
-    show: bool,
+    progress: bool | None,
     total: int | None,
 ) -> tuple[np.ndarray, np.ndarray, list[RejectedFrame]]:
-    from tqdm import tqdm
-
     xs: list[float] = []
     ys: list[float] = []
     rejected: list[RejectedFrame] = []
@@ -553,9 +546,8 @@ def _track(
     lo2 = np.array([180 - hue_tol, s_min, v_min], np.uint8)
     hi2 = np.array([180, 255, 255], np.uint8)
     shape: tuple[int, ...] | None = None
-    bar = tqdm(
-        total=total, disable=not show, unit="frame", desc="track_led", file=sys.stderr
-    )
+    long = total is None or total >= _AUTO_PROGRESS_FRAMES
+    bar = progress_bar(total, "track_led", "frame", progress, long=long)
     try:
         for i, frame in enumerate(frames):  # (H, W, 3) uint8, checked by the source
             if shape is None:

@@ -318,10 +318,6 @@ def _window_frames(window: Any, fps: float, n: int) -> tuple[int, int]:
     return k0, k1
 
 
-def _progress(progress: bool | None, total: int | None, desc: str) -> Any:
-    return progress_bar(total, desc, "frame", progress)
-
-
 def analyse(
     video_or_frames: Any,
     vessel: Any = None,
@@ -414,7 +410,7 @@ def analyse(
         cell = check_cell(cell, (box.h, box.w))
         want_hist = isinstance(threshold, str)
         resolve_threshold(threshold, np.ones(256) if want_hist else None)  # validate early
-        with _progress(progress, src.n_hint, "jbr mixing") as bar:
+        with progress_bar(src.n_hint, "jbr mixing", "frame", progress) as bar:
             frames = _read_vessel(_chain(first, it), first.shape, box, tracker, want_hist,
                                   bar)
     n = len(frames.offsets)
