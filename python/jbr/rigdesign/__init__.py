@@ -17,8 +17,9 @@ from .catalogue import (
                         read_catalogue,
                         valve_model,
 )
-from .evaluation import DEFAULT_UNCERTAINTY, Duty, Search, Uncertainty, design
+from .evaluation import DEFAULT_UNCERTAINTY, Duty, Search, Uncertainty
 from .results import DesignResult
+from .stages import design
 
 __all__ = ["design", "Duty", "Search", "Uncertainty", "DEFAULT_UNCERTAINTY", "DesignResult",
            "Catalogue", "Cylinder", "Tube", "Valve", "ValveModel", "Design",

@@ -68,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     from ..cli import parse_values
     from ..metrics import A_MIX_GOOD
     from .catalogue import builtin_catalogue, read_catalogue
-    from .evaluation import Search, design
+    from .evaluation import Search
+    from .stages import design
 
     cat = builtin_catalogue() if args.catalog is None else read_catalogue(args.catalog)
     loads = parse_values(args.load, "--load")
