@@ -1,0 +1,120 @@
+"""The package's own imports (issue 13, STYLE.md): no module imports another module's
+private name, and nothing imports in a circle, not even through a lazy import inside a
+function. Imports under ``TYPE_CHECKING`` never run and are left out of the graph."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+import jbr
+
+ROOT = Path(jbr.__file__).resolve().parent.parent  # the folder holding jbr/
+
+
+def _modules() -> dict[str, tuple[Path, bool]]:
+    out = {}
+    for p in (ROOT / "jbr").rglob("*.py"):
+        parts = list(p.relative_to(ROOT).with_suffix("").parts)
+        is_pkg = parts[-1] == "__init__"
+        out[".".join(parts[:-1] if is_pkg else parts)] = (p, is_pkg)
+    return out
+
+
+def _type_checking_only(node: ast.AST, parents: dict[ast.AST, ast.AST]) -> bool:
+    while node in parents:
+        node = parents[node]
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            return True
+    return False
+
+
+def _imports() -> tuple[dict[str, set[str]], list[str]]:
+    """(module -> jbr modules it imports, private names imported across modules)."""
+    mods = _modules()
+    compiled = {".".join((*p.relative_to(ROOT).parts[:-1], p.name.split(".")[0]))
+                for ext in ("*.so", "*.pyd") for p in (ROOT / "jbr").rglob(ext)}  # _core
+    graph: dict[str, set[str]] = {m: set() for m in mods}
+    private = []
+    for mod, (path, is_pkg) in mods.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        parents = {c: n for n in ast.walk(tree) for c in ast.iter_child_nodes(n)}
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.ImportFrom) or _type_checking_only(node, parents):
+                continue
+            if node.level:
+                base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            elif (node.module or "").split(".")[0] == "jbr":
+                target = node.module
+            else:
+                continue
+            for alias in node.names:
+                sub = f"{target}.{alias.name}"
+                if sub in mods:  # from . import module
+                    graph[mod].add(sub)
+                elif sub in compiled:  # a leaf: imports nothing of jbr
+                    continue
+                elif target in mods:
+                    graph[mod].add(target)
+                    name = alias.name
+                    if name.startswith("_") and not name.startswith("__") and target != mod:
+                        private.append(f"{mod}:{node.lineno} imports {target}.{name}")
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import) and not _type_checking_only(node, parents):
+                graph[mod].update(a.name for a in node.names if a.name in mods)
+    return graph, private
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v] - {v}:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+@pytest.fixture(scope="module")
+def imports() -> tuple[dict[str, set[str]], list[str]]:
+    return _imports()
+
+
+def test_no_private_names_across_modules(imports):
+    assert imports[1] == []
+
+
+def test_no_import_cycles(imports):
+    graph = imports[0]
+    assert len(graph) > 40 and "jbr._video" in graph["jbr.measure.video"]  # it sees imports
+    assert _cycles(graph) == []
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
