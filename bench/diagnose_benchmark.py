@@ -70,7 +70,7 @@ from typing import Any
 import numpy as np
 
 import jbr
-from jbr.diagnose.workflow import MISFIT_RATIO
+from jbr.discrepancy.workflow import MISFIT_RATIO
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))

@@ -9,7 +9,6 @@ offsets within ±1 kPa, polytropic exponents perturbed within ±2 % (an unmodell
 and a drawn tube length (1–4 m, known to the user). Diagnoses are cached per module."""
 
 import functools
-import importlib
 
 import numpy as np
 import pytest
@@ -17,8 +16,7 @@ import pytest
 import jbr
 import reference_cases as rc
 from _browser import check_page
-
-workflow = importlib.import_module("jbr.diagnose.workflow")
+from jbr.discrepancy import workflow
 
 #: effect -> (fields, seed, candidates); the seed fixes lag, tube length, offsets and
 #: noise. ``None``: the whole library; a list: the effect and its nearest rival (the
@@ -287,3 +285,13 @@ def test_cli_diagnose(tmp_path, capsys):
     assert after <= 0.5 * before, out
     html = (tmp_path / "rep" / "report.html").read_text()
     assert "rod_leakage" in html and "data:image/png;base64" in html
+
+
+def test_the_package_is_not_hidden_by_its_function():
+    """``jbr.diagnose`` is the function; its package has a name of its own."""
+    import types
+
+    assert isinstance(jbr.discrepancy, types.ModuleType)
+    assert jbr.discrepancy.__name__ == "jbr.discrepancy"
+    assert callable(jbr.diagnose) and jbr.diagnose is jbr.discrepancy.diagnose
+    assert workflow.diagnose is jbr.diagnose

@@ -1,18 +1,16 @@
-"""The identifiability checks of the discrepancy workflow (jbr.diagnose.identify) on
+"""The identifiability checks of the discrepancy workflow (jbr.discrepancy.identify) on
 small least-squares problems whose answer is known: a well-posed new parameter passes,
 a collinear one, one with a flat profile and one that differs between operating points
 are each caught for the right reason. The parameters have the real scales (a leak area
 in m² beside a discharge coefficient), which the covariance must survive."""
 
-import importlib
-
 import numpy as np
 import pytest
 
 import jbr
+from jbr._estimation import optimise
+from jbr.discrepancy import identify, workflow
 
-identify = importlib.import_module("jbr.diagnose.identify")
-optimise = importlib.import_module("jbr._estimation").optimise
 BOUNDS = {"cf": (0.1, 2.0), "lv": (0.01, 1.0), "leak_cross_area": (0.0, 1e-4)}
 TRUE = {"cf": 0.9, "lv": 0.4, "leak_cross_area": 1.5e-6}
 NEW = ("leak_cross_area",)
@@ -139,7 +137,6 @@ def test_a_value_that_differs_between_operating_points_is_caught():
 
 
 # --- the decision among candidates that passed ------------------------------------------
-workflow = importlib.import_module("jbr.diagnose.workflow")
 
 
 def test_decision_names_the_best_or_nothing():

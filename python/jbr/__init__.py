@@ -18,10 +18,10 @@ except ImportError as exc:  # pragma: no cover - only without a build
         f"({exc}). Did you build it with `pip install .`?"
     ) from exc
 
-from . import measure, mixing, plot
+from . import discrepancy, measure, mixing, plot
 from ._examples import example_data
 from ._version import __version__
-from .diagnose import Diagnosis, diagnose
+from .discrepancy import Diagnosis, diagnose
 from .fitting import FitResult, fit
 from .map_html import map_report
 from .measure import Measurement, read_measurement, read_measurements
@@ -49,6 +49,7 @@ __all__ = [
     "Trajectory",
     "design",
     "diagnose",
+    "discrepancy",
     "fit",
     "measure",
     "metrics",

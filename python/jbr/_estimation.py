@@ -1,5 +1,5 @@
 """The estimation core shared by ``jbr.fit`` (fitting.py) and the discrepancy workflow
-(diagnose/): the output-error least-squares problem over measured runs, start points,
+(discrepancy/): the output-error least-squares problem over measured runs, start points,
 horizon continuation, the bounded optimiser, and the parameter covariance (the
 Jacobian's inverse on unit-norm columns and the residual-autocorrelation sandwich)."""
 

@@ -503,8 +503,8 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
 
 # ------------------------------------------------------------------------- diagnose
 def _cmd_diagnose(args: argparse.Namespace) -> int:
-    from .diagnose import diagnose
-    from .diagnose.candidates import CANDIDATES
+    from .discrepancy import diagnose
+    from .discrepancy.candidates import CANDIDATES
     from .measure import read_measurement
 
     # the lag is estimated unless the user gives it (then fixed, or only the start of
