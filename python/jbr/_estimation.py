@@ -23,7 +23,7 @@ from .params import FIELDS, Params
 from .simulate import DEFAULT_DT, simulate_batch
 
 __all__ = ["Problem", "Optimum", "optimise", "uncertainty", "random_starts", "staged",
-           "hac_cov", "jtj_inv", "horizons", "truncate", "as_list", "field_of", "quantum",
+           "hac_cov", "jtj_inv", "unit_columns", "horizons", "truncate", "as_list", "field_of", "quantum",
            "DEFAULT_FREE", "DEFAULT_BOUNDS", "PER_RUN_FIELDS", "SCALE", "HORIZON_CYCLES"]
 
 DEFAULT_FREE = ("cf", "lv", "fric_beta", "fric_alpha")
@@ -309,13 +309,23 @@ class Problem:
         return out
 
 
-def jtj_inv(jac: np.ndarray) -> np.ndarray:
-    """(JᵀJ)⁻¹ computed on unit-norm columns: parameters of very different scales (a
-    leak area in m² next to a discharge coefficient) leave JᵀJ too ill-conditioned for
-    a direct pseudo-inverse, which would silently drop the small directions."""
+def unit_columns(jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Jacobian with every column scaled to unit norm, and the norms (a column of
+    zeros is left as it is; its norm is reported as 0).
+
+    Parameters of very different scales (a leak area in m² next to a discharge
+    coefficient) make the raw Jacobian's conditioning a statement about units; on unit
+    columns it is one about the directions the data can tell apart."""
     norms = np.linalg.norm(jac, axis=0)
+    return jac / np.where(norms > 0, norms, 1.0), norms
+
+
+def jtj_inv(jac: np.ndarray) -> np.ndarray:
+    """(JᵀJ)⁻¹ computed on unit-norm columns (:func:`unit_columns`): parameters of very
+    different scales leave JᵀJ too ill-conditioned for a direct pseudo-inverse, which
+    would silently drop the small directions."""
+    js, norms = unit_columns(jac)
     norms = np.where(norms > 0, norms, 1.0)
-    js = jac / norms
     return np.linalg.pinv(js.T @ js) / np.outer(norms, norms)
 
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .._estimation import hac_cov, jtj_inv, optimise
+from .._estimation import hac_cov, jtj_inv, optimise, unit_columns
 
 __all__ = ["Identifiability", "identifiability", "MAX_MULTIPLE_CORR", "MAX_SPREAD"]
 
@@ -79,49 +79,191 @@ def _covariances(prob: Any, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
             jtj_inv(jac), jac)
 
 
-# three checks in sequence, each returning a verdict; to be split (issue 13)
-def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequence[str],  # noqa: C901
+def collinearity(jac: np.ndarray, free: Sequence[str], idx: Sequence[int]
+                 ) -> tuple[dict[str, float], float]:
+    """Check 1: the multiple correlation of each new parameter (columns ``idx`` of
+    ``jac``, names ``free``) with all the others, and the condition number of the
+    column-scaled Jacobian.
+
+    Each new parameter's unit-norm Jacobian column is regressed on all the others: the
+    (uncentred) multiple correlation is how much of its effect on the residuals they
+    can mimic, combinations of baseline parameters included.
+
+    Returns
+    -------
+    mcorr : dict
+        Multiple correlation per new parameter (1 for a column of zeros: anything
+        mimics no effect at all; 0 when there is no other parameter).
+    condition : float
+        Ratio of the largest to the smallest singular value of the scaled Jacobian.
+    """
+    scaled, norms = unit_columns(jac)
+    sv = np.linalg.svd(scaled, compute_uv=False)
+    condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    mcorr: dict[str, float] = {}
+    for i in idx:
+        rest = np.delete(scaled, i, axis=1)
+        if norms[i] == 0:
+            mcorr[free[i]] = 1.0
+        elif rest.shape[1] == 0:
+            mcorr[free[i]] = 0.0
+        else:
+            col = scaled[:, i]
+            coef, *_ = np.linalg.lstsq(rest, col, rcond=None)
+            res = col - rest @ coef
+            mcorr[free[i]] = float(np.sqrt(max(0.0, 1.0 - float(res @ res))))
+    return mcorr, condition
+
+
+@dataclass(frozen=True)
+class _ProfileSide:
+    """One profile point: the fixed ``value``, the cost rise over the fit ``dcost``,
+    the rise the local quadratic predicts ``pred`` and the full parameter vector of the
+    profile's optimum ``theta``."""
+
+    value: float
+    dcost: float
+    pred: float
+    theta: np.ndarray
+
+
+def _profile_sides(prob: Any, theta: np.ndarray, cov0: np.ndarray, se_all: np.ndarray,
+                   free: tuple[str, ...], i: int, others: Sequence[int], cost: float,
+                   make_problem: Callable[..., Any], ms: Sequence[Any], rig: Any
+                   ) -> tuple[list[_ProfileSide], int]:
+    """The profile of parameter ``i`` at θ̂ ± PROFILE_K·se (clipped to its bounds, a side
+    on the bound skipped), the other parameters refitted from their conditional
+    optimum of the quadratic. Returns the sides and the simulations they cost."""
+    name = free[i]
+    lo, hi = float(prob.lo[i]), float(prob.hi[i])
+    sides, n_sims = [], 0
+    for sgn in (-1.0, 1.0):
+        val = float(np.clip(theta[i] + sgn * PROFILE_K * se_all[i], lo, hi))
+        if val == theta[i]:
+            continue  # the estimate sits on this bound: nothing to profile this side
+        d = val - theta[i]
+        start = theta.copy()
+        start[i] = val
+        if cov0[i, i] > 0:
+            start[others] += cov0[others, i] / cov0[i, i] * d
+        pfree = tuple(free[j] for j in range(len(free)) if j != i)
+        pprob = make_problem(ms, rig.replace(**{name: val}), pfree)
+        best = optimise(pprob, [np.delete(start, i)], PROFILE_NFEV)
+        n_sims += pprob.n_sims
+        pred = 0.5 * d * d / cov0[i, i] if cov0[i, i] > 0 else 0.0
+        sides.append(_ProfileSide(val, float(best.cost - cost), float(pred),
+                                  np.insert(best.x, i, val)))
+    return sides, n_sims
+
+
+def _profile_fault(name: str, sides: Sequence[_ProfileSide], cost: float
+                   ) -> tuple[str, _ProfileSide | None] | None:
+    """What is wrong with a profile, if anything: a side below the fit (returned, to
+    continue from) or a side that rises less than MIN_PROFILE_RISE of the quadratic's
+    prediction; None when it rises on every side."""
+    for sd in sides:
+        if sd.dcost < -max(0.05 * sd.pred, 1e-6 * cost):
+            return (f"profile of {name}: cost falls below the fit at {sd.value:.3g} "
+                    f"(Δ {sd.dcost:.3g}); the refit had not converged", sd)
+        if sd.pred > 0 and sd.dcost < MIN_PROFILE_RISE * sd.pred:
+            return (f"profile of {name} is flat at {sd.value:.3g}: it rises "
+                    f"{sd.dcost:.3g}, {sd.dcost / sd.pred:.0%} of the {sd.pred:.3g} the "
+                    "Jacobian predicts", None)
+    return None
+
+
+def _per_point(theta: np.ndarray, free: tuple[str, ...], new: Sequence[str],
+               idx: Sequence[int], others: Sequence[int], make_problem: Callable[..., Any],
+               folds: Sequence[Sequence[int]], ms: Sequence[Any], rig: Any,
+               labels: Sequence[str]) -> tuple[dict[str, list[tuple[str, float, float]]], int]:
+    """Check 3's estimates: the new parameters refitted on each operating point alone,
+    everything else held at the joint fit; rows ``(label, estimate, se)`` per name,
+    and the simulations it cost. A point whose fit cannot run is left out."""
+    rig_fixed = rig.replace(**{free[j]: float(theta[j]) for j in others
+                               if free[j] in type(rig).__dataclass_fields__})
+    per_point: dict[str, list[tuple[str, float, float]]] = {n: [] for n in new}
+    x_new = theta[list(idx)]
+    n_sims = 0
+    for k, runs in enumerate(folds):
+        fprob = make_problem([ms[r] for r in runs], rig_fixed, tuple(new))
+        try:
+            x = optimise(fprob, [x_new], POINT_NFEV).x
+            cv_k, _, _ = _covariances(fprob, x)
+            n_sims += fprob.n_sims
+        except FloatingPointError:
+            continue
+        sk = np.sqrt(np.clip(np.diag(cv_k), 0, None))
+        for j, n in enumerate(new):
+            per_point[n].append((labels[k], float(x[j]), float(sk[j])))
+    return per_point, n_sims
+
+
+def heterogeneity(per_point: dict[str, list[tuple[str, float, float]]]
+                  ) -> tuple[dict[str, float], dict[str, float]]:
+    """Cochran's Q p-value and the weighted relative spread of each name's per-point
+    estimates (rows with a positive, finite se; names with fewer than two left out)."""
+    from scipy.stats import chi2
+
+    q_p: dict[str, float] = {}
+    spread: dict[str, float] = {}
+    for n, rows in per_point.items():
+        vals = np.array([v for _, v, s in rows if s > 0 and np.isfinite(s)])
+        sds = np.array([s for _, v, s in rows if s > 0 and np.isfinite(s)])
+        if vals.size < 2:
+            continue
+        w = 1.0 / sds ** 2
+        mean = float(np.sum(w * vals) / np.sum(w))
+        q = float(np.sum(w * (vals - mean) ** 2))
+        q_p[n] = float(chi2.sf(q, vals.size - 1))
+        spread[n] = (float(np.sqrt(q / np.sum(w)) / abs(mean)) if mean else float("inf"))
+    return q_p, spread
+
+
+def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequence[str],
                     cost: float, make_problem: Callable[..., Any], folds: Sequence[Sequence[int]],
                     ms: Sequence[Any], rig: Any, *, alpha: float = 0.01,
                     labels: Sequence[str] | None = None) -> tuple[Identifiability, int]:
-    """Run the three checks for the new parameters ``new`` of the fit ``theta`` of
-    ``prob`` (names ``free``, cost ``cost``). ``make_problem(ms, rig, free)`` builds a
-    problem like ``prob`` on other runs, rig or free names; ``folds`` are the runs of
-    each operating point. Returns the verdict and the simulations it cost."""
-    from scipy.stats import chi2
+    """Run the three checks for the new parameters of a fit, in order; the first that
+    fails gives the verdict.
 
+    Parameters
+    ----------
+    prob : Problem
+        The fitted problem (``residuals_and_jacobian``, ``lo``, ``hi``, ``blocks``).
+    theta : ndarray
+        The fit, names ``free``, cost ``cost``.
+    free, new : sequence of str
+        All fitted names, and the new parameters among them to check.
+    cost : float
+        The fit's cost (½ Σ r²).
+    make_problem : callable
+        ``make_problem(ms, rig, free)`` builds a problem like ``prob`` on other runs,
+        rig or free names.
+    folds : sequence of sequence of int
+        The runs of each operating point; ``ms`` the runs, ``rig`` the fit's Params.
+    alpha : float
+        Significance of the heterogeneity test.
+    labels : sequence of str, optional
+        A label per operating point.
+
+    Returns
+    -------
+    Identifiability, int
+        The verdict and the simulations it cost.
+    """
     theta = np.asarray(theta, float)
     free = tuple(free)
-    n_sims = 0
     cov, cov0, jac = _covariances(prob, theta)
-    n_sims += prob.n_sims
+    n_sims = prob.n_sims
     se_all = np.sqrt(np.clip(np.diag(cov), 0, None))
     se0_all = np.sqrt(np.clip(np.diag(cov0), 0, None))
     idx = [free.index(n) for n in new]
     se = {free[i]: float(se_all[i]) for i in idx}
     se0 = {free[i]: float(se0_all[i]) for i in idx}
 
-    # 1. collinearity with any combination of the other parameters, and conditioning
-    # each new parameter's Jacobian column regressed on all the others: the (uncentred)
-    # multiple correlation is how much of its effect on the residuals they can mimic
-    norms = np.linalg.norm(jac, axis=0)
-    scaled = jac / np.where(norms > 0, norms, 1.0)
-    sv = np.linalg.svd(scaled, compute_uv=False)
-    condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
-    mcorr: dict[str, float] = {}
-    for i in idx:
-        rest = np.delete(scaled, i, axis=1)
-        col = scaled[:, i]
-        if norms[i] == 0:
-            mcorr[free[i]] = 1.0  # no effect at all: anything mimics it
-            continue
-        if rest.shape[1] == 0:
-            mcorr[free[i]] = 0.0
-            continue
-        coef, *_ = np.linalg.lstsq(rest, col, rcond=None)
-        res = col - rest @ coef
-        mcorr[free[i]] = float(np.sqrt(max(0.0, 1.0 - float(res @ res))))
-    base_summary = (f"multiple corr {max(mcorr.values()):.3f}, cond {condition:.2g}")
+    # ---------------------------------------------------------------- 1. collinearity
+    mcorr, condition = collinearity(jac, free, idx)
+    base_summary = f"multiple corr {max(mcorr.values()):.3f}, cond {condition:.2g}"
 
     def verdict(ok: bool, reason: str, **kw: Any) -> tuple[Identifiability, int]:
         summary = base_summary + ("; " + kw.pop("extra") if "extra" in kw else "")
@@ -137,79 +279,32 @@ def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequ
             return verdict(False, f"{free[i]} = {theta[i]:.3g} is not distinguishable from "
                                   f"0 (se {se_all[i]:.2g})")
 
-    # 2. profile of each new parameter at θ̂ ± 2 se, the others refitted
+    # ---------------------------------------------------------------- 2. profiles
     profile: dict[str, list[tuple[float, float, float]]] = {}
     rises: list[str] = []
     others = [j for j in range(len(free)) if free[j] not in new]
     for i in idx:
-        name = free[i]
-        lo, hi = float(prob.lo[i]), float(prob.hi[i])
-        rows = []
-        for sgn in (-1.0, 1.0):
-            target = theta[i] + sgn * PROFILE_K * se_all[i]
-            val = float(np.clip(target, lo, hi))
-            if val == theta[i]:
-                continue  # the estimate sits on this bound: nothing to profile this side
-            # the other parameters start at their conditional optimum of the quadratic
-            d = val - theta[i]
-            start = theta.copy()
-            start[i] = val
-            if cov0[i, i] > 0:
-                start[others] += cov0[others, i] / cov0[i, i] * d
-            pfree = tuple(free[j] for j in range(len(free)) if j != i)
-            pprob = make_problem(ms, rig.replace(**{name: val}), pfree)
-            x0 = np.delete(start, i)
-            best = optimise(pprob, [x0], PROFILE_NFEV)
-            px, pcost = best.x, best.cost
-            n_sims += pprob.n_sims
-            pred = 0.5 * d * d / cov0[i, i] if cov0[i, i] > 0 else 0.0
-            rows.append((val, float(pcost - cost), float(pred), np.insert(px, i, val)))
-        profile[name] = [r[:3] for r in rows]
-        for val, dc, pred, full in rows:
-            if dc < -max(0.05 * pred, 1e-6 * cost):
-                return verdict(False, f"profile of {name}: cost falls below the fit at "
-                                      f"{val:.3g} (Δ {dc:.3g}); the refit had not converged",
-                               profile=profile, better_theta=full,
-                               better_cost=float(cost + dc))
-            if pred > 0 and dc < MIN_PROFILE_RISE * pred:
-                return verdict(False, f"profile of {name} is flat at {val:.3g}: it rises "
-                                      f"{dc:.3g}, {dc / pred:.0%} of the {pred:.3g} the "
-                                      "Jacobian predicts", profile=profile)
-        if rows:
-            rises.append(f"{name} profile "
-                         f"{'/'.join(f'{dc / p:.0%}' for _, dc, p, _ in rows if p > 0)}")
+        sides, n = _profile_sides(prob, theta, cov0, se_all, free, i, others, cost,
+                                  make_problem, ms, rig)
+        n_sims += n
+        profile[free[i]] = [(sd.value, sd.dcost, sd.pred) for sd in sides]
+        fault = _profile_fault(free[i], sides, cost)
+        if fault is not None:
+            reason, lower = fault
+            if lower is not None:
+                return verdict(False, reason, profile=profile, better_theta=lower.theta,
+                               better_cost=float(cost + lower.dcost))
+            return verdict(False, reason, profile=profile)
+        if sides:
+            rises.append(f"{free[i]} profile "
+                         f"{'/'.join(f'{sd.dcost / sd.pred:.0%}' for sd in sides if sd.pred > 0)}")
 
-    # 3. stability across operating points: the new parameters alone, point by point
-    rig_fixed = rig.replace(**{free[j]: float(theta[j]) for j in others
-                               if free[j] in type(rig).__dataclass_fields__})
-    per_point: dict[str, list[tuple[str, float, float]]] = {n: [] for n in new}
+    # ---------------------------------------------------------------- 3. stability
     labels = list(labels) if labels is not None else [f"point {k}" for k in range(len(folds))]
-    x_new = theta[idx]
-    for k, runs in enumerate(folds):
-        sub = [ms[r] for r in runs]
-        fprob = make_problem(sub, rig_fixed, tuple(new))
-        try:
-            x = optimise(fprob, [x_new], POINT_NFEV).x
-            cv_k, _, _ = _covariances(fprob, x)
-            n_sims += fprob.n_sims
-        except FloatingPointError:
-            continue
-        sk = np.sqrt(np.clip(np.diag(cv_k), 0, None))
-        for j, n in enumerate(new):
-            per_point[n].append((labels[k], float(x[j]), float(sk[j])))
-    q_p: dict[str, float] = {}
-    spread: dict[str, float] = {}
-    for n, rows in per_point.items():
-        vals = np.array([v for _, v, s in rows if s > 0 and np.isfinite(s)])
-        sds = np.array([s for _, v, s in rows if s > 0 and np.isfinite(s)])
-        if vals.size < 2:
-            continue
-        w = 1.0 / sds ** 2
-        mean = float(np.sum(w * vals) / np.sum(w))
-        q = float(np.sum(w * (vals - mean) ** 2))
-        q_p[n] = float(chi2.sf(q, vals.size - 1))
-        spread[n] = float(np.sqrt(np.sum(w * (vals - mean) ** 2) / np.sum(w)) / abs(mean)) \
-            if mean else float("inf")
+    per_point, n = _per_point(theta, free, new, idx, others, make_problem, folds, ms, rig,
+                              labels)
+    n_sims += n
+    q_p, spread = heterogeneity(per_point)
     extra = ", ".join(rises + [f"{n} per-point spread {spread[n]:.0%} (Q p={q_p[n]:.2g})"
                                for n in spread])
     kw = dict(profile=profile, per_point=per_point, q_pvalue=q_p, spread=spread, extra=extra)

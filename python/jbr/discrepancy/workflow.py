@@ -11,7 +11,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -261,6 +261,26 @@ class Diagnosis:
         return write_report(self, path)
 
 
+@dataclass(frozen=True)
+class _Fitted:
+    """A fitted model: its spec, the problem it was fitted on and its cost (½ Σ r²);
+    where they were computed, its held-out errors and its localisation."""
+
+    spec: ModelSpec
+    prob: NuisanceProblem
+    cost: float
+    cv: CVResult | None = None
+    loc: Localisation | None = None
+
+
+@dataclass(frozen=True)
+class _Point:
+    """A parameter vector of a model and its cost on all runs."""
+
+    theta: np.ndarray
+    cost: float
+
+
 class _Workflow:
     def __init__(self, ms: list, base: Params, obs: Observation, free: tuple[str, ...],
                  dt: float, threads: int | None, max_nfev: int, n_boot: int, seed: int,
@@ -269,6 +289,11 @@ class _Workflow:
         self.dt, self.threads, self.max_nfev, self.n_boot, self.seed = dt, threads, max_nfev, n_boot, seed
         self.show, self.margin = show, margin
         self.n_sims = 0
+        #: the user's values of the fitted names (the lag: where its estimate starts)
+        self.theta0 = np.array([getattr(base, n) if n != "lag" else obs.lag for n in free],
+                               float)
+        #: the current model with the model's constants refitted (:meth:`rival_of`)
+        self._rival: _Fitted | None = None
         # folds: runs grouped by operating point
         keys: dict[tuple, list[int]] = {}
         for i, m in enumerate(ms):
@@ -309,7 +334,7 @@ class _Workflow:
 
     def refit(self, spec: ModelSpec, ms: list | None = None, max_nfev: int | None = None,
               extra_starts: Sequence[np.ndarray] = (), continuation: bool = False
-              ) -> tuple[ModelSpec, NuisanceProblem, float]:
+              ) -> _Fitted:
         """Fit ``spec`` on ``ms``; with ``continuation`` every start is first fitted on
         the first cycles of each run (as jbr.fit does), so long records cannot trap it
         in a phase-slip minimum."""
@@ -322,9 +347,8 @@ class _Workflow:
             self.n_sims += n
         prob = self.problem(ms, spec.rig, spec.free)
         best = optimise(prob, starts, nfev)
-        theta, cost = best.x, best.cost
         self.n_sims += prob.n_sims
-        return spec.with_theta(theta), prob, cost
+        return _Fitted(spec.with_theta(best.x), prob, best.cost)
 
     def cross_validate(self, spec: ModelSpec) -> CVResult:
         """Refit on all but one operating point (warm start), predict the held-out runs
@@ -337,11 +361,11 @@ class _Workflow:
             train = [m for i, m in enumerate(self.ms) if i not in held]
             # warm start from the fit on all runs: the fold fit must converge from it,
             # or the held-out point it saw would flatter the held-out error
-            fitted, tprob, _ = self.refit(spec, train, max_nfev=self.max_nfev)
-            fold_theta.append(fitted.theta)
+            fitted = self.refit(spec, train, max_nfev=self.max_nfev)
+            fold_theta.append(fitted.spec.theta)
             hprob = self.problem([self.ms[i] for i in held], spec.rig, spec.free,
-                                 p_offsets=dict(tprob.last_p_offsets))
-            r = hprob.residuals(fitted.theta)
+                                 p_offsets=dict(fitted.prob.last_p_offsets))
+            r = hprob.residuals(fitted.spec.theta)
             self.n_sims += hprob.n_sims
             k, errs = 0, []
             for j, c, mask, sigma in hprob.blocks:
@@ -432,19 +456,18 @@ class _Workflow:
         rmse = {c: math.sqrt(float(np.mean(v))) * self.w[c] for c, v in sq.items()}
         return Misfit(rmse, {c: self.w[c] for c in rmse})
 
-    def lower_fold(self, spec: ModelSpec, cost: float, cv: CVResult
-                   ) -> tuple[np.ndarray, float] | None:
+    def lower_fold(self, spec: ModelSpec, cost: float, cv: CVResult) -> _Point | None:
         """A fold's estimate whose cost on all runs is below the fit's: the fit had not
         converged (a fold started from it and went further downhill)."""
         prob = self.problem(self.ms, spec.rig, spec.free)
-        best: tuple[np.ndarray, float] | None = None
+        best: _Point | None = None
         for th in cv.fold_theta:
             try:
                 c = 0.5 * float(np.sum(prob.residuals(th) ** 2))
             except FloatingPointError:
                 continue
-            if c < cost - max(1e-6 * cost, 1e-9) and (best is None or c < best[1]):
-                best = (np.asarray(th, float), c)
+            if c < cost - max(1e-6 * cost, 1e-9) and (best is None or c < best.cost):
+                best = _Point(np.asarray(th, float), c)
         self.n_sims += prob.n_sims
         return best
 
@@ -472,8 +495,7 @@ class _Workflow:
         return size
 
     def recalibrated(self, spec: ModelSpec, start: ModelSpec | None = None,
-                     cross_validate: bool = True
-                     ) -> tuple[ModelSpec, NuisanceProblem, float, CVResult | None]:
+                     cross_validate: bool = True) -> _Fitted:
         """``spec`` with the model's literature constants (:data:`CALIBRATION`) refitted
         too, from their values in ``start`` (default: ``spec``'s rig), and its
         leave-one-operating-point-out errors."""
@@ -483,19 +505,37 @@ class _Workflow:
                 else float(getattr(spec.rig, n)) for n in add]
         rspec = ModelSpec(spec.rig, spec.free + add, np.concatenate([spec.theta, vals]),
                           spec.effects)
-        rspec, rprob, rcost = self.refit(rspec, max_nfev=2 * self.max_nfev)
-        return rspec, rprob, rcost, (self.cross_validate(rspec) if cross_validate else None)
+        fitted = self.refit(rspec, max_nfev=2 * self.max_nfev)
+        if not cross_validate:
+            return fitted
+        return replace(fitted, cv=self.cross_validate(fitted.spec))
 
-    def beyond_calibration(self, t: _Trial, rival: tuple[ModelSpec, CVResult]
-                           ) -> tuple[bool, str]:
+    def rival_of(self, spec: ModelSpec) -> _Fitted | None:
+        """The model ``spec`` with the model's constants refitted and cross-validated,
+        the rival of every effect (cached for the current model's effects; None when
+        the refit cannot run)."""
+        if self._rival is None or self._rival.spec.effects != spec.effects:
+            self.log("refitting the model's constants (the rival of every effect)")
+            try:
+                self._rival = self.recalibrated(spec)
+            except FloatingPointError:
+                self._rival = None
+        return self._rival
+
+    def cached_rival(self, spec: ModelSpec) -> _Fitted | None:
+        """The rival already fitted for ``spec``'s effects, if any."""
+        riv = self._rival
+        return riv if riv is not None and riv.spec.effects == spec.effects else None
+
+    def beyond_calibration(self, t: _Trial, rival: _Fitted) -> tuple[bool, str]:
         """Does candidate ``t`` still gain the margin held out when the model's
         constants are refitted with it? ``rival``: the current model with them refitted
         (its spec and held-out errors). Nested, like every other test: the effect added
         to the recalibrated model, against the recalibrated model."""
-        rspec, rcv = rival
+        rspec, rcv = rival.spec, rival.cv
         self.log(f"against the recalibrated model: {t.cid}")
         try:
-            _bspec, _, _, bcv = self.recalibrated(t.spec, start=rspec)
+            bcv = self.recalibrated(t.spec, start=rspec).cv
         except FloatingPointError as exc:
             return False, f"refit with the model's constants failed: {exc}"
         improve = (rcv.error - bcv.error) / rcv.error
@@ -507,69 +547,102 @@ class _Workflow:
                f"better in {folds_better}/{len(self.folds)} folds)")
         return ok, why
 
-    def trial(self, spec: ModelSpec, cost: float, cv: CVResult, loc: Localisation, cid: str,
-              step: float, theta0: Sequence[float], free0: Sequence[str]) -> _Trial:
-        """Add ``cid`` to ``spec`` (in-sample cost ``cost``), refit (continuing from any
+    def trial(self, cur: _Fitted, cid: str, step: float) -> _Trial:
+        """Add ``cid`` to the current model ``cur``, refit (continuing from any
         lower-cost point a fold or a profile finds), cross-validate, and test: held-out
         improvement in most folds, structure weakens, identifiable, and a size that
         matters. A refit whose in-sample cost falls by less than half the margin is not
         cross-validated: the held-out error, which the fit did not see, cannot fall by
-        the margin when the fitted one does not fall by half of it."""
+        the margin when the fitted one does not fall by half of it. ``step`` is the
+        score test's optimal multiple of the effect's typical magnitude."""
         self.log(f"nested refit + cross-validation: {cid}")
-        cspec = self.candidate_spec(spec, cid, step)
-        # a second start from the user's base values: the baseline fit may have bent
-        # the empirical parameters to mimic the missing effect
-        fresh = cspec.theta.copy()
-        for j, n in enumerate(spec.free):
-            fresh[j] = theta0[list(free0).index(n)] if n in free0 else fresh[j]
+        cspec = self.candidate_spec(cur.spec, cid, step)
+        new = tuple(n for n in cspec.free if n not in cur.spec.free)
         notes: list[str] = []
         try:
-            cspec, cprob, ccost = self.refit(cspec, max_nfev=2 * self.max_nfev,
-                                             extra_starts=[fresh], continuation=True)
-            new = tuple(n for n in cspec.free if n not in spec.free)
-            idf = None
-            gain = (cost - ccost) / cost if cost > 0 else 0.0
+            fit = self.nested_refit(cur, cspec, notes)
+            gain = (cur.cost - fit.cost) / cur.cost if cur.cost > 0 else 0.0
             if gain < 0.5 * self.margin:
-                return _Trial(cid, False, -math.inf, cspec, cprob, ccost, None, None,
-                              f"fail: in-sample cost falls {gain:+.1%} (< half the "
-                              f"{self.margin:.0%} margin), not cross-validated",
-                              None, 0.0, ())
-            for attempt in range(MAX_CONTINUE + 1):
-                ccv = self.cross_validate(cspec)
-                last = attempt == MAX_CONTINUE
-                lower = None if last else self.lower_fold(cspec, ccost, ccv)
-                if lower is not None:
-                    notes.append(f"a fold's estimate costs {lower[1]:.5g} < {ccost:.5g} on "
-                                 "all runs: fit continued from it")
-                    cspec, cprob, ccost = self.refit(cspec.with_theta(lower[0]),
-                                                     max_nfev=2 * self.max_nfev)
-                    continue
-                improve = (cv.error - ccv.error) / cv.error
-                folds_better = int(np.sum(ccv.fold_error < cv.fold_error))
-                promising = improve >= self.margin and folds_better > len(self.folds) / 2
-                if not (new and promising):
-                    break
-                lag = self.lag_of(cspec)
-
-                def make_problem(ms: list, rig: Params, free: Sequence[str],
-                                 lag: float | None = lag) -> NuisanceProblem:
-                    return self.problem(ms, rig, free, lag=lag)
-
-                idf, n_id = identifiability(cprob, cspec.theta, cspec.free, new, ccost,
-                                            make_problem, self.folds, self.ms, cspec.rig,
-                                            labels=self.fold_labels)
-                self.n_sims += n_id
-                if idf.not_converged and not last:
-                    notes.append(f"{idf.reason}: fit continued from there")
-                    cspec, cprob, ccost = self.refit(cspec.with_theta(idf.better_theta),
-                                                     max_nfev=2 * self.max_nfev)
-                    continue
-                break
+                return _Trial(cid=cid, ok=False, improve=-math.inf, fit=fit,
+                              reason=f"fail: in-sample cost falls {gain:+.1%} (< half the "
+                                     f"{self.margin:.0%} margin), not cross-validated"
+                                     + "".join(f"; {n}" for n in notes),
+                              notes=tuple(notes))
+            fit, idf = self.converge(cur, fit, new, notes)
         except FloatingPointError as exc:
-            return _Trial(cid, False, -math.inf, spec, None, math.nan, None, None,
-                          f"refit failed: {exc}", None, 0.0, tuple(notes))
-        cloc = localise(cprob, cspec.theta, n_boot=self.n_boot, seed=self.seed)
-        size = self.contribution(cspec, cid)
+            return _Trial(cid=cid, ok=False, improve=-math.inf,
+                          fit=_Fitted(cur.spec, None, math.nan),
+                          reason=f"refit failed: {exc}", notes=tuple(notes))
+        return self.judge(cur, cid, fit, new, idf, notes)
+
+    def nested_refit(self, cur: _Fitted, cspec: ModelSpec, notes: list[str]) -> _Fitted:
+        """The first refit of the candidate model ``cspec`` nested in ``cur``, by
+        horizon continuation from its start and from the user's base values (the
+        baseline fit may have bent the empirical parameters to mimic the missing
+        effect)."""
+        fresh = cspec.theta.copy()
+        free0 = list(self.free0)
+        for j, n in enumerate(cur.spec.free):
+            fresh[j] = self.theta0[free0.index(n)] if n in free0 else fresh[j]
+        return self.refit(cspec, max_nfev=2 * self.max_nfev, extra_starts=[fresh],
+                          continuation=True)
+
+    def converge(self, cur: _Fitted, fit: _Fitted, new: tuple[str, ...], notes: list[str]
+                 ) -> tuple[_Fitted, Identifiability | None]:
+        """Cross-validate the nested refit ``fit``; while a fold's estimate or (for a
+        promising candidate with new parameters) a profile point finds a lower cost on
+        all runs, continue the fit from there and judge again (at most
+        :data:`MAX_CONTINUE` times). Returns the fit with its held-out errors and the
+        identifiability checks (None where they were not run)."""
+        idf = None
+        for attempt in range(MAX_CONTINUE + 1):
+            fit = replace(fit, cv=self.cross_validate(fit.spec))
+            last = attempt == MAX_CONTINUE
+            lower = None if last else self.lower_fold(fit.spec, fit.cost, fit.cv)
+            if lower is not None:
+                notes.append(f"a fold's estimate costs {lower.cost:.5g} < {fit.cost:.5g} on "
+                             "all runs: fit continued from it")
+                fit = self.refit(fit.spec.with_theta(lower.theta), max_nfev=2 * self.max_nfev)
+                continue
+            if not (new and self.promising(cur.cv, fit.cv)):
+                break
+            idf = self.identify(fit, new)
+            if idf.not_converged and not last:
+                notes.append(f"{idf.reason}: fit continued from there")
+                fit = self.refit(fit.spec.with_theta(idf.better_theta),
+                                 max_nfev=2 * self.max_nfev)
+                continue
+            break
+        return fit, idf
+
+    def promising(self, cv: CVResult, ccv: CVResult) -> bool:
+        """The held-out error improves by the margin overall and in most folds."""
+        improve = (cv.error - ccv.error) / cv.error
+        folds_better = int(np.sum(ccv.fold_error < cv.fold_error))
+        return improve >= self.margin and folds_better > len(self.folds) / 2
+
+    def identify(self, fit: _Fitted, new: tuple[str, ...]) -> Identifiability:
+        """The identifiability checks of the new parameters ``new`` of ``fit``, its
+        problems built with the lag it estimated."""
+        lag = self.lag_of(fit.spec)
+
+        def make_problem(ms: list, rig: Params, free: Sequence[str],
+                         lag: float | None = lag) -> NuisanceProblem:
+            return self.problem(ms, rig, free, lag=lag)
+
+        idf, n_id = identifiability(fit.prob, fit.spec.theta, fit.spec.free, new, fit.cost,
+                                    make_problem, self.folds, self.ms, fit.spec.rig,
+                                    labels=self.fold_labels)
+        self.n_sims += n_id
+        return idf
+
+    def judge(self, cur: _Fitted, cid: str, fit: _Fitted, new: tuple[str, ...],
+              idf: Identifiability | None, notes: list[str]) -> _Trial:
+        """The verdict on a cross-validated nested refit: held-out improvement in most
+        folds, localised structure weakens, identifiable, size above the floor."""
+        cloc = localise(fit.prob, fit.spec.theta, n_boot=self.n_boot, seed=self.seed)
+        fit = replace(fit, loc=cloc)
+        size = self.contribution(fit.spec, cid)
         if not new:
             ident, why_id = True, "no new parameter (its size is the known geometry)"
         elif idf is None:
@@ -577,6 +650,7 @@ class _Workflow:
         else:
             ident = idf.ok
             why_id = idf.summary if idf.ok else f"not identifiable: {idf.reason}"
+        cv, ccv, loc = cur.cv, fit.cv, cur.loc
         improve = (cv.error - ccv.error) / cv.error
         folds_better = int(np.sum(ccv.fold_error < cv.fold_error))
         # structure in noise units²: weakens by a quarter, or falls below a tenth of
@@ -584,44 +658,38 @@ class _Workflow:
         weakens = (cloc.structure < 0.75 * loc.structure
                    or cloc.structure < 0.1 * max(loc.structure, 1.0))
         big = size >= SIZE_FLOOR
-        ok = (improve >= self.margin and folds_better > len(self.folds) / 2 and weakens
-              and ident and big)
+        ok = self.promising(cv, ccv) and weakens and ident and big
         reason = (f"{'PASS' if ok else 'fail'}: held-out error {cv.error:.3f} -> "
                   f"{ccv.error:.3f} ({improve:+.1%}, better in {folds_better}/"
                   f"{len(self.folds)} folds), structure {loc.structure:.3g} -> "
                   f"{cloc.structure:.3g}{'' if weakens else ' (does not weaken)'}, size "
                   f"{size:.2g} noise units{'' if big else f' (< floor {SIZE_FLOOR:g})'}; "
                   f"{why_id}" + "".join(f"; {n}" for n in notes))
-        return _Trial(cid, ok, improve, cspec, cprob, ccost, ccv, cloc, reason, idf, size,
-                      tuple(notes))
+        return _Trial(cid=cid, ok=ok, improve=improve, fit=fit, reason=reason, ident=idf,
+                      size=size, notes=tuple(notes))
 
 
 @dataclass(frozen=True)
 class _Trial:
-    """One candidate's nested refit and its tests."""
+    """One candidate's nested refit (``fit``: with its held-out errors and
+    localisation once cross-validated) and its tests."""
 
     cid: str
     ok: bool
     improve: float
-    spec: ModelSpec
-    prob: Any
-    cost: float
-    cv: CVResult | None
-    loc: Localisation | None
+    fit: _Fitted
     reason: str
-    ident: Identifiability | None
-    size: float
-    notes: tuple[str, ...]
+    ident: Identifiability | None = None
+    size: float = 0.0
+    notes: tuple[str, ...] = ()
+
+    @property
+    def spec(self) -> ModelSpec:
+        return self.fit.spec
 
     @property
     def error(self) -> float:
-        return self.cv.error if self.cv is not None else math.inf
-
-
-def _replace_ok(t: _Trial, ok: bool) -> _Trial:
-    from dataclasses import replace
-
-    return replace(t, ok=ok)
+        return self.fit.cv.error if self.fit.cv is not None else math.inf
 
 
 def _family_of(cid: str) -> tuple[str, ...] | None:
@@ -668,8 +736,7 @@ def _aic_bic(cost: float, k: int, n_cycles: int, n_res: int) -> tuple[float, flo
     return (chi2_per_cycle + 2 * k, chi2_per_cycle + k * math.log(n_cycles))
 
 
-# the rounds of the workflow in one driver; to be split by phase (issue 13)
-def diagnose(measurements: Any, *, base: Params | None = None,  # noqa: C901
+def diagnose(measurements: Any, *, base: Params | None = None,
              candidates: Sequence[str] | None = None, observation: Observation | None = None,
              fit_lag: bool = True, free: Sequence[str] = DEFAULT_FREE, margin: float = 0.05,
              max_effects: int = 2, top: int | None = None, screen: float = 9.0,
@@ -713,6 +780,36 @@ def diagnose(measurements: Any, *, base: Params | None = None,  # noqa: C901
     t0 = time.perf_counter()
     ms = as_list(measurements)
     base = Params() if base is None else base
+    obs, pool = _check_arguments(base, candidates, observation, fit_lag, margin, top)
+    free = tuple(free) + (("lag",) if fit_lag else ())
+    show = progress if progress is not None else sys.stderr.isatty()
+    wf = _Workflow(ms, base, obs, free, dt, threads, max_nfev, n_boot, seed, show, margin)
+    bl = _baseline(wf, n_starts, seed)
+    rounds = _rounds(wf, bl, pool, screen, top, max_effects)
+    rounds = _check_two_effects(wf, bl, rounds)
+    final = rounds.current
+    verdict = _final_misfit(wf, final)
+    return Diagnosis(
+        effect=rounds.named[0] if rounds.named else None, effects=rounds.named,
+        family=rounds.family, params=final.spec.params, baseline=bl.fit.spec.params,
+        ranking=rounds.ranking, steps=rounds.steps, before=_error_table(wf, bl.fit.cv),
+        after=_error_table(wf, final.cv), gap_before=_gap(bl.fit.cv),
+        gap_after=_gap(final.cv), unexplained=_unexplained(final.loc, verdict),
+        observation=obs.replace(lag=wf.lag_of(final.spec)),
+        measurements=tuple(ms), final_localisation=final.loc,
+        baseline_localisation=bl.fit.loc, elapsed_s=time.perf_counter() - t0,
+        n_simulations=wf.n_sims, time_offsets=final.prob.last_time_offsets.copy(),
+        p_offsets=dict(final.prob.last_p_offsets), baseline_time_offsets=bl.time_offsets,
+        baseline_p_offsets=bl.p_offsets, misfit=verdict.misfit, baseline_misfit=bl.misfit,
+        lag_estimated=fit_lag, checks=rounds.checks, calibrated_misfit=verdict.calibrated,
+        calibration=verdict.calibration)
+
+
+def _check_arguments(base: Params, candidates: Sequence[str] | None,
+                     observation: Observation | None, fit_lag: bool, margin: float,
+                     top: int | None) -> tuple[Observation, list[str]]:
+    """The observation the fits start from and the candidates to try (those already in
+    ``base`` left out); a clear error for bad input."""
     pool = list(CANDIDATES) if candidates is None else list(candidates)
     for c in pool:
         if c not in CANDIDATES:
@@ -731,198 +828,260 @@ def diagnose(measurements: Any, *, base: Params | None = None,  # noqa: C901
         raise ValueError(f"margin={margin!r}: must be in (0, 1)")
     if top is not None and (int(top) != top or top < 1):
         raise ValueError(f"top={top!r}: must be a whole number >= 1, or None for all")
-    free = tuple(free) + (("lag",) if fit_lag else ())
-    show = progress if progress is not None else sys.stderr.isatty()
-    wf = _Workflow(ms, base, obs, free, dt, threads, max_nfev, n_boot, seed, show, margin)
+    return obs, pool
 
-    theta0 = np.array([getattr(base, n) if n != "lag" else obs.lag for n in free], float)
+
+@dataclass(frozen=True)
+class _Baseline:
+    """The baseline fit (cross-validated, localised), its misfit and the instrument
+    nuisances at it."""
+
+    fit: _Fitted
+    misfit: Misfit
+    time_offsets: np.ndarray
+    p_offsets: dict[str, float]
+
+
+def _baseline(wf: _Workflow, n_starts: int, seed: int) -> _Baseline:
+    """The baseline from the user's values and from ``n_starts − 1`` random points
+    inside the bounds (as jbr.fit), each by horizon continuation: one biased baseline
+    would make every later judgement about the effects a judgement about its local
+    minimum."""
     wf.log("baseline fit")
-    # the baseline from the user's values and from n_starts - 1 random points inside the
-    # bounds (as jbr.fit), each by horizon continuation: one biased baseline would make
-    # every later judgement about the effects a judgement about its local minimum
-    probe = wf.problem(ms, base, free)
-    rng = np.random.default_rng(seed)
-    extra = random_starts(probe, max(int(n_starts) - 1, 0), rng)
-    spec, prob, cost = wf.refit(ModelSpec(base, free, theta0), max_nfev=max(max_nfev, 40),
-                                extra_starts=extra, continuation=True)
-    baseline, base_cost = spec, cost
-    base_misfit = wf.misfit(prob, spec.theta)  # also sets the nuisances at the fit
-    base_offsets = (prob.last_time_offsets.copy(), dict(prob.last_p_offsets))
-    loc = localise(prob, spec.theta, n_boot=n_boot, seed=seed)
-    base_loc = loc
+    probe = wf.problem(wf.ms, wf.base, wf.free0)
+    extra = random_starts(probe, max(int(n_starts) - 1, 0), np.random.default_rng(seed))
+    fit = wf.refit(ModelSpec(wf.base, wf.free0, wf.theta0), max_nfev=max(wf.max_nfev, 40),
+                   extra_starts=extra, continuation=True)
+    misfit = wf.misfit(fit.prob, fit.spec.theta)  # also sets the nuisances at the fit
+    offsets = (fit.prob.last_time_offsets.copy(), dict(fit.prob.last_p_offsets))
+    loc = localise(fit.prob, fit.spec.theta, n_boot=wf.n_boot, seed=wf.seed)
     wf.log("cross-validating the baseline")
-    cv = wf.cross_validate(spec)
-    base_cv = cv
+    fit = replace(fit, loc=loc, cv=wf.cross_validate(fit.spec))
+    return _Baseline(fit, misfit, *offsets)
+
+
+@dataclass(frozen=True)
+class _Round:
+    """One round's ranking, refits, reasons and decision."""
+
+    ranking: Any
+    trials: dict[str, _Trial]
+    reasons: dict[str, str]
+    accepted: str | None
+    family: tuple[str, ...] | None
+
+
+@dataclass(frozen=True)
+class _Rounds:
+    """Where the rounds ended: the current model (cross-validated, localised), the
+    names adopted, the rounds, the first round's ranking and refits, and the checks
+    made after the rounds."""
+
+    current: _Fitted
+    named: tuple[str, ...]
+    family: tuple[str, ...] | None
+    steps: tuple[Step, ...]
+    ranking: Any
+    first_trials: dict[str, _Trial]
+    checks: tuple[str, ...] = ()
+
+
+def _rounds(wf: _Workflow, bl: _Baseline, pool: list[str], screen: float,
+            top: int | None, max_effects: int) -> _Rounds:
+    """Rank, refit, decide and adopt, round after round, until nothing is adopted,
+    ``max_effects`` are, the pool is empty, or nothing significant is left."""
+    cur, misfit, pool = bl.fit, bl.misfit, list(pool)
     steps: list[Step] = []
     named: list[str] = []
     family: tuple[str, ...] | None = None
-    first_ranking = None
-    first_trials: dict[str, _Trial] = {}
-    misfit = base_misfit
-    rival: tuple[ModelSpec, CVResult, NuisanceProblem] | None = None
-
-    def rival_of(spec: ModelSpec) -> tuple[ModelSpec, CVResult, NuisanceProblem] | None:
-        """The current model with the model's constants refitted (cached per model)."""
-        nonlocal rival
-        if rival is None or rival[0].effects != spec.effects:
-            wf.log("refitting the model's constants (the rival of every effect)")
-            try:
-                r_spec, r_prob, _, r_cv = wf.recalibrated(spec)
-                rival = (r_spec, r_cv, r_prob)
-            except FloatingPointError:
-                rival = None
-        return rival
-
+    first: _Round | None = None
     while pool and len(named) < max_effects:
-        if steps and loc.n_significant == 0 and not misfit.large:
+        if steps and cur.loc.n_significant == 0 and not misfit.large:
             break  # nothing significant left to explain: no candidate could pass
-        # a misfit well above the noise that refitting the model's constants does not
-        # remove: an effect the baseline absorbed may leave no score, so every
-        # candidate is refitted; one the constants remove is theirs, not an effect's
-        refit_all = misfit.large
-        if refit_all:
-            riv = rival_of(spec)
-            refit_all = riv is None or wf.misfit(riv[2], riv[0].theta).large
-        ranking = wf.rank(spec, prob, pool)
-        if first_ranking is None:
-            first_ranking = ranking
-        reasons: dict[str, str] = {}
-        trials: dict[str, _Trial] = {}
-        order = list(ranking["candidate"])
-        passed_screen = [c for c in order
-                         if float(ranking.loc[ranking["candidate"] == c, "score"].iloc[0]) > 0
-                         and float(ranking.loc[ranking["candidate"] == c, "chi2_gain"].iloc[0])
-                         >= screen]
-        if top is not None:
-            passed_screen = passed_screen[:int(top)]
-        for cid in order:
-            row = ranking.loc[ranking["candidate"] == cid].iloc[0]
-            if cid not in passed_screen and not refit_all:
-                reasons[cid] = (f"signature does not match the residuals (score-test "
-                                f"chi-square {float(row['chi2_gain']):.1f} < {screen:g})")
-                continue
-            t = wf.trial(spec, cost, cv, loc, cid, float(row["step"]), theta0, free)
-            trials[cid] = t
-            reasons[cid] = t.reason if cid in passed_screen else (
-                t.reason + f" (refitted despite the screen, chi-square "
-                f"{float(row['chi2_gain']):.1f}: the misfit is well above the noise, "
-                f"with the model's constants refitted too)")
-        # a parameter-free effect is compared with its family's parametrised members
-        for t in list(trials.values()):
-            fam = _family_of(t.cid)
-            if t.ok and fam and not CANDIDATES[t.cid].free:
-                for m in fam:
-                    if m != t.cid and m in pool and m not in trials and CANDIDATES[m].free:
-                        row = ranking.loc[ranking["candidate"] == m].iloc[0]
-                        tm = wf.trial(spec, cost, cv, loc, m, float(row["step"]), theta0,
-                                      free)
-                        trials[m] = tm
-                        reasons[m] = tm.reason + f" (refitted to compare with {t.cid})"
-        # the rival of every effect: the model's literature constants refitted; an
-        # effect is named only if it still gains the margin beyond them
-        passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
-        riv = rival_of(spec) if passing else None
-        for t in passing:
-            if riv is None:
-                break
-            ok, why = wf.beyond_calibration(t, riv[:2])
-            reasons[t.cid] += ("; beyond the model's constants: " if ok else
-                               "; NOT beyond the model's constants: ") + why
-            if not ok:
-                trials[t.cid] = _replace_ok(t, False)
-        if not steps:
-            first_trials = trials
-        passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
-        accepted, fam = _decide([(t.cid, t.error) for t in passing], cv.error, margin,
-                                {t.cid: t.error for t in trials.values()})
-        if passing and accepted is None:
-            rival = min((t for t in trials.values() if t.cid != passing[0].cid
-                         and t.cid in (_family_of(passing[0].cid) or ())),
-                        key=lambda t: t.error, default=None)
-            reasons[passing[0].cid] += (
-                f"; NOT adopted: a parameter-free effect must beat its family's "
-                f"parametrised member, and {rival.cid if rival else 'none'} explains more "
-                f"(held-out error {rival.error if rival else float('nan'):.3f})")
-        idents = {c: t.ident for c, t in trials.items() if t.ident is not None}
-        if accepted is not None:
-            won = trials[accepted]
-            spec, prob, cost, cv, loc = won.spec, won.prob, won.cost, won.cv, won.loc
-            misfit = wf.misfit(prob, spec.theta)
-            named.append("|".join(fam) if fam else accepted)
-            family = family or fam
-            for m in (fam or (accepted,)):
+        rnd = _one_round(wf, cur, misfit, pool, screen, top)
+        first = first or rnd
+        if rnd.accepted is not None:
+            cur = rnd.trials[rnd.accepted].fit
+            misfit = wf.misfit(cur.prob, cur.spec.theta)
+            named.append("|".join(rnd.family) if rnd.family else rnd.accepted)
+            family = family or rnd.family
+            for m in (rnd.family or (rnd.accepted,)):
                 if m in pool:
                     pool.remove(m)
-        steps.append(Step(spec, loc, ranking, accepted, fam, reasons, idents, misfit))
-        if accepted is None:
+        idents = {c: t.ident for c, t in rnd.trials.items() if t.ident is not None}
+        steps.append(Step(cur.spec, cur.loc, rnd.ranking, rnd.accepted, rnd.family,
+                          rnd.reasons, idents, misfit))
+        if rnd.accepted is None:
             break
-    checks: list[str] = []
-    if len(named) == 2 and family is None:
-        # two effects against each alone: the second alone may explain all of it
-        first = first_trials.get(named[0])
-        second = first_trials.get(named[1])
-        if second is None:
-            row = first_ranking.loc[first_ranking["candidate"] == named[1]].iloc[0]
-            second = wf.trial(baseline, base_cost, base_cv, base_loc, named[1],
-                              float(row["step"]), theta0, free)
-        singles = [t for t in (first, second) if t is not None and t.ok]
-        if singles:
-            alone = min(singles, key=lambda t: t.error)
-            gain = (alone.error - cv.error) / alone.error
-            if gain < margin:
-                checks.append(f"{' + '.join(named)} (held-out error {cv.error:.3f}) against "
-                              f"{alone.cid} alone ({alone.error:.3f}): {gain:+.1%} < "
-                              f"{margin:.0%}, so {alone.cid} alone is kept")
-                named = [alone.cid]
-                spec, prob, cost, cv, loc = (alone.spec, alone.prob, alone.cost, alone.cv,
-                                             alone.loc)
-            else:
-                checks.append(f"{' + '.join(named)} (held-out error {cv.error:.3f}) against "
-                              f"{alone.cid} alone ({alone.error:.3f}): {gain:+.1%} ≥ "
-                              f"{margin:.0%}, both kept")
-        else:
-            checks.append("neither effect passed alone: both kept")
-    misfit = wf.misfit(prob, spec.theta)  # the nuisances at the final fit, too
-    # a misfit well above the noise: does refitting the model's constants remove it?
-    cal_misfit: Misfit | None = None
-    calibration: dict[str, float] = {}
-    if misfit.large:
-        try:
-            if rival is not None and rival[0].effects == spec.effects:
-                r_spec, r_prob = rival[0], rival[2]
-            else:
-                wf.log("refitting the model's constants of the final model")
-                r_spec, r_prob, _, _ = wf.recalibrated(spec, cross_validate=False)
-            cal_misfit = wf.misfit(r_prob, r_spec.theta)
-            calibration = {n: float(r_spec.theta[r_spec.free.index(n)]) for n in CALIBRATION}
-        except FloatingPointError:
-            pass
-        misfit = wf.misfit(prob, spec.theta)  # the reported nuisances are the final fit's
-    # remaining structure nobody explains, and a misfit well above the noise
-    unexplained: tuple[str, ...] = ()
-    if loc.n_significant:
-        unexplained = tuple(loc.where(5))
-    if misfit.large:
-        cal = ("" if cal_misfit is None else
-               f"; with the model's constants refitted: {cal_misfit.describe()}"
-               + ("" if cal_misfit.large else " (a calibration error, not a library effect)"))
-        unexplained = (f"misfit well above the noise (> {MISFIT_RATIO:g}×): " f"{misfit.describe()}{cal}", *unexplained)
-    before = _error_table(wf, base_cv)
-    after = _error_table(wf, cv)
-    gap_b = float(np.mean([max(v - 1.0, 0.0) for v in base_cv.channel_mse.values()]))
-    gap_a = float(np.mean([max(v - 1.0, 0.0) for v in cv.channel_mse.values()]))
-    return Diagnosis(
-        effect=named[0] if named else None, effects=tuple(named), family=family,
-        params=spec.params, baseline=baseline.params,
-        ranking=first_ranking, steps=tuple(steps), before=before, after=after,
-        gap_before=gap_b, gap_after=gap_a, unexplained=unexplained,
-        observation=obs.replace(lag=wf.lag_of(spec)),
-        measurements=tuple(ms), final_localisation=loc, baseline_localisation=base_loc,
-        elapsed_s=time.perf_counter() - t0, n_simulations=wf.n_sims,
-        time_offsets=prob.last_time_offsets.copy(), p_offsets=dict(prob.last_p_offsets),
-        baseline_time_offsets=base_offsets[0], baseline_p_offsets=base_offsets[1],
-        misfit=misfit, baseline_misfit=base_misfit, lag_estimated=fit_lag,
-        checks=tuple(checks), calibrated_misfit=cal_misfit, calibration=calibration)
+    return _Rounds(cur, tuple(named), family, tuple(steps),
+                   first.ranking if first else None, first.trials if first else {})
+
+
+def _one_round(wf: _Workflow, cur: _Fitted, misfit: Misfit, pool: list[str],
+               screen: float, top: int | None) -> _Round:
+    """One round: rank the pool against the current model, refit what the screen
+    passes, compare parameter-free effects with their family, test what passed against
+    the recalibrated model, and decide."""
+    # a misfit well above the noise that refitting the model's constants does not
+    # remove: an effect the baseline absorbed may leave no score, so every
+    # candidate is refitted; one the constants remove is theirs, not an effect's
+    refit_all = misfit.large
+    if refit_all:
+        riv = wf.rival_of(cur.spec)
+        refit_all = riv is None or wf.misfit(riv.prob, riv.spec.theta).large
+    ranking = wf.rank(cur.spec, cur.prob, pool)
+    trials, reasons = _screened_trials(wf, cur, ranking, screen, top, refit_all)
+    _family_trials(wf, cur, ranking, pool, trials, reasons)
+    _against_calibration(wf, cur, trials, reasons)
+    passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
+    accepted, fam = _decide([(t.cid, t.error) for t in passing], cur.cv.error, wf.margin,
+                            {t.cid: t.error for t in trials.values()})
+    if passing and accepted is None:
+        best = passing[0].cid
+        beat = min((t for t in trials.values() if t.cid != best
+                    and t.cid in (_family_of(best) or ())),
+                   key=lambda t: t.error, default=None)
+        reasons[best] += (
+            f"; NOT adopted: a parameter-free effect must beat its family's "
+            f"parametrised member, and {beat.cid if beat else 'none'} explains more "
+            f"(held-out error {beat.error if beat else float('nan'):.3f})")
+    return _Round(ranking, trials, reasons, accepted, fam)
+
+
+def _ranked(ranking: Any, cid: str) -> Any:
+    """Candidate ``cid``'s row of the ranking table."""
+    return ranking.loc[ranking["candidate"] == cid].iloc[0]
+
+
+def _screened_trials(wf: _Workflow, cur: _Fitted, ranking: Any, screen: float,
+                     top: int | None, refit_all: bool
+                     ) -> tuple[dict[str, _Trial], dict[str, str]]:
+    """Refit every candidate whose score-test chi-square reaches ``screen`` (the
+    ``top`` best of them), or every candidate with ``refit_all``; the reason for each
+    candidate, refitted or screened out."""
+    order = list(ranking["candidate"])
+    passed = [c for c in order if float(_ranked(ranking, c)["score"]) > 0
+              and float(_ranked(ranking, c)["chi2_gain"]) >= screen]
+    if top is not None:
+        passed = passed[:int(top)]
+    reasons: dict[str, str] = {}
+    trials: dict[str, _Trial] = {}
+    for cid in order:
+        row = _ranked(ranking, cid)
+        if cid not in passed and not refit_all:
+            reasons[cid] = (f"signature does not match the residuals (score-test "
+                            f"chi-square {float(row['chi2_gain']):.1f} < {screen:g})")
+            continue
+        t = wf.trial(cur, cid, float(row["step"]))
+        trials[cid] = t
+        reasons[cid] = t.reason if cid in passed else (
+            t.reason + f" (refitted despite the screen, chi-square "
+            f"{float(row['chi2_gain']):.1f}: the misfit is well above the noise, "
+            f"with the model's constants refitted too)")
+    return trials, reasons
+
+
+def _family_trials(wf: _Workflow, cur: _Fitted, ranking: Any, pool: list[str],
+                   trials: dict[str, _Trial], reasons: dict[str, str]) -> None:
+    """A parameter-free effect that passed is compared with its family's parametrised
+    members: refit those not refitted yet (``trials`` and ``reasons`` updated)."""
+    for t in list(trials.values()):
+        fam = _family_of(t.cid)
+        if not (t.ok and fam and not CANDIDATES[t.cid].free):
+            continue
+        for m in fam:
+            if m != t.cid and m in pool and m not in trials and CANDIDATES[m].free:
+                tm = wf.trial(cur, m, float(_ranked(ranking, m)["step"]))
+                trials[m] = tm
+                reasons[m] = tm.reason + f" (refitted to compare with {t.cid})"
+
+
+def _against_calibration(wf: _Workflow, cur: _Fitted, trials: dict[str, _Trial],
+                         reasons: dict[str, str]) -> None:
+    """The rival of every effect: the model's literature constants refitted; a
+    candidate that passed stays passed only if it still gains the margin beyond them
+    (``trials`` and ``reasons`` updated)."""
+    passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
+    riv = wf.rival_of(cur.spec) if passing else None
+    if riv is None:
+        return
+    for t in passing:
+        ok, why = wf.beyond_calibration(t, riv)
+        reasons[t.cid] += ("; beyond the model's constants: " if ok else
+                           "; NOT beyond the model's constants: ") + why
+        if not ok:
+            trials[t.cid] = replace(t, ok=False)
+
+
+def _check_two_effects(wf: _Workflow, bl: _Baseline, rounds: _Rounds) -> _Rounds:
+    """A final model with two effects (not a family) against each effect alone: the
+    second alone may explain all of it, and then it alone is kept."""
+    named = rounds.named
+    if len(named) != 2 or rounds.family is not None:
+        return rounds
+    first = rounds.first_trials.get(named[0])
+    second = rounds.first_trials.get(named[1])
+    if second is None:
+        second = wf.trial(bl.fit, named[1], float(_ranked(rounds.ranking, named[1])["step"]))
+    singles = [t for t in (first, second) if t is not None and t.ok]
+    if not singles:
+        return replace(rounds, checks=("neither effect passed alone: both kept",))
+    alone = min(singles, key=lambda t: t.error)
+    cv, margin = rounds.current.cv, wf.margin
+    gain = (alone.error - cv.error) / alone.error
+    head = (f"{' + '.join(named)} (held-out error {cv.error:.3f}) against {alone.cid} "
+            f"alone ({alone.error:.3f}): {gain:+.1%}")
+    if gain < margin:
+        return replace(rounds, current=alone.fit, named=(alone.cid,),
+                       checks=(f"{head} < {margin:.0%}, so {alone.cid} alone is kept",))
+    return replace(rounds, checks=(f"{head} ≥ {margin:.0%}, both kept",))
+
+
+@dataclass(frozen=True)
+class _MisfitVerdict:
+    """The final model's misfit, and where it is well above the noise, the misfit with
+    the model's constants refitted and their values."""
+
+    misfit: Misfit
+    calibrated: Misfit | None = None
+    calibration: dict[str, float] = field(default_factory=dict)
+
+
+def _final_misfit(wf: _Workflow, final: _Fitted) -> _MisfitVerdict:
+    """The final misfit; when it is well above the noise, does refitting the model's
+    constants remove it? (The nuisances reported are the final fit's.)"""
+    misfit = wf.misfit(final.prob, final.spec.theta)
+    if not misfit.large:
+        return _MisfitVerdict(misfit)
+    try:
+        riv = wf.cached_rival(final.spec)
+        if riv is None:
+            wf.log("refitting the model's constants of the final model")
+            riv = wf.recalibrated(final.spec, cross_validate=False)
+        cal = wf.misfit(riv.prob, riv.spec.theta)
+        calibration = {n: float(riv.spec.theta[riv.spec.free.index(n)]) for n in CALIBRATION}
+    except FloatingPointError:
+        cal, calibration = None, {}
+    misfit = wf.misfit(final.prob, final.spec.theta)  # the nuisances at the final fit
+    return _MisfitVerdict(misfit, cal, calibration)
+
+
+def _unexplained(loc: Localisation, verdict: _MisfitVerdict) -> tuple[str, ...]:
+    """Remaining structure nobody explains, and a misfit well above the noise."""
+    where = tuple(loc.where(5)) if loc.n_significant else ()
+    if not verdict.misfit.large:
+        return where
+    cal = verdict.calibrated
+    tail = ("" if cal is None else
+            f"; with the model's constants refitted: {cal.describe()}"
+            + ("" if cal.large else " (a calibration error, not a library effect)"))
+    return (f"misfit well above the noise (> {MISFIT_RATIO:g}×): "
+            f"{verdict.misfit.describe()}{tail}", *where)
+
+
+def _gap(cv: CVResult) -> float:
+    """Held-out excess error: mean over (run, channel) of the MSE above the noise."""
+    return float(np.mean([max(v - 1.0, 0.0) for v in cv.channel_mse.values()]))
 
 
 def _error_table(wf: _Workflow, cv: CVResult) -> Any:
