@@ -141,14 +141,12 @@ def test_a_profile_that_finds_a_lower_cost_does_not_reject_the_right_effect():
 
 
 @pytest.mark.slow  # two rounds and the check against each effect alone: ~2 min of one core
-@pytest.mark.xfail(strict=True, reason=(
-    "measured on 594e5cb: round 1 names nothing. rod_leakage alone worsens the held-out "
-    "error (1703 -> 2154) and valve_dead_time's nested refit ends 7 % ABOVE the baseline's "
-    "cost, which a nested model cannot do at its optimum: the refit (started at the "
-    "typical magnitude) did not converge. Fix: start every nested refit also from the "
-    "parent's fit with the new parameters off, and continue any refit that ends above "
-    "its parent (the Coulomb miss of the quick tier shows the same -0.0 %)"))
 def test_two_effects_are_named_and_checked_against_each_alone():
+    """Measured on 594e5cb: round 1 named nothing, because valve_dead_time's nested
+    refit (started at the typical magnitude) ended 7 % above the baseline's cost, which
+    a nested model cannot do at its optimum. Every nested refit now also starts from
+    the parent's optimum with the effect off, and one that ends above its parent is
+    continued."""
     runs, base, _ = rc.make_case(dict(leak_rod_area=1.5e-6, valve_dead_time=8e-3), seed=6,
                                  points=POINTS, n_cycles=N_CYCLES)
     d = jbr.diagnose(runs, base=base, candidates=["rod_leakage", "valve_dead_time",

@@ -333,11 +333,13 @@ class _Workflow:
                                threads=self.threads, weights=self.w, **kw)
 
     def refit(self, spec: ModelSpec, ms: list | None = None, max_nfev: int | None = None,
-              extra_starts: Sequence[np.ndarray] = (), continuation: bool = False
-              ) -> _Fitted:
-        """Fit ``spec`` on ``ms``; with ``continuation`` every start is first fitted on
-        the first cycles of each run (as jbr.fit does), so long records cannot trap it
-        in a phase-slip minimum."""
+              extra_starts: Sequence[np.ndarray] = (), continuation: bool = False,
+              direct_starts: Sequence[np.ndarray] = ()) -> _Fitted:
+        """Fit ``spec`` on ``ms`` from its values and ``extra_starts``; with
+        ``continuation`` each of those is first fitted on the first cycles of each run
+        (as jbr.fit does), so long records cannot trap it in a phase-slip minimum.
+        ``direct_starts`` go straight to the full records (points already fitted on
+        them, such as the optimum of the model a nested one extends)."""
         ms = self.ms if ms is None else ms
         nfev = max_nfev or self.max_nfev
         starts = [np.asarray(spec.theta, float), *extra_starts]
@@ -346,7 +348,7 @@ class _Workflow:
                                starts, nfev)
             self.n_sims += n
         prob = self.problem(ms, spec.rig, spec.free)
-        best = optimise(prob, starts, nfev)
+        best = optimise(prob, [*starts, *direct_starts], nfev)
         self.n_sims += prob.n_sims
         return _Fitted(spec.with_theta(best.x), prob, best.cost)
 
@@ -576,16 +578,35 @@ class _Workflow:
         return self.judge(cur, cid, fit, new, idf, notes)
 
     def nested_refit(self, cur: _Fitted, cspec: ModelSpec, notes: list[str]) -> _Fitted:
-        """The first refit of the candidate model ``cspec`` nested in ``cur``, by
-        horizon continuation from its start and from the user's base values (the
-        baseline fit may have bent the empirical parameters to mimic the missing
-        effect)."""
+        """The first refit of the candidate model ``cspec`` nested in ``cur``.
+
+        Three starts: the effect at its typical magnitude (scaled by the score test)
+        on ``cur``'s optimum and on the user's base values (the baseline fit may have
+        bent the empirical parameters to mimic the missing effect), both by horizon
+        continuation; and ``cur``'s optimum with the effect off (its new parameters at
+        their neutral values), which reproduces ``cur``'s cost. A nested model at its
+        optimum cannot cost more than the model it extends, so a refit that ends above
+        ``cur``'s cost has not converged: it is continued from the better point, and
+        ``notes`` says so."""
+        cand = CANDIDATES[cspec.effects[-1]]
+        new = [n for n in cspec.free if n not in cur.spec.free]
         fresh = cspec.theta.copy()
         free0 = list(self.free0)
         for j, n in enumerate(cur.spec.free):
             fresh[j] = self.theta0[free0.index(n)] if n in free0 else fresh[j]
-        return self.refit(cspec, max_nfev=2 * self.max_nfev, extra_starts=[fresh],
-                          continuation=True)
+        off = (np.concatenate([cur.spec.theta, [cand.neutral[n] for n in new]])
+               if new else None)
+        fit = self.refit(cspec, max_nfev=2 * self.max_nfev, extra_starts=[fresh],
+                         continuation=True, direct_starts=[off] if off is not None else ())
+        # (the bound moves a start on it inside by a hair: a relative 1e-9 is the same cost)
+        if off is None or fit.cost <= cur.cost * (1.0 + 1e-9):
+            return fit
+        # continue from the better of the refit's end and the extended model's optimum
+        better = self.refit(fit.spec, max_nfev=2 * self.max_nfev, extra_starts=[off])
+        notes.append(f"the refit ended at cost {fit.cost:.5g}, above the {cur.cost:.5g} of "
+                     f"the model it extends: continued with {cand.id} off, to "
+                     f"{better.cost:.5g}")
+        return better if better.cost < fit.cost else fit
 
     def converge(self, cur: _Fitted, fit: _Fitted, new: tuple[str, ...], notes: list[str]
                  ) -> tuple[_Fitted, Identifiability | None]:
