@@ -93,6 +93,9 @@ void bind_kernel(py::module_& m) {
     py::list names;
     for (const auto& s : jbr::param_names()) names.append(s);
     m.attr("PARAM_NAMES") = py::tuple(names);
+    py::list effect_names;
+    for (const auto& s : jbr::effect_field_names()) effect_names.append(s);
+    m.attr("EFFECT_FIELDS") = py::tuple(effect_names);
     m.attr("N_LANES") = jbr::kLanes;
     m.attr("N_WIDE_LANES") = jbr::kWideLanes;
     m.attr("N_SMALL_LANES") = jbr::kSmallLanes;

@@ -7,6 +7,7 @@ import numpy.typing as npt
 
 __version__: str
 PARAM_NAMES: tuple[str, ...]
+EFFECT_FIELDS: tuple[str, ...]
 N_LANES: int
 N_WIDE_LANES: int
 N_SMALL_LANES: int

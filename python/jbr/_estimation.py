@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ._effects import effect_bounds, effect_scales
 from .observe import (
     CHANNELS,
     OBSERVATION_BOUNDS,
@@ -30,17 +31,14 @@ DEFAULT_FREE = ("cf", "lv", "fric_beta", "fric_alpha")
 #: physical bounds of the empirical parameters (and a few others) used by default
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "cf": (0.05, 1.5), "lv": (0.0, 10.0), "fric_beta": (0.0, 2000.0), "fric_alpha": (0.2, 3.0),
-    "leak_cross_area": (0.0, 2e-5), "leak_rod_area": (0.0, 2e-5),
-    "valve_dead_time": (0.0, 0.05), "coulomb_force": (0.0, 500.0),
-    "supply_volume": (5e-6, 5e-3), "supply_area": (1e-8, 1e-4),
+    **effect_bounds(),  # the §8 effects' fields (jbr/_effects.py)
     "k_in": (1.0, 1.6), "k_out": (1.0, 1.6), "k_vol": (1.0, 1.6),
     **OBSERVATION_BOUNDS,
 }
 # typical magnitudes: parameters are scaled by these inside the optimiser
-SCALE = {"cf": 0.8, "lv": 0.5, "fric_beta": 30.0, "fric_alpha": 1.0, "leak_cross_area": 1e-6,
-          "leak_rod_area": 1e-6, "valve_dead_time": 5e-3, "coulomb_force": 10.0,
-          "supply_volume": 2e-4, "supply_area": 5e-6, "lag": 2e-3, "time_offset": 1e-3,
-          "p_offset": 500.0, "k_in": 1.0, "k_out": 1.0, "k_vol": 1.0}
+SCALE = {"cf": 0.8, "lv": 0.5, "fric_beta": 30.0, "fric_alpha": 1.0, **effect_scales(),
+          "lag": 2e-3, "time_offset": 1e-3, "p_offset": 500.0, "k_in": 1.0, "k_out": 1.0,
+          "k_vol": 1.0}
 FINE_DT = 2e-4  # s, simulated output grid (the lag filter needs it finer than 1 ms)
 #: observation nuisances that can be fitted once per run (``per_run=``): each video has
 #: its own camera sync, and a transducer can drift between runs

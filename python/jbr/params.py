@@ -10,6 +10,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from ._effects import REGISTRY, effect_field
 from ._rig import read_rig, rig_text
 
 __all__ = [
@@ -37,15 +38,9 @@ OMEGA = (2.0 / (GAMMA + 1.0)) ** (GAMMA / (GAMMA - 1.0))  # critical pressure ra
 C1 = math.sqrt(GAMMA / R_AIR * (2.0 / (GAMMA + 1.0)) ** ((GAMMA + 1.0) / (GAMMA - 1.0)))
 C2 = math.sqrt(2.0 * GAMMA / (R_AIR * (GAMMA - 1.0)))
 
-#: The candidate effects of MODEL.md §8: id -> the Params fields that switch it on.
-EFFECTS: dict[str, tuple[str, ...]] = {
-    "cross_leakage": ("leak_cross_area",),
-    "rod_leakage": ("leak_rod_area",),
-    "valve_dead_time": ("valve_dead_time",),
-    "coulomb_friction": ("coulomb_force",),
-    "supply_droop": ("supply_volume", "supply_area"),
-    "tube_delay": ("tube_delay",),
-}
+#: The candidate effects of MODEL.md §8: id -> the Params fields that switch it on
+#: (from the effect registry, jbr/_effects.py).
+EFFECTS: dict[str, tuple[str, ...]] = {e.id: e.field_names for e in REGISTRY}
 
 
 def psig(x: Any) -> Any:
@@ -67,6 +62,15 @@ def _f(default: float, lo: float, hi: float, unit: str, doc: str, *,
        lo_open: bool = False, hi_open: bool = False) -> Any:
     return field(default=default, metadata=dict(lo=lo, hi=hi, unit=unit, doc=doc,
                                                 lo_open=lo_open, hi_open=hi_open))
+
+
+def _effect(name: str) -> Any:
+    """A §8 effect field: off by default, its range, unit and meaning from the registry."""
+    e = effect_field(name)
+    if e.kind is bool:
+        return field(default=bool(e.off), metadata=dict(unit=e.unit, doc=e.doc, effect=True))
+    return field(default=float(e.off), metadata=dict(lo=e.lo, hi=e.hi, unit=e.unit, doc=e.doc,
+                                                     lo_open=False, hi_open=False, effect=True))
 
 
 @dataclass(frozen=True)
@@ -116,15 +120,15 @@ class Params:
                       lo_open=True, hi_open=True)
     T: float = _f(293.15, 200.0, 400.0, "K", "lab temperature")
     p_atm: float = _f(101325.0, 5e4, 1.2e5, "Pa", "atmospheric pressure")
-    # candidate effects (MODEL.md §8), all off by default
-    leak_cross_area: float = _f(0.0, 0.0, 1e-4, "m^2", "cross-piston leakage area")
-    leak_rod_area: float = _f(0.0, 0.0, 1e-4, "m^2", "rod-seal leakage area")
-    valve_dead_time: float = _f(0.0, 0.0, 1.0, "s", "delay from command change to spool motion")
-    coulomb_force: float = _f(0.0, 0.0, 1e5, "N", "Coulomb friction force")
-    supply_volume: float = _f(0.0, 0.0, 10.0, "m^3", "feed volume between regulator and valve")
-    supply_area: float = _f(0.0, 0.0, 1e-2, "m^2", "regulator refill orifice area")
-    tube_delay: bool = field(default=False, metadata=dict(
-        unit="-", doc="delay valve flow by the sound-speed transit tube_l/c"))
+    # candidate effects (MODEL.md §8), all off by default; one entry each in the effect
+    # registry (jbr/_effects.py), which holds their ranges, checks and fit settings
+    leak_cross_area: float = _effect("leak_cross_area")
+    leak_rod_area: float = _effect("leak_rod_area")
+    valve_dead_time: float = _effect("valve_dead_time")
+    coulomb_force: float = _effect("coulomb_force")
+    supply_volume: float = _effect("supply_volume")
+    supply_area: float = _effect("supply_area")
+    tube_delay: bool = _effect("tube_delay")
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -153,13 +157,9 @@ class Params:
             raise ValueError(
                 f"r_lin={self.r_lin!r}: must lie in ({b:.6g}, 1], above the critical "
                 f"pressure ratio of the {self.flow_law!r} law")
-        if self.leak_cross_area >= a_l:
-            raise ValueError(f"leak_cross_area={self.leak_cross_area!r}: must be below the "
-                             f"bore area {a_l:.4g} m^2")
-        if (self.supply_volume > 0) != (self.supply_area > 0):
-            raise ValueError(
-                f"supply_volume={self.supply_volume!r}, supply_area={self.supply_area!r}: "
-                "supply droop needs both > 0 (or both 0 to switch it off)")
+        for effect in REGISTRY:
+            if effect.check is not None:
+                effect.check(self)
 
     # ------------------------------------------------------------------ helpers
     def replace(self, **changes: Any) -> Params:
@@ -235,6 +235,11 @@ class Params:
 
 FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params))
 FIELDS = {f.name: f for f in fields(Params)}
+# every registry field is a Params field declared with _effect, and no other is
+_declared = {f.name for f in fields(Params) if f.metadata.get("effect")}
+if _declared != {n for e in REGISTRY for n in e.field_names}:  # pragma: no cover
+    raise ImportError(f"Params effect fields {sorted(_declared)} differ from the effect "
+                      "registry (jbr/_effects.py)")
 
 
 def field_info(name: str) -> dict[str, Any]:

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import _core
+from ._effects import REGISTRY
 from .params import FIELD_NAMES, GAMMA, PSI, R_AIR, Params
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -244,6 +245,8 @@ def pack_params(params: Sequence[Params]) -> np.ndarray:
 
 
 assert set(_core.PARAM_NAMES) == set(FIELD_NAMES), "kernel and Params fields differ"
+assert set(_core.EFFECT_FIELDS) == {n for e in REGISTRY for n in e.field_names}, (
+    "the kernel's effect table (JBR_EFFECT_FIELDS) and the registry (jbr/_effects.py) differ")
 
 
 def stable_dt_limit(p: Params) -> tuple[float, str]:
