@@ -62,6 +62,7 @@ py::dict run_batch(const Params2D& params, double dt, long sample_every, const L
     out["event_offset"] = to_numpy(std::move(res.event_offset));
     out["n_substeps"] = to_numpy(std::move(res.n_substeps));
     out["n_contact_splits"] = to_numpy(std::move(res.n_contact_splits));
+    out["n_switch_splits"] = to_numpy(std::move(res.n_switch_splits));
     return out;
 }
 

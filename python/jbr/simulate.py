@@ -31,12 +31,14 @@ __all__ = [
 
 #: The default RK4 step, s: every function that integrates takes its ``dt`` from here.
 #: Chosen from the measured error against the independent reference (SciPy at rtol
-#: 1e-11, 13 cycles of every tests/test_independent.py case, steps landing on the valve
-#: law's kinks): at 2.5e-5 s the worst case is 3.2 µm / 26 Pa (Coulomb friction), no
-#: worse than 2e-5 s (4.4 µm / 19 Pa, all effects); at 3.125e-5 s it is 10 µm. Larger
-#: steps lose to the state-dependent kinks (r_lin tail, Re = 2300, stop exits),
-#: bench/RESULTS.md (engine).
-DEFAULT_DT = 2.5e-5
+#: 1e-11, 13 cycles of every tests/test_independent.py case): at 5e-5 s every case is
+#: within 1 µm and 50 Pa (bench/RESULTS.md, engine); at 1e-4 s four are not (Coulomb
+#: friction, whose tanh(v/v_eps) turns over in tens of µs at a reversal, 7 µm; the
+#: tube delay and all effects 1.2-1.4 µm; ISO 6358 with leaks 1.5 µm). The step plan
+#: (MODEL.md §7) lands on the valve law's kinks, graded toward each port opening, and
+#: cuts a step where a switch of the RHS changes sign (Re = 2300, the k_in/k_out flow
+#: reversal, the r_lin tail, choking, the stop's release) or the piston enters a stop.
+DEFAULT_DT = 5e-5
 
 class SimulationError(RuntimeError):
     """A run blew up numerically: its state became non-finite or a pressure
@@ -352,7 +354,7 @@ def simulate_batch(
         one cycle past the ``n_cycles`` whose metrics are taken, so the acceleration
         filter's edge fit never touches a measured cycle (MODEL.md §9).
     dt : float
-        RK4 step, s (default ``DEFAULT_DT`` = 2.5e-5; steps are cut at the valve law's
+        RK4 step, s (default ``DEFAULT_DT`` = 5e-5; steps are cut at the valve law's
         known kinks, MODEL.md §7).
     sample_dt : float
         Output interval, s; a whole multiple of ``dt`` (default 1e-3 = 1000 fps).
@@ -452,7 +454,8 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
         n_grid = (n - 1) * round(sample_dt / dt)
         plan = {"dt": dt, "grid_steps": n_grid,
                 "kink_substeps": int(raw["n_substeps"][i]),
-                "contact_splits": int(raw["n_contact_splits"][i])}
+                "contact_splits": int(raw["n_contact_splits"][i]),
+                "switch_splits": int(raw["n_switch_splits"][i])}
         droop = p.supply_volume > 0 and p.supply_area > 0
         runs.append(Trajectory(
             t=ch["t"], z=ch["z"], v=ch["v"], a=ch["a"], p_lower=ch["p_lower"],
@@ -486,7 +489,7 @@ def simulate(
         Simulated time, s; default ``(n_cycles + 1) / params.frequency``: the cycles
         the metrics take and one more, unmeasured (MODEL.md §9).
     dt : float
-        RK4 step, s (default ``DEFAULT_DT`` = 2.5e-5; checked against a stability
+        RK4 step, s (default ``DEFAULT_DT`` = 5e-5; checked against a stability
         estimate).
     sample_dt : float
         Output interval, s (a whole multiple of dt; default 1e-3).

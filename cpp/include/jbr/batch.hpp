@@ -16,7 +16,7 @@ namespace jbr {
 struct BatchSpec {
     const double* params = nullptr;  // n_runs × kNumParams, row-major
     long n_runs = 0;
-    double dt = 2.5e-5;               // s (python/jbr/simulate.py DEFAULT_DT)
+    double dt = 5e-5;                 // s (python/jbr/simulate.py DEFAULT_DT)
     long sample_every = 50;           // steps per output sample
     const long* n_samples = nullptr;  // per run, ≥ 1
     int threads = 0;                  // 0 = all hardware threads
@@ -35,6 +35,7 @@ struct BatchResult {
     std::vector<long> event_offset;      // start of run i in events
     std::vector<long> n_substeps;        // per run: sub-steps landing on valve kinks
     std::vector<long> n_contact_splits;  // per run: steps split at a stop entry
+    std::vector<long> n_switch_splits;   // per run: steps cut at a switch of the RHS
 };
 
 // Validates the spec (std::invalid_argument) and allocates the result.

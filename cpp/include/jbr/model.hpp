@@ -178,11 +178,56 @@ inline void set_valve_lane(ValveLanes<W>& vl, int l, double x, const ValveState&
     vl.x[l] = x;
 }
 
+// §7 state-dependent switches of the RHS: where one of these changes sign, the RHS or
+// its derivative jumps, and a step across it loses RK4's order (rk4.hpp cuts the step
+// there). A switch that cannot change sign for a lane is held at +1.
+enum Switch : int {
+    kSwReL = 0,  // tube Re − 2300, lower / upper (R_t laminar → Blasius: φ jumps)
+    kSwReU,      //
+    kSwGL,       // net chamber inflow, lower / upper (k_in ↔ k_out, where they differ)
+    kSwGU,       //
+    kSwLinL,     // valve r − r_lin, lower / upper (ψ's linear tail begins)
+    kSwLinU,     //
+    kSwChokeL,   // valve r − b, lower / upper (choked ↔ subsonic)
+    kSwChokeU,   //
+    kSwStop,     // the stop force's clamp at 0 while in contact (leaving the stop)
+    kNumSwitches
+};
+template <int W>
+using SwitchValues = std::array<Vec<W>, kNumSwitches>;
+
 template <int W>
 struct Deriv {
     std::array<Vec<W>, kNumStates> dy;
     Vec<W> gvl, gvu;  // valve flows into each chamber before attenuation, kg/s
 };
+
+// The switch values of the RHS at one state (see Switch); gl/gu the flows the tube sees,
+// g_l/g_u the net chamber inflows, r_l/r_u the valve pressure ratios.
+template <int W>
+inline void switches(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
+                     const ValveLanes<W>& vs, const Vec<W>& gl, const Vec<W>& gu, const Vec<W>& g_l,
+                     const Vec<W>& g_u, const Vec<W>& r_l, const Vec<W>& r_u, SwitchValues<W>& sw) {
+    const Vec<W> one = Vec<W>::Ones();
+    sw[kSwReL] = c.re_k * gl.abs() - 2300.0;
+    sw[kSwReU] = c.re_k * gu.abs() - 2300.0;
+    const auto differ = c.k_in != c.k_out;
+    sw[kSwGL] = differ.select(g_l, one);
+    sw[kSwGU] = differ.select(g_u, one);
+    const auto open_l = vs.cal > 0.0, open_u = vs.cau > 0.0;
+    sw[kSwLinL] = (open_l && c.tab.r_lin < 1.0).select(r_l - c.tab.r_lin, one);
+    sw[kSwLinU] = (open_u && c.tab.r_lin < 1.0).select(r_u - c.tab.r_lin, one);
+    sw[kSwChokeL] = open_l.select(r_l - c.tab.b, one);
+    sw[kSwChokeU] = open_u.select(r_u - c.tab.b, one);
+    // in contact the unclamped force −k z − c v (bottom) or k (z − stroke) + c v (top) is
+    // positive while the stop pushes; free flight is −1, so the entry (split separately)
+    // is no sign change here and only the release is
+    const Vec<W>& z = y[S_Z];
+    const Vec<W>& v = y[S_V];
+    const Vec<W> bottom = -c.stop_k * z - c.stop_c * v;
+    const Vec<W> top = c.stop_k * (z - c.stroke) + c.stop_c * v;
+    sw[kSwStop] = (z < 0.0).select(bottom, (z > c.stroke).select(top, -one));
+}
 
 // RHS of the model. gdl/gdu: the delayed valve flows G_v(t − τ) (used by lanes with the
 // tube_delay effect on; ignored elsewhere). contact: the end-stop branch per lane
@@ -190,7 +235,7 @@ struct Deriv {
 template <int W>
 inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
                 const ValveLanes<W>& vs, const Vec<W>& gdl, const Vec<W>& gdu,
-                const Vec<W>& contact, Deriv<W>& out) {
+                const Vec<W>& contact, Deriv<W>& out, SwitchValues<W>* sw = nullptr) {
     const Vec<W>& z = y[S_Z];
     const Vec<W>& v = y[S_V];
     const Vec<W>& pl = y[S_PL];
@@ -208,8 +253,11 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     const Vec<W> far_u = vs.wu * ps + (1.0 - vs.wu) * c.p_atm;
     const Vec<W> inv_far_l = vs.wl * inv_ps + (1.0 - vs.wl) * c.inv_p_atm;
     const Vec<W> inv_far_u = vs.wu * inv_ps + (1.0 - vs.wu) * c.inv_p_atm;
-    out.gvl = -valve_flow_block<W>(pl, inv_pl, far_l, inv_far_l, vs.cal, c.inv_sqrt_t, c.tab);
-    out.gvu = -valve_flow_block<W>(pu, inv_pu, far_u, inv_far_u, vs.cau, c.inv_sqrt_t, c.tab);
+    Vec<W> r_l, r_u;
+    out.gvl = -valve_flow_block<W>(pl, inv_pl, far_l, inv_far_l, vs.cal, c.inv_sqrt_t, c.tab,
+                                   sw ? &r_l : nullptr);
+    out.gvu = -valve_flow_block<W>(pu, inv_pu, far_u, inv_far_u, vs.cau, c.inv_sqrt_t, c.tab,
+                                   sw ? &r_u : nullptr);
 
     // §5 tube attenuation, §8 tube_delay: G_ch(t) = φ·G_v(t − τ)
     Vec<W> gl = out.gvl, gu = out.gvu;
@@ -257,6 +305,7 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     const Vec<W> fs = stop_force<W>(z, v, c.stop_k, c.stop_c, c.stroke, contact);
     out.dy[S_Z] = v;
     out.dy[S_V] = (pl * c.a_l - pu * c.a_u - c.p_atm * c.a_r - ff + fs) * c.inv_m - kG;
+    if (sw) switches<W>(c, y, vs, gl, gu, g_l, g_u, r_l, r_u, *sw);
 }
 
 }  // namespace jbr

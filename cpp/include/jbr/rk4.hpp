@@ -36,7 +36,11 @@ struct RunSink {
     std::vector<StopEvent> events;
     long n_substeps = 0;        // sub-steps of steps cut at valve kinks (§7 step plan)
     long n_contact_splits = 0;  // (sub-)steps split at a stop entry
+    long n_switch_splits = 0;   // steps cut where a switch of the RHS changes sign
 };
+
+// Illinois iterations locating the tube's Re = 2300 switch inside a step (rk4.hpp).
+constexpr int kRefineIterations = 3;
 
 template <int W>
 class BlockIntegrator {
@@ -64,7 +68,8 @@ class BlockIntegrator {
         // §7: the instants the valve law has kinks, known in advance; steps land on them
         for (int l = 0; l < W; ++l) {
             const RunConst& r = *runs[l];
-            kinks_[l] = KinkStream(spool_[l], valve_kink_positions(r.valve, r.travel));
+            kinks_[l] = RunKinks(spool_[l], valve_kink_positions(r.valve, r.travel), dt_,
+                                 r.delay != 0.0 ? r.tau : 0.0);
         }
     }
 
@@ -93,13 +98,14 @@ class BlockIntegrator {
         }
         ValveLanes<W> v0, vh, vn;
         valve_at(0.0, v0);
-        Deriv<W> k1;
+        Deriv<W> k1, kn;
+        SwitchValues<W> sw0, sw1;  // the RHS switches at the step's start and end
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
         const Vec<W> auto_mode = Vec<W>::Zero();
+        delayed_lanes(Vec<W>::Zero(), gdl, gdu);
+        rhs<W>(c_, y, v0, gdl, gdu, auto_mode, k1, &sw0);
         for (long n = 0;; ++n) {
             const double t = static_cast<double>(n) * dt_;
-            delayed_lanes(Vec<W>::Constant(t), gdl, gdu);
-            rhs<W>(c_, y, v0, gdl, gdu, auto_mode, k1);
             if (c_.any_delay) {
                 for (int l = 0; l < W; ++l) {
                     hl_.store(n, l, k1.gvl[l]);
@@ -119,14 +125,25 @@ class BlockIntegrator {
             bool any_kink = false;
             const double eps = 1e-6 * dt_;  // a kink this close to the grid is on it
             for (int l = 0; l < W; ++l) {
-                KinkStream& ks = kinks_[l];
+                RunKinks& ks = kinks_[l];
                 while (ks.peek() <= t + eps) ks.pop();
                 kinked[l] = alive[l] && ks.peek() < tn - eps;
                 plain[l] = alive[l] && !kinked[l];
                 any_kink = any_kink || kinked[l];
             }
-            split_contacts(y, Vec<W>::Constant(t), Vec<W>::Constant(tn), yt, spool_at_t, plain);
+            std::array<bool, W> entered{};
+            split_contacts(y, Vec<W>::Constant(t), Vec<W>::Constant(tn), yt, spool_at_t, plain,
+                           &entered);
             if (any_kink) segmented_step(t, tn, y, yt, spool_at_t, kinked);
+            // the RHS at the step's end is the next step's first stage; where one of its
+            // switches changed sign across a plain step, the step is redone, cut there
+            delayed_lanes(Vec<W>::Constant(tn), gdl, gdu);
+            rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, &sw1);
+            std::array<bool, W> crossed{};
+            if (crossings(plain, entered, sw0, sw1, crossed)) {
+                split_switches(t, tn, y, yt, spool_at_t, crossed, sw0, sw1);
+                rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, &sw1);
+            }
             record_exits(t, y, yt, alive);
             bool any_alive = false;
             // x·0 is 0 for a finite x and NaN otherwise: one vector pass for all states
@@ -145,18 +162,25 @@ class BlockIntegrator {
             }
             if (!any_alive) break;
             v0 = vn;
+            k1 = kn;
+            sw0 = sw1;
         }
     }
 
  private:
     // Where a lane's piston enters an end stop during its step from t0 to t1 (y0 → y1;
     // the damping term makes the stop force jump there), redo that lane's step as two
-    // RK4 sub-steps split at the crossing (located by linear interpolation of z): free up
-    // to it, in contact after it. The result is then continuous in the parameters, and
-    // the integrator keeps its accuracy across impacts. Other lanes keep their step.
+    // RK4 sub-steps split at the crossing: free up to it, in contact after it. The
+    // crossing is located on a free-flight step over the whole interval (the step that
+    // found the entry felt the stop force at its later stages, so its end is not the
+    // smooth motion the interpolant assumes: at dt = 1e-4 that misplaced the split by
+    // microseconds and the jump c·|v| turned it into 0.3 mm/s of velocity). The result
+    // is then continuous in the parameters, and the integrator keeps its accuracy
+    // across impacts. Other lanes keep their step.
     void split_contacts(const std::array<Vec<W>, kNumStates>& y0, const Vec<W>& t0,
                         const Vec<W>& t1, std::array<Vec<W>, kNumStates>& y1,
-                        const std::array<Spool, W>& spool_at_t, const std::array<bool, W>& lanes) {
+                        const std::array<Spool, W>& spool_at_t, const std::array<bool, W>& lanes,
+                        std::array<bool, W>* entered = nullptr) {
         // no lane ends the step beyond a stop: nothing can have entered one
         if (y1[S_Z].minCoeff() >= 0.0 && (y1[S_Z] - c_.stroke).maxCoeff() <= 0.0) return;
         const Vec<W> h = t1 - t0;
@@ -168,13 +192,23 @@ class BlockIntegrator {
             const bool bottom = z0 >= 0.0 && z1 < 0.0;
             const bool upper = z0 <= top && z1 > top;
             if (!lanes[l] || !(bottom || upper) || !std::isfinite(z1)) continue;
-            const double theta =
-                crossing(z0, z1, y0[S_V][l] * h[l], y1[S_V][l] * h[l], bottom ? 0.0 : top);
-            h1[l] = theta * h[l];
             mode1[l] = kContactFree;
             mode2[l] = bottom ? kContactBottom : kContactTop;
             split[l] = any = true;
+            if (entered) (*entered)[l] = true;
             if (sinks_[l]) ++sinks_[l]->n_contact_splits;
+        }
+        if (!any) return;
+        std::array<Vec<W>, kNumStates> yf;
+        spool_ = spool_at_t;  // the spool law is replayed from t, lane by lane
+        substep(y0, t0, h, t1, mode1, yf);
+        for (int l = 0; l < W; ++l) {
+            if (!split[l]) continue;
+            const double level = mode2[l] == kContactBottom ? 0.0 : c_.stroke[l];
+            const double z0 = y0[S_Z][l], d0 = y0[S_V][l] * h[l];
+            const bool free_crosses = (z0 - level) * (yf[S_Z][l] - level) <= 0.0;
+            const auto& ye = free_crosses ? yf : y1;  // free flight always goes further
+            h1[l] = crossing(z0, ye[S_Z][l], d0, ye[S_V][l] * h[l], level) * h[l];
         }
         if (!any) return;
         spool_ = spool_at_t;  // the spool law is replayed from t, lane by lane
@@ -225,6 +259,107 @@ class BlockIntegrator {
         return std::clamp(s, 0.0, 1.0);
     }
 
+    // Lanes whose plain step (no valve kink, no stop entry) saw a switch of the RHS change
+    // sign between its start (sw0) and end (sw1); true if there is any.
+    bool crossings(const std::array<bool, W>& plain, const std::array<bool, W>& entered,
+                   const SwitchValues<W>& sw0, const SwitchValues<W>& sw1,
+                   std::array<bool, W>& crossed) const {
+        bool any = false;
+        for (int l = 0; l < W; ++l) {
+            if (!plain[l] || entered[l]) continue;
+            for (int j = 0; j < kNumSwitches && !crossed[l]; ++j)
+                crossed[l] = (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0);
+            any = any || crossed[l];
+        }
+        return any;
+    }
+
+    // Redo the step of each crossed lane as two RK4 sub-steps cut where its first switch
+    // changes sign. The instant is the root of the switch along the step: linear
+    // interpolation between the ends for a kink of the RHS (an error of O(h²) in the
+    // instant costs O(h⁴) there), refined by Illinois regula falsi on sub-steps for the
+    // tube's Re switch, where the RHS itself jumps. Other lanes keep their step.
+    void split_switches(double t, double tn, const std::array<Vec<W>, kNumStates>& y,
+                        std::array<Vec<W>, kNumStates>& yt, const std::array<Spool, W>& spool_at_t,
+                        const std::array<bool, W>& lanes, const SwitchValues<W>& sw0,
+                        const SwitchValues<W>& sw1) {
+        Vec<W> th = Vec<W>::Ones(), lo = Vec<W>::Zero(), hi = Vec<W>::Ones();
+        Vec<W> slo = Vec<W>::Ones(), shi = -Vec<W>::Ones();
+        std::array<int, W> which{};
+        std::array<bool, W> refine{};
+        bool any_refine = false;
+        for (int l = 0; l < W; ++l) {
+            if (!lanes[l]) continue;
+            double best = 2.0;
+            for (int j = 0; j < kNumSwitches; ++j) {
+                const double a = sw0[j][l], b = sw1[j][l];
+                if ((a > 0.0) == (b > 0.0)) continue;
+                const double f = a / (a - b);
+                if (f < best) {
+                    best = f;
+                    which[l] = j;
+                }
+            }
+            th[l] = std::clamp(best, 1e-6, 1.0 - 1e-6);
+            slo[l] = sw0[which[l]][l];
+            shi[l] = sw1[which[l]][l];
+            refine[l] = which[l] == kSwReL || which[l] == kSwReU;
+            any_refine = any_refine || refine[l];
+            if (sinks_[l]) ++sinks_[l]->n_switch_splits;
+        }
+        const Vec<W> t0 = Vec<W>::Constant(t), h = Vec<W>::Constant(tn - t);
+        const Vec<W> auto_mode = Vec<W>::Zero();
+        std::array<Vec<W>, kNumStates> ya, yb;
+        auto cut = [&]() {  // the first sub-step's length per lane (full for other lanes)
+            Vec<W> h1 = h;
+            for (int l = 0; l < W; ++l)
+                if (lanes[l]) h1[l] = th[l] * h[l];
+            return h1;
+        };
+        int side[W] = {};
+        for (int it = 0; any_refine && it < kRefineIterations; ++it) {
+            spool_ = spool_at_t;
+            const Vec<W> h1 = cut(), tm = t0 + h1;
+            substep(y, t0, h1, tm, auto_mode, ya);
+            ValveLanes<W> vm;
+            valve_at_lanes(tm, vm);
+            Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
+            delayed_lanes(tm, gdl, gdu, kLeft);
+            Deriv<W> km;
+            SwitchValues<W> swm;
+            rhs<W>(c_, ya, vm, gdl, gdu, auto_mode, km, &swm);
+            for (int l = 0; l < W; ++l) {
+                if (!refine[l]) continue;
+                const double s = swm[which[l]][l];
+                if (s == 0.0) {
+                    lo[l] = hi[l] = th[l];
+                    continue;
+                }
+                if ((s > 0.0) == (slo[l] > 0.0)) {
+                    lo[l] = th[l];
+                    slo[l] = s;
+                    if (side[l] == -1) shi[l] *= 0.5;  // Illinois: the stale end is halved
+                    side[l] = -1;
+                } else {
+                    hi[l] = th[l];
+                    shi[l] = s;
+                    if (side[l] == 1) slo[l] *= 0.5;
+                    side[l] = 1;
+                }
+                if (hi[l] > lo[l])
+                    th[l] = std::clamp(lo[l] + (hi[l] - lo[l]) * slo[l] / (slo[l] - shi[l]), lo[l],
+                                       hi[l]);
+            }
+        }
+        spool_ = spool_at_t;
+        const Vec<W> h1 = cut(), tm = t0 + h1;
+        substep(y, t0, h1, tm, auto_mode, ya);
+        substep(ya, tm, h - h1, Vec<W>::Constant(tn), auto_mode, yb);
+        for (int l = 0; l < W; ++l)
+            if (lanes[l])
+                for (int s = 0; s < kNumStates; ++s) yt[s][l] = yb[s][l];
+    }
+
     // §7: a lane whose step from t to tn contains instants where the valve law has a
     // kink (kinks_) takes it as a chain of RK4 sub-steps that land on each of them, each
     // sub-step split again where the piston enters a stop. Other lanes keep their step.
@@ -240,7 +375,7 @@ class BlockIntegrator {
             Vec<W> t1 = Vec<W>::Constant(tn);
             for (int l = 0; l < W; ++l) {
                 if (!todo[l]) continue;
-                KinkStream& ks = kinks_[l];  // the kinks inside the step are used up here
+                RunKinks& ks = kinks_[l];  // the kinks inside the step are used up here
                 if (ks.peek() < tn - eps) {
                     t1[l] = ks.peek();
                     ks.pop();
@@ -308,7 +443,7 @@ class BlockIntegrator {
         upd(0.5 * h, k2);
         rhs<W>(c_, ys, vb, gdl, gdu, mode, k3);
         upd(h, k3);
-        delayed_lanes(tc, gdl, gdu);
+        delayed_lanes(tc, gdl, gdu, kLeft);
         rhs<W>(c_, ys, vc, gdl, gdu, mode, k4);
         const Vec<W> h6 = h / 6.0;
         for (int s = 0; s < kNumStates; ++s) {
@@ -339,11 +474,15 @@ class BlockIntegrator {
         for (int l = 0; l < W; ++l) valve_lane(l, t[l], out);
     }
 
-    void delayed_lanes(const Vec<W>& t, Vec<W>& gdl, Vec<W>& gdu) const {
+    // The delayed flows at t per lane. The delayed flow jumps at t = tau (0 before, the
+    // flow of t = 0 after; a step lands there): a stage at the end of a step takes the
+    // value from the left (kLeft), every other stage from the right.
+    static constexpr bool kLeft = true;
+    void delayed_lanes(const Vec<W>& t, Vec<W>& gdl, Vec<W>& gdu, bool left = false) const {
         if (!c_.any_delay) return;
         for (int l = 0; l < W; ++l) {
-            gdl[l] = hl_.at(l, t[l], c_.tau[l], dt_);
-            gdu[l] = hu_.at(l, t[l], c_.tau[l], dt_);
+            gdl[l] = hl_.at(l, t[l], c_.tau[l], dt_, left);
+            gdu[l] = hu_.at(l, t[l], c_.tau[l], dt_, left);
         }
     }
 
@@ -428,8 +567,8 @@ class BlockIntegrator {
     std::array<bool, W> cached_{};
     std::array<ValveState, W> last_state_{};
     FlowHistory<W> hl_, hu_;
-    std::array<KinkStream, W> kinks_{};  // valve kink instants per lane, s
-    std::array<int, W> leader_{};        // first lane with the same valve law
+    std::array<RunKinks, W> kinks_{};  // valve kink instants per lane, s
+    std::array<int, W> leader_{};      // first lane with the same valve law
 };
 
 }  // namespace jbr

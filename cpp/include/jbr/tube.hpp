@@ -46,10 +46,11 @@ struct FlowHistory {
         buf.assign(static_cast<size_t>(cap) * W, 0.0);
     }
     void store(long n, int lane, double g) { buf[lane * cap + n % cap] = g; }
-    // value at time t − tau, dt the step; requires tau ≥ dt (checked upstream)
-    double at(int lane, double t, double tau, double dt) const {
+    // value at time t − tau, dt the step; requires tau ≥ dt (checked upstream). At
+    // t = tau exactly, left = true gives the limit from before (0).
+    double at(int lane, double t, double tau, double dt, bool left = false) const {
         const double q = (t - tau) / dt;
-        if (q < 0.0) return 0.0;
+        if (q < 0.0 || (left && q == 0.0)) return 0.0;
         const long j = static_cast<long>(q);
         const double f = q - static_cast<double>(j);
         const double* b = &buf[lane * cap];

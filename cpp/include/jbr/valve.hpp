@@ -191,8 +191,14 @@ inline std::vector<double> valve_kink_positions(const ValveGeometry& g, double t
 class KinkStream {
  public:
     KinkStream() = default;
-    KinkStream(const Spool& proto, std::vector<double> positions)
-        : sp_(proto), xk_(std::move(positions)) {
+    // grade > 0 (the step, s): around every breakpoint crossing also the instants
+    // ±grade·2^-j, j = 1…4. Where a passage opens or closes, its segment area grows as
+    // h^1.5 (eq. 3-11), so the RHS is not smooth at the crossing itself: a full RK4 step
+    // next to it errs as dt^2.5; steps graded toward the crossing shrink that to the
+    // first sub-step's (dt/16)^2.5 (at dt = 1e-4 the default rig went from 2.1 µm to
+    // 0.16 µm over 13 cycles, bench/RESULTS.md engine section).
+    KinkStream(const Spool& proto, std::vector<double> positions, double grade = 0.0)
+        : sp_(proto), xk_(std::move(positions)), grade_(grade) {
         if (!(sp_.a_s > 0.0)) k_ = -1;  // no motion law: no kinks
         refill();
     }
@@ -222,7 +228,13 @@ class KinkStream {
                 const bool ahead = sp_.dir > 0 ? (b > x0 && b < target) : (b < x0 && b > target);
                 if (!ahead) continue;
                 const double tb = s0 + std::sqrt(2.0 * std::abs(b - x0) / sp_.a_s);
-                if (tb < s1 && tb < t_stop) buf_.push_back(tb);
+                if (!(tb < s1 && tb < t_stop)) continue;
+                buf_.push_back(tb);
+                for (int j = 1; grade_ > 0.0 && j <= 4; ++j) {
+                    const double d = grade_ * std::ldexp(1.0, -j);
+                    if (tb - d > s0) buf_.push_back(tb - d);
+                    if (tb + d < std::min(s1, t_stop)) buf_.push_back(tb + d);
+                }
             }
         }
         std::sort(buf_.begin(), buf_.end());
@@ -230,9 +242,43 @@ class KinkStream {
     }
     Spool sp_;
     std::vector<double> xk_;
+    double grade_ = 0.0;
     std::vector<double> buf_;
     size_t i_ = 0;
     long k_ = 0;
+};
+
+// The instants known in advance at which a run's RHS has a kink or a jump, in time
+// order: the valve law's (KinkStream) and, with the tube delay of §8 (tau > 0), the
+// same instants tau later, where the delayed flow G_v(t − tau) has them, and tau itself,
+// where the delayed flow starts from 0 with the flow of t = 0 (a jump).
+class RunKinks {
+ public:
+    RunKinks() = default;
+    RunKinks(const Spool& proto, const std::vector<double>& xk, double grade, double tau)
+        : now_(proto, xk, grade) {
+        if (tau > 0.0) {
+            Spool later = proto;
+            later.dead += tau;
+            late_ = KinkStream(later, xk, grade);
+            start_ = tau;
+        }
+    }
+    double peek() const { return std::min({now_.peek(), late_.peek(), start_}); }
+    void pop() {
+        const double p = peek();
+        if (start_ == p)
+            start_ = kInf;
+        else if (now_.peek() == p)
+            now_.pop();
+        else
+            late_.pop();
+    }
+
+ private:
+    static constexpr double kInf = std::numeric_limits<double>::infinity();
+    KinkStream now_, late_;
+    double start_ = kInf;
 };
 
 // Every kink instant of KinkStream in [0, t_end] (for tests and the step-plan metadata).
