@@ -38,19 +38,16 @@ inline Vec<W> mass_flow_block(const Vec<W>& p1, const Vec<W>& p2, const Vec<W>& 
 
 // The valve flow G(p_ch → p_far) of one chamber, with the reciprocals of both
 // pressures given (shared with the rest of the RHS, so no division here), kg/s.
-// ratio (optional): the pressure ratio r = p_down / p_up the flow law was evaluated at.
 template <int W>
 inline Vec<W> valve_flow_block(const Vec<W>& p_ch, const Vec<W>& inv_ch, const Vec<W>& p_far,
                                const Vec<W>& inv_far, const Vec<W>& cf_area,
-                               const Vec<W>& inv_sqrt_t, const TableLanes<W>& t,
-                               Vec<W>* ratio = nullptr) {
+                               const Vec<W>& inv_sqrt_t, const TableLanes<W>& t) {
     const double c1 = kC1;
     Vec<W> g;
     for (int l = 0; l < W; ++l) {
         const bool out = p_ch[l] >= p_far[l];
         const double pu = out ? p_ch[l] : p_far[l];
         const double r = out ? p_far[l] * inv_ch[l] : p_ch[l] * inv_far[l];
-        if (ratio) (*ratio)[l] = r;
         const double psi =
             FlowTable::table_lookup(r, t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l], t.b[l],
                                     t.r_lin[l], t.tail_k[l], t.data + t.off[l], c1);

@@ -211,14 +211,15 @@ inline void switches(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates
     const Vec<W> one = Vec<W>::Ones();
     sw[kSwReL] = c.re_k * gl.abs() - 2300.0;
     sw[kSwReU] = c.re_k * gu.abs() - 2300.0;
-    const auto differ = c.k_in != c.k_out;
-    sw[kSwGL] = differ.select(g_l, one);
-    sw[kSwGU] = differ.select(g_u, one);
-    const auto open_l = vs.cal > 0.0, open_u = vs.cau > 0.0;
-    sw[kSwLinL] = (open_l && c.tab.r_lin < 1.0).select(r_l - c.tab.r_lin, one);
-    sw[kSwLinU] = (open_u && c.tab.r_lin < 1.0).select(r_u - c.tab.r_lin, one);
-    sw[kSwChokeL] = open_l.select(r_l - c.tab.b, one);
-    sw[kSwChokeU] = open_u.select(r_u - c.tab.b, one);
+    sw[kSwGL] = (c.k_in != c.k_out).select(g_l, one);
+    sw[kSwGU] = (c.k_in != c.k_out).select(g_u, one);
+    // r − r_lin where the passage is open and the table has a tail (r_lin < 1), else +1
+    const Vec<W> tail_l = (vs.cal > 0.0).select(c.tab.r_lin, 2.0 * one);
+    const Vec<W> tail_u = (vs.cau > 0.0).select(c.tab.r_lin, 2.0 * one);
+    sw[kSwLinL] = (tail_l < 1.0).select(r_l - c.tab.r_lin, one);
+    sw[kSwLinU] = (tail_u < 1.0).select(r_u - c.tab.r_lin, one);
+    sw[kSwChokeL] = (vs.cal > 0.0).select(r_l - c.tab.b, one);
+    sw[kSwChokeU] = (vs.cau > 0.0).select(r_u - c.tab.b, one);
     // in contact the unclamped force −k z − c v (bottom) or k (z − stroke) + c v (top) is
     // positive while the stop pushes; free flight is −1, so the entry (split separately)
     // is no sign change here and only the release is
@@ -253,11 +254,8 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     const Vec<W> far_u = vs.wu * ps + (1.0 - vs.wu) * c.p_atm;
     const Vec<W> inv_far_l = vs.wl * inv_ps + (1.0 - vs.wl) * c.inv_p_atm;
     const Vec<W> inv_far_u = vs.wu * inv_ps + (1.0 - vs.wu) * c.inv_p_atm;
-    Vec<W> r_l, r_u;
-    out.gvl = -valve_flow_block<W>(pl, inv_pl, far_l, inv_far_l, vs.cal, c.inv_sqrt_t, c.tab,
-                                   sw ? &r_l : nullptr);
-    out.gvu = -valve_flow_block<W>(pu, inv_pu, far_u, inv_far_u, vs.cau, c.inv_sqrt_t, c.tab,
-                                   sw ? &r_u : nullptr);
+    out.gvl = -valve_flow_block<W>(pl, inv_pl, far_l, inv_far_l, vs.cal, c.inv_sqrt_t, c.tab);
+    out.gvu = -valve_flow_block<W>(pu, inv_pu, far_u, inv_far_u, vs.cau, c.inv_sqrt_t, c.tab);
 
     // §5 tube attenuation, §8 tube_delay: G_ch(t) = φ·G_v(t − τ)
     Vec<W> gl = out.gvl, gu = out.gvu;
@@ -305,7 +303,11 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     const Vec<W> fs = stop_force<W>(z, v, c.stop_k, c.stop_c, c.stroke, contact);
     out.dy[S_Z] = v;
     out.dy[S_V] = (pl * c.a_l - pu * c.a_u - c.p_atm * c.a_r - ff + fs) * c.inv_m - kG;
-    if (sw) switches<W>(c, y, vs, gl, gu, g_l, g_u, r_l, r_u, *sw);
+    if (sw) {  // the valve's pressure ratios again, apart: the flow loop stays vectorised
+        const Vec<W> r_l = (pl >= far_l).select(far_l * inv_pl, pl * inv_far_l);
+        const Vec<W> r_u = (pu >= far_u).select(far_u * inv_pu, pu * inv_far_u);
+        switches<W>(c, y, vs, gl, gu, g_l, g_u, r_l, r_u, *sw);
+    }
 }
 
 }  // namespace jbr

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "model.hpp"
@@ -96,15 +97,26 @@ class BlockIntegrator {
             hl_.reset(static_cast<int>(std::ceil(tau_max / dt_)) + 3);
             hu_.reset(hl_.cap);
         }
-        ValveLanes<W> v0, vh, vn;
-        valve_at(0.0, v0);
-        Deriv<W> k1, kn;
-        SwitchValues<W> sw0, sw1;  // the RHS switches at the step's start and end
+        // the step's start and end: the valve, the RHS (the end's is the next step's first
+        // stage) and its switches; swapped, not copied, from step to step
+        ValveLanes<W> vbuf[2], vh;
+        Deriv<W> kbuf[2];
+        SwitchValues<W> swbuf[2];
+        ValveLanes<W>*v0p = &vbuf[0], *vnp = &vbuf[1];
+        Deriv<W>*k1p = &kbuf[0], *knp = &kbuf[1];
+        SwitchValues<W>*sw0p = &swbuf[0], *sw1p = &swbuf[1];
+        valve_at(0.0, *v0p);
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
         const Vec<W> auto_mode = Vec<W>::Zero();
         delayed_lanes(Vec<W>::Zero(), gdl, gdu);
-        rhs<W>(c_, y, v0, gdl, gdu, auto_mode, k1, &sw0);
+        rhs<W>(c_, y, *v0p, gdl, gdu, auto_mode, *k1p, sw0p);
         for (long n = 0;; ++n) {
+            const ValveLanes<W>& v0 = *v0p;
+            ValveLanes<W>& vn = *vnp;
+            const Deriv<W>& k1 = *k1p;
+            Deriv<W>& kn = *knp;
+            const SwitchValues<W>& sw0 = *sw0p;
+            SwitchValues<W>& sw1 = *sw1p;
             const double t = static_cast<double>(n) * dt_;
             if (c_.any_delay) {
                 for (int l = 0; l < W; ++l) {
@@ -161,9 +173,9 @@ class BlockIntegrator {
                 }
             }
             if (!any_alive) break;
-            v0 = vn;
-            k1 = kn;
-            sw0 = sw1;
+            std::swap(v0p, vnp);
+            std::swap(k1p, knp);
+            std::swap(sw0p, sw1p);
         }
     }
 
@@ -264,11 +276,16 @@ class BlockIntegrator {
     bool crossings(const std::array<bool, W>& plain, const std::array<bool, W>& entered,
                    const SwitchValues<W>& sw0, const SwitchValues<W>& sw1,
                    std::array<bool, W>& crossed) const {
+        // one vector pass over the switches (selects on doubles vectorise, bool arrays do
+        // not); lanes are visited only if any lane crossed
+        const Vec<W> one = Vec<W>::Ones(), zero = Vec<W>::Zero();
+        Vec<W> hits = zero;
+        for (int j = 0; j < kNumSwitches; ++j)
+            hits += ((sw0[j] > 0.0).select(one, zero) - (sw1[j] > 0.0).select(one, zero)).abs();
+        if (!(hits.maxCoeff() > 0.0)) return false;
         bool any = false;
         for (int l = 0; l < W; ++l) {
-            if (!plain[l] || entered[l]) continue;
-            for (int j = 0; j < kNumSwitches && !crossed[l]; ++j)
-                crossed[l] = (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0);
+            crossed[l] = hits[l] > 0.0 && plain[l] && !entered[l];
             any = any || crossed[l];
         }
         return any;
@@ -470,8 +487,21 @@ class BlockIntegrator {
         stages(y, k1, h, tb, t_end, vb, vc, mode, out);
     }
 
+    // The valve per lane at per-lane instants; a lane that shares its leader's valve law
+    // (leader_) and instant copies it (the same arithmetic, the same bits).
     void valve_at_lanes(const Vec<W>& t, ValveLanes<W>& out) {
-        for (int l = 0; l < W; ++l) valve_lane(l, t[l], out);
+        for (int l = 0; l < W; ++l) {
+            const int m = leader_[l];
+            if (m != l && t[m] == t[l]) {
+                out.cal[l] = out.cal[m];
+                out.cau[l] = out.cau[m];
+                out.wl[l] = out.wl[m];
+                out.wu[l] = out.wu[m];
+                out.x[l] = out.x[m];
+            } else {
+                valve_lane(l, t[l], out);
+            }
+        }
     }
 
     // The delayed flows at t per lane. The delayed flow jumps at t = tau (0 before, the
