@@ -344,7 +344,9 @@ def issue11_timings(quick: bool) -> dict:
     assert all(res.success)
     R["std"] = dict(n=big, cpu_ms=np.median(cpu) / big * 1e3, cpu_ms_best=min(cpu) / big * 1e3,
                     wall_s=np.median(wall), steps=res[0].n_steps,
-                    kink=res[0].step_plan["kink_substeps"])
+                    kink=res[0].step_plan["kink_substeps"],
+                    switch=res[0].step_plan["switch_splits"],
+                    contact=res[0].step_plan["contact_splits"])
     # the numba loop at dt = 2e-5, one run of the same length (CPU per run)
     B.simulate_numba(P0, n_cycles=N_CYCLES_STD + 1)  # compile
     nb = [timeit(lambda: B.simulate_numba(P0, n_cycles=N_CYCLES_STD + 1), 1)[2]
@@ -381,14 +383,17 @@ def issue11_timings(quick: bool) -> dict:
 def render_issue11(R: dict, A: dict, load: tuple) -> str:
     L: list[str] = []
     add = L.append
-    add("## Engine: issue 11 targets (steps on the valve kinks, dt 2.5e-5, narrow blocks)\n")
+    add(f"## Engine: issue 11 targets (steps cut at known and state-dependent kinks, default dt "
+        f"{DEFAULT_DT:g})\n")
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                           text=True, cwd=Path(__file__).resolve().parents[1]).stdout.strip()
     add(f"Code revision `{head}` (kernel: `{kernel_revision()}`). DEFAULT_DT = "
         f"{DEFAULT_DT:g} s. Default rig, a "
         f"standard run = {N_CYCLES_STD}+1 cycles at {P0.frequency:g} Hz "
-        f"({R['std']['steps']:,} grid steps at the default dt, {R['std']['kink']} of them "
-        f"cut at valve kinks into sub-steps). Load average {load[0]:.2f} at start, "
+        f"({R['std']['steps']:,} grid steps at the default dt; {R['std']['kink']:,} sub-steps "
+        f"at valve kinks, graded toward port openings; {R['std']['switch']} steps cut where "
+        f"a switch of the RHS changes sign; {R['std']['contact']} split at stop entries). "
+        f"Load average {load[0]:.2f} at start, "
         f"{load[1]:.2f} at end, 2 cores shared with other jobs; medians of the repeats "
         f"(best in brackets).\n")
     # accuracy
