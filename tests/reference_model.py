@@ -63,6 +63,9 @@ RHO0 = 1.185  # kg/m^3, ISO 6358 reference density (§4.2)
 T0 = 293.15  # K, ISO 6358 reference temperature (§4.2)
 PSI = 6894.757293168361  # Pa per psi
 RE_CRIT = 2300.0  # laminar/turbulent switch of the tube resistance (§5)
+#: The state-dependent switches of the RHS, in the order ``_Model.switches`` returns.
+SWITCHES = ("re_lower", "re_upper", "inflow_lower", "inflow_upper", "lin_lower",
+            "lin_upper", "choke_lower", "choke_upper", "stop_release")
 
 
 def default_params() -> dict[str, Any]:
@@ -288,18 +291,24 @@ class SpoolSchedule:
         i = bisect.bisect_right(self.starts, t) - 1
         return 0.0 if i < 0 else self._motion(i, t)
 
-    def kinks(self, p: Mapping[str, Any]) -> list[float]:
+    def kinks(self, p: Mapping[str, Any], grade: float = 0.0) -> list[float]:
         """Instants where the valve law of time is not smooth, sorted.
 
         Command edges, motion starts, arrivals at the ends, and the instants the spool
         crosses a Table 3-2 breakpoint or an x where the uncovered area hits one of
         its own kinks (A_seg = A_t, where the tube cap engages, and h = 2Rh).
+
+        ``grade`` > 0 (s) adds, around every such crossing, the instants
+        ±grade·2^-j, j = 1..4, that lie inside the same spool motion (after its start,
+        before its arrival and before the next motion starts): the graded landing
+        instants of ``rk4_kink_solve``.
         """
         xs = sorted(set(TABLE_BREAKS) | set(_area_kink_positions(p)))
         out = set(self.edges) | set(self.starts)
         for i, (t0, x0, sg) in enumerate(zip(self.starts, self.x0, self.sign)):
             t_next = self.starts[i + 1] if i + 1 < len(self.starts) else math.inf
             target = self.travel if sg > 0 else 0.0
+            t_arr = math.inf
             if target != x0:
                 t_arr = t0 + math.sqrt(2.0 * abs(target - x0) / self.a_s)
                 if t_arr < t_next:
@@ -309,7 +318,16 @@ class SpoolSchedule:
                     tb = t0 + math.sqrt(2.0 * abs(xb - x0) / self.a_s)
                     if tb < t_next:
                         out.add(tb)
+                        out.update(_graded(tb, grade, t0, min(t_next, t_arr)))
         return sorted(out)
+
+
+def _graded(tb: float, grade: float, lo: float, hi: float) -> list[float]:
+    """The instants tb ± grade·2^-j, j = 1..4, strictly inside (lo, hi)."""
+    if grade <= 0.0:
+        return []
+    ds = [grade * 2.0 ** -j for j in range(1, 5)]
+    return [tb - d for d in ds if tb - d > lo] + [tb + d for d in ds if tb + d < hi]
 
 
 def _area_kink_positions(p: Mapping[str, Any]) -> list[float]:
@@ -468,6 +486,56 @@ class _Model:
         return f / self.M
 
     # -- right-hand side (§6-§8)
+    def net_inflows(self, p_l: float, p_u: float, dl: float, du: float
+                    ) -> tuple[float, float]:
+        """Net mass flow into each chamber (kg/s, §6): the valve flows that reach the
+        tubes (dl, du; delayed with §8 tube_delay) after attenuation, plus leaks."""
+        g_l = self.phi(dl, p_l) * dl  # eq. 3-20..23 (delayed with §8 tube_delay)
+        g_u = self.phi(du, p_u) * du
+        if self.a_cross > 0.0:  # §8 cross_leakage
+            g_x = self.G(p_l, p_u, self.a_cross)
+            g_l -= g_x
+            g_u += g_x
+        if self.a_rod > 0.0:  # §8 rod_leakage
+            g_u -= self.G(p_u, self.p_atm, self.a_rod)
+        return g_l, g_u
+
+    def switches(self, t: float, y: Sequence[float],
+                 gv_delayed: tuple[float, float] | None = None) -> tuple[float, ...]:
+        """The state-dependent switches of the RHS at (t, y), in ``SWITCHES`` order.
+
+        Where one changes sign the RHS or its slope jumps (a fixed RK4 step across it
+        loses its order; ``rk4_kink_solve`` cuts the step there). Per chamber: the
+        tube's Re − 2300 of the flow entering it (§5; the delayed one with §8
+        tube_delay), the net inflow (§6 G⁺/G⁻, where k_in ≠ k_out), the valve pressure
+        ratio r − r_lin (the linear tail, where the passage is open and r_lin < 1) and
+        r − b (choking, b = Ω or ``iso_b``, where open); and the end stop's release
+        (§7): −k z − c v below 0, k (z − stroke) + c v above stroke, −1 off the stops.
+        A switch that cannot change sign is +1.
+        """
+        z, v, p_l, p_u = y[0], y[1], y[2], y[3]
+        p_s = y[4] if self.droop else self.p_sup
+        g_vl, g_vu, _ = self.valve_flows(t, p_l, p_u, p_s)
+        dl, du = gv_delayed if self.delay else (g_vl, g_vu)
+        g_l, g_u = self.net_inflows(p_l, p_u, dl, du)
+        lm, al, rm, au = self.areas(self.sched.position(t))
+        sw = [self.re_k * abs(dl) - RE_CRIT, self.re_k * abs(du) - RE_CRIT]
+        sw += [g_l, g_u] if self.k_in != self.k_out else [1.0, 1.0]
+        ratios = []
+        for mode, a, p_ch in ((lm, al, p_l), (rm, au, p_u)):
+            far = p_s if mode == "in" else self.p_atm
+            ratios.append(min(p_ch, far) / max(p_ch, far) if a > 0.0 else None)
+        sw += [r - self.r_lin if r is not None and self.r_lin < 1.0 else 1.0
+               for r in ratios]
+        sw += [r - self.crit if r is not None else 1.0 for r in ratios]
+        if z < 0.0:
+            sw.append(-self.stop_k * z - self.stop_c * v)
+        elif z > self.stroke:
+            sw.append(self.stop_k * (z - self.stroke) + self.stop_c * v)
+        else:
+            sw.append(-1.0)
+        return tuple(sw)
+
     def f(self, t: float, y: Sequence[float],
           gv_delayed: tuple[float, float] | None = None) -> list[float]:
         z, v, p_l, p_u = y[0], y[1], y[2], y[3]
@@ -479,14 +547,7 @@ class _Model:
             dl, du = gv_delayed
         else:
             dl, du = g_vl, g_vu
-        g_l = self.phi(dl, p_l) * dl  # eq. 3-20..23 (delayed with §8 tube_delay)
-        g_u = self.phi(du, p_u) * du
-        if self.a_cross > 0.0:  # §8 cross_leakage
-            g_x = self.G(p_l, p_u, self.a_cross)
-            g_l -= g_x
-            g_u += g_x
-        if self.a_rod > 0.0:  # §8 rod_leakage
-            g_u -= self.G(p_u, self.p_atm, self.a_rod)
+        g_l, g_u = self.net_inflows(p_l, p_u, dl, du)
         v_l = self.VL0 + self.A_L * z
         v_u = self.VU0 - self.A_U * z
         k_in, k_out = self.k_in, self.k_out
@@ -733,13 +794,14 @@ def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
 
 
 def _step_history(hl: list[float], hu: list[float], dt: float
-                  ) -> Callable[[float], tuple[float, float]]:
+                  ) -> Callable[..., tuple[float, float]]:
     """G_v(s) of the lower and upper path from values stored at step starts (lists the
     caller appends to), linear between steps, 0 before t = 0 (the kernel's convention
-    for the tube delay)."""
+    for the tube delay). G_v(s) jumps at s = 0 (from 0 to the flow of t = 0): there
+    ``left=True`` gives the limit from before, 0."""
 
-    def delayed(s: float) -> tuple[float, float]:
-        if s < 0.0:
+    def delayed(s: float, left: bool = False) -> tuple[float, float]:
+        if s < 0.0 or (left and s == 0.0):
             return 0.0, 0.0
         u = s / dt
         i = min(int(u), len(hl) - 1)
@@ -827,62 +889,112 @@ def _hermite_crossing(z0: float, z1: float, d0: float, d1: float, c: float) -> f
     return float(brentq(f, 0.0, 1.0, xtol=1e-16, rtol=1e-15))
 
 
-def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 2.5e-5,
+def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
                    sample_dt: float = 1e-3) -> dict[str, Any]:
-    """Fixed-step RK4 of this reference RHS in the kernel's v2 step plan (a diagnostic).
+    """Fixed-step RK4 of this reference RHS in the kernel's step plan (a diagnostic).
 
-    As :func:`rk4_solve`, but a grid step that contains an instant where the valve law
-    has a kink (a spool start, stop, Table 3-2 breakpoint or tube-cap crossing: the
-    ``SpoolSchedule.kinks`` minus command edges that start no motion, i.e. those only
-    shifted by the dead time) is taken as RK4 sub-steps that land on each of them
-    (kinks within 1e-6·dt of a grid point count as on it), and a (sub-)step in which z
-    enters an end stop is split where the cubic Hermite interpolant of z crosses it.
-    Tube delay: G_v stored at grid step starts, linearly interpolated.
+    The plan of the kernel (branch engine2; MODEL.md §7 allows sub-steps that land on
+    instants known in advance and a split at a stop entry), written again here on this
+    file's RHS so that ``test_independent.test_same_scheme`` can compare the two to
+    round-off plus the flow table of §4.3:
+
+    * Landing instants (``SpoolSchedule.kinks(p, grade=dt)`` less the command edges
+      that start no motion): every spool start and stop, every Table 3-2 breakpoint
+      and tube-cap crossing and, around each crossing, the graded instants
+      ±dt·2^-j, j = 1..4, inside the same motion; with the tube delay also τ and all
+      of those instants τ later (where G_v(t - τ) has them). A grid step holding any
+      (more than 1e-6·dt from its ends) is taken as RK4 sub-steps landing on each.
+    * Stop entry: a (sub-)step in which z enters an end stop is redone as two
+      sub-steps, free before and in contact after the instant where the cubic Hermite
+      interpolant of z crosses the stop. The interpolant is taken on a free-flight
+      step over the whole (sub-)step (the step that found the entry felt the stop
+      force in its later stages), or on that step if the free one does not cross.
+    * Switches: a grid step without landing instants or stop entry across which one of
+      the switches of the RHS (``_Model.switches``: Re − 2300, net inflow, r − r_lin,
+      r − b per chamber, the stop's release) changes sign between the step's start
+      and end is redone as two sub-steps cut at the smallest linear root
+      θ = s0/(s0 - s1) over the switches that changed, clamped to [1e-6, 1 - 1e-6].
+      When that switch is a Re one (φ jumps there), θ is refined by 3 Illinois
+      (regula falsi) iterations on the switch at the end of a sub-step of length θ·h.
+    * Tube delay: G_v stored at grid step starts, linearly interpolated. At t = τ
+      exactly (where the delayed flow jumps from 0) the last stage of a step and the
+      Illinois evaluation take it from the left (0), every other stage from the right.
+
+    Returns the dict of :func:`solve` (no ``stop_events``) with ``step_plan`` =
+    {"kink_substeps", "contact_splits", "switch_splits"}, counted as the kernel's
+    ``Trajectory.step_plan`` counts them. Slow: about 4·t_end/dt pure-Python RHS calls.
     """
     m = _Model(p, t_end)
     n = round(t_end / dt)
     stride = round(sample_dt / dt)
     if abs(stride * dt - sample_dt) > 1e-12 or n % stride:
         raise ValueError("sample_dt must be a multiple of dt and divide t_end")
-    starts = set(m.sched.starts)
-    kinks = sorted(k for k in m.sched.kinks(p)
-                   if 0.0 <= k <= t_end + dt and not (k in set(m.sched.edges) and k not in starts))
+    starts, edges = set(m.sched.starts), set(m.sched.edges)
+    motion = [k for k in m.sched.kinks(p, grade=dt) if not (k in edges and k not in starts)]
+    instants = set(motion)
+    if m.delay:
+        instants |= {k + m.tau for k in motion} | {m.tau}
+    kinks = sorted(k for k in instants if 0.0 <= k <= t_end + dt)
     y = np.array(m.y0())
     out = np.empty((m.n, n // stride + 1))
     out[:, 0] = y
     hl: list[float] = []
     hu: list[float] = []
     delayed = _step_history(hl, hu, dt)
+    plan = dict(kink_substeps=0, contact_splits=0, switch_splits=0)
 
-    def f(tt: float, yy: np.ndarray) -> np.ndarray:
-        gd = delayed(tt - m.tau) if m.delay else None
-        return np.array(m.f(tt, yy, gd))
+    def gd(tt: float, left: bool) -> tuple[float, float] | None:
+        return delayed(tt - m.tau, left) if m.delay else None
+
+    def f(tt: float, yy: np.ndarray, left: bool = False) -> np.ndarray:
+        return np.array(m.f(tt, yy, gd(tt, left)))
+
+    def switches(tt: float, yy: np.ndarray, left: bool = False) -> tuple[float, ...]:
+        return m.switches(tt, yy, gd(tt, left))
 
     def step(t0: float, h: float, yy: np.ndarray, t1: float) -> np.ndarray:
         k1 = f(t0, yy)
         k2 = f(t0 + h / 2, yy + h / 2 * k1)
         k3 = f(t0 + h / 2, yy + h / 2 * k2)
-        k4 = f(t1, yy + h * k3)
+        k4 = f(t1, yy + h * k3, left=True)
         return yy + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
-    def split(t0: float, t1: float, y0: np.ndarray) -> np.ndarray:
+    def split(t0: float, t1: float, y0: np.ndarray) -> tuple[np.ndarray, bool]:
+        """One RK4 step, split at a stop entry; and whether it was."""
         h = t1 - t0
         m.contact = (None, None)
         y1 = step(t0, h, y0, t1)
         bottom = y0[0] >= 0.0 and y1[0] < 0.0
         top = y0[0] <= m.stroke and y1[0] > m.stroke
-        if bottom or top:
-            theta = _hermite_crossing(y0[0], y1[0], y0[1] * h, y1[1] * h,
-                                      0.0 if bottom else m.stroke)
-            h1 = theta * h
-            m.contact = (False, False)
-            y_mid = step(t0, h1, y0, t0 + h1)
-            m.contact = (True, False) if bottom else (False, True)
-            y1 = step(t0 + h1, h - h1, y_mid, t1)
-            m.contact = (None, None)
-        return y1
+        if not (bottom or top):
+            return y1, False
+        plan["contact_splits"] += 1
+        level = 0.0 if bottom else m.stroke
+        m.contact = (False, False)
+        yf = step(t0, h, y0, t1)
+        ye = yf if (y0[0] - level) * (yf[0] - level) <= 0.0 else y1
+        h1 = _hermite_crossing(y0[0], ye[0], y0[1] * h, ye[1] * h, level) * h
+        y_mid = step(t0, h1, y0, t0 + h1)
+        m.contact = (True, False) if bottom else (False, True)
+        y1 = step(t0 + h1, h - h1, y_mid, t1)
+        m.contact = (None, None)
+        return y1, True
+
+    def cut(t0: float, t1: float, y0: np.ndarray, s0: Sequence[float],
+            s1: Sequence[float]) -> np.ndarray:
+        """The step redone as two sub-steps cut where its first switch changes sign."""
+        plan["switch_splits"] += 1
+        h = t1 - t0
+        which, th = _first_root(s0, s1)
+        if SWITCHES[which].startswith("re_"):
+            th = _illinois(th, s0[which], s1[which], lambda u: switches(
+                t0 + u * h, step(t0, u * h, y0, t0 + u * h), left=True)[which])
+        y_mid = step(t0, th * h, y0, t0 + th * h)
+        return step(t0 + th * h, h - th * h, y_mid, t1)
 
     j = 0
+    eps = 1e-6 * dt
+    s_start = switches(0.0, y)
     for i in range(n):
         t, tn = i * dt, (i + 1) * dt
         if m.delay:
@@ -890,18 +1002,60 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 2.5e-5,
             g_l, g_u, _ = m.valve_flows(t, y[2], y[3], p_s)
             hl.append(g_l)
             hu.append(g_u)
-        eps = 1e-6 * dt
         while j < len(kinks) and kinks[j] <= t + eps:
             j += 1
-        cuts = []
         k = j
         while k < len(kinks) and kinks[k] < tn - eps:
-            cuts.append(kinks[k])
             k += 1
-        t0 = t
-        for tc in [*cuts, tn]:
-            y = split(t0, tc, y)
-            t0 = tc
+        if k > j:  # sub-steps landing on each instant
+            t0 = t
+            for tc in [*kinks[j:k], tn]:
+                y, _ = split(t0, tc, y)
+                t0 = tc
+            plan["kink_substeps"] += k - j + 1
+            j = k
+            s_start = switches(tn, y)
+        else:
+            y_new, entered = split(t, tn, y)
+            s_end = switches(tn, y_new)
+            if not entered and any((a > 0.0) != (b > 0.0) for a, b in zip(s_start, s_end)):
+                y_new = cut(t, tn, y, s_start, s_end)
+                s_end = switches(tn, y_new)
+            y, s_start = y_new, s_end
         if (i + 1) % stride == 0:
             out[:, (i + 1) // stride] = y
-    return _pack(m, np.arange(out.shape[1]) * sample_dt, out)
+    res = _pack(m, np.arange(out.shape[1]) * sample_dt, out)
+    res["step_plan"] = plan
+    return res
+
+
+def _first_root(s0: Sequence[float], s1: Sequence[float]) -> tuple[int, float]:
+    """The switch that changes sign first along a step (linear in between) and its
+    root as a fraction of the step, clamped to [1e-6, 1 - 1e-6]."""
+    roots = [(a / (a - b), i) for i, (a, b) in enumerate(zip(s0, s1))
+             if (a > 0.0) != (b > 0.0)]
+    frac, which = min(roots)
+    return which, min(max(frac, 1e-6), 1.0 - 1e-6)
+
+
+def _illinois(th: float, s_lo: float, s_hi: float, g: Callable[[float], float],
+              iterations: int = 3) -> float:
+    """Refine a root θ in (0, 1) of g (g(0) = s_lo, g(1) = s_hi of opposite signs) by
+    Illinois regula falsi, starting from θ."""
+    lo, hi, side = 0.0, 1.0, 0
+    for _ in range(iterations):
+        s = g(th)
+        if s == 0.0:
+            return th
+        if (s > 0.0) == (s_lo > 0.0):
+            lo, s_lo = th, s
+            if side == -1:
+                s_hi *= 0.5  # the end kept twice is halved
+            side = -1
+        else:
+            hi, s_hi = th, s
+            if side == 1:
+                s_lo *= 0.5
+            side = 1
+        th = min(max(lo + (hi - lo) * s_lo / (s_lo - s_hi), lo), hi)
+    return th

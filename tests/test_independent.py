@@ -3,24 +3,41 @@
 The reference implements MODEL.md from the text alone, in Python: exact flow
 function, ``solve_ivp`` (DOP853, rtol 1e-10) split at every kink of the valve law,
 end-stop contacts located by events, the tube delay by the method of steps. Its own
-error is below 1e-7 m and 1 Pa (test_reference_model.py checks it, through impacts),
-so what these tests see is the kernel's error: physics mismatches plus the
-discretisation error of fixed-step RK4 at the default dt (DEFAULT_DT = 2.5e-5 s, steps
-landing on the valve law's kinks, MODEL.md §7).
+error is up to about 1e-7 m and 1 Pa (test_reference_model.py), so what these tests
+see is the kernel's error (physics mismatches plus the discretisation error of
+fixed-step RK4 at DEFAULT_DT = 5e-5 s in the kernel's step plan, MODEL.md §7) or,
+where that is smaller, the reference's own.
 
-Tolerances are per case, 3x the error measured at this dt (``MEASURED``; issue 12):
-the worst cases are "all_effects" (1.7e-6 m) and "tube_delay" (1.2e-6 m, 5 Pa, 0.65
-m/s² in contact), whose delayed flow is read from a history stored at grid steps and
-interpolated linearly (O(dt²)); the others are 1e-9-5e-7 m, 0.01-1.7 Pa. The earlier
-tolerances (0.1 mm, 500 Pa, 50 m/s² in contact) dated from before stop entries were
-split and were about 100x too loose.
+Tolerances are per case, 3x the error measured at this dt (``MEASURED``; issue 12).
+Measured on commit 121abcb (DEFAULT_DT 5e-5, steps cut at the RHS switches, graded
+toward port openings): the worst are "coulomb_friction" (2.4e-7 m, 1.4 Pa; the
+tanh(v/v_eps) turnover at a reversal, which falls 23x from 5e-5 to 2.5e-5 s),
+"tube_delay" (2.0e-7 m, 0.93 Pa; the delayed flow read from a history stored at grid
+steps and interpolated linearly, O(dt²)), "r_lin1" (1.8e-7 m, 1.2 Pa; ψ ~ √(1 - r)
+at equal pressures, a kink no switch covers) and "all_effects" (1.3e-7 m, 0.5 Pa).
+In "default", "10psig-8kg", "cross_leakage" and "duty0.65" (1.8e-8 .. 9.2e-8 m) the
+figure is the reference's own error at rtol 1e-10: against a solve at rtol 1e-12 the
+kernel is 1.0e-8, 3.3e-9, 1.4e-8 and 4.6e-9 m off there. At 2.5e-5 s (the previous
+default) the worst was 1.7e-6 m (all_effects); the earlier tolerances of 0.1 mm,
+500 Pa, 50 m/s² in contact dated from before stop entries were split.
 
 ``test_same_scheme`` is a second, much sharper check: the kernel against the same
-RK4 step plan (reference_model.rk4_kink_solve: dt, sub-steps on the valve kinks, stop
-entries split on the Hermite interpolant of z, spool in closed form at the stage
-times, tube delay from G_v stored at step starts and linearly interpolated) applied to
-the reference RHS. The only allowed difference is then the flow table of MODEL.md §4.3
-(|Δψ| ≤ 1e-6·C1): measured ≤ 2.2e-9 m, 0.006 Pa, 6e-4 m/s² (``MEASURED_SAME``).
+RK4 step plan applied to the reference RHS (reference_model.rk4_kink_solve, written
+from the plan's description: sub-steps on the valve kinks graded toward each port
+opening and on the tube delay's instants, stop entries split on the Hermite
+interpolant of a free-flight step, steps cut where a switch of the RHS changes sign,
+Re switches refined by Illinois, the delayed flow's left limit in a step's last
+stage). The only allowed difference is then the flow table of MODEL.md §4.3
+(|Δψ| ≤ 1e-6·C1): measured ≤ 2.2e-9 m, 0.0031 Pa, 2e-4 m/s² (``MEASURED_SAME``), and
+the step plans agree step for step (``test_step_plan_matches_the_reference``). Except
+with the tube delay ("tube_delay" 1.5e-8 m, 0.07 Pa; "all_effects" 4.8e-9 m, 0.014
+Pa): there the Re switch is the delayed flow, linear in time between history points,
+so Illinois lands on its root to round-off, and which side of the root the cut falls
+decides whether φ's jump (laminar → Blasius) enters the first sub-step's last stage
+or the second's first, 0.005-0.016 Pa each time. Kernel and reference fall on
+opposite sides at some of these cuts (tube_delay at t = 29.85 ms: nudging the
+reference's cut 1e-9 of a step earlier brings it from 0.016 Pa to 1.4e-6 Pa of the
+kernel), so those two cases are measured, not held to the table.
 
 ``test_metrics_over_13_cycles`` compares the §9 metrics (12 cycles measured from, one
 more simulated) of the kernel's default run with the same metrics of the reference's
@@ -53,51 +70,54 @@ SAMPLE_DT = 1e-3  # s
 N_CYCLES = 3
 
 #: Measured max |kernel − reference| over the N_CYCLES cycles of each case, at
-#: DEFAULT_DT = 2.5e-5 s with steps landing on the valve kinks (kernel of branch engine,
-#: "DEFAULT_DT 2.5e-5 s ..." commit): z (m), v (m/s), chamber/supply p (Pa), a off the
-#: stops and a in stop contact (m/s²). The tolerances are 3x these (TOL_FACTOR), floored
-#: at TOL_FLOOR where the measured value is at rounding level.
+#: DEFAULT_DT = 5e-5 s in the step plan of commit 121abcb (branch engine2: valve kinks
+#: graded, RHS switches cut, stop entries located on a free-flight step, tube-delay
+#: instants): z (m), v (m/s), chamber/supply p (Pa), a off the stops and a in stop
+#: contact (m/s²). The tolerances are 3x these (TOL_FACTOR), floored at TOL_FLOOR where
+#: the measured value is at rounding level.
 MEASURED = {
-    "default": (2.12e-07, 9.01e-06, 0.332, 0.000231, 0.000702),
-    "8Hz-2kg": (2.14e-08, 7.84e-07, 0.109, 9.28e-05, 1.53e-06),
-    "10psig-8kg": (2.17e-07, 0.000139, 1.11, 0.000252, 0.0841),
-    "iso6358-b0.3": (1.82e-07, 8.39e-06, 0.333, 0.00022, 0.00467),
-    "cross_leakage": (4.59e-07, 5.21e-05, 0.97, 0.000613, 0.0394),
-    "rod_leakage": (1.37e-08, 1.7e-06, 0.035, 1.78e-05, 0.00265),
-    "valve_dead_time": (8.15e-08, 3.82e-06, 0.155, 0.0001, 0.00461),
-    "coulomb_friction": (1.4e-07, 6.54e-06, 0.254, 0.000168, 0.0107),
-    "supply_droop": (1.15e-07, 6.7e-06, 0.224, 0.000142, 0.00606),
-    "tube_delay": (1.19e-06, 0.000949, 5.17, 0.00294, 0.653),
-    "all_effects": (1.68e-06, 0.000682, 3.83, 0.0367, 0.505),
-    "duty0.65": (2.65e-08, 8.25e-07, 0.0445, 2.34e-05, 9.06e-06),
-    "fric_alpha0.7": (1.58e-07, 1.34e-05, 0.246, 0.00016, 0.0111),
-    "r_lin1": (2.12e-07, 5.72e-05, 0.993, 0.00038, 0.0408),
-    "iso6358-leaks": (2.59e-08, 2.84e-06, 0.052, 2.88e-05, 0.0025),
-    "geometry": (8.43e-09, 2.54e-07, 0.066, 4.65e-05, 7.73e-06),
-    "polytropic": (9.87e-08, 4.8e-06, 0.217, 0.000138, 0.00328),
-    "18Hz-restart": (1.31e-09, 1.35e-07, 0.00748, 1.19e-05, 2.46e-06),
+    "default": (1.78e-08, 7.43e-06, 0.129, 5.76e-05, 0.0053),
+    "8Hz-2kg": (4e-08, 5.78e-07, 0.0889, 6.85e-05, 2.57e-06),
+    "10psig-8kg": (7.33e-08, 4.66e-05, 0.406, 7.37e-05, 0.0281),
+    "iso6358-b0.3": (8.05e-09, 6.3e-07, 0.0305, 1.29e-05, 0.000634),
+    "cross_leakage": (9.24e-08, 5.9e-05, 0.823, 0.000425, 0.0457),
+    "rod_leakage": (3.27e-08, 9.34e-06, 0.325, 0.000166, 0.008),
+    "valve_dead_time": (6.27e-08, 3.08e-05, 0.428, 0.000209, 0.0219),
+    "coulomb_friction": (2.44e-07, 0.000121, 1.38, 0.000703, 0.0596),
+    "supply_droop": (1.02e-08, 2.21e-06, 0.0522, 2.42e-05, 0.00184),
+    "tube_delay": (1.98e-07, 0.000127, 0.932, 0.000504, 0.088),
+    "all_effects": (1.33e-07, 8.5e-06, 0.501, 0.00168, 0.00118),
+    "duty0.65": (2.64e-08, 8.31e-07, 0.0461, 2.36e-05, 8.54e-06),
+    "18Hz-restart": (1.81e-09, 8.63e-08, 0.00712, 8.37e-06, 4.6e-06),
+    "fric_alpha0.7": (2.13e-08, 6.52e-06, 0.131, 6.54e-05, 0.00646),
+    "r_lin1": (1.81e-07, 8.06e-05, 1.21, 0.00059, 0.0575),
+    "iso6358-leaks": (2.34e-08, 3.66e-06, 0.0754, 4.26e-05, 0.00252),
+    "geometry": (5.89e-09, 2.01e-07, 0.0559, 3.92e-05, 3.67e-06),
+    "polytropic": (2.8e-08, 1.15e-05, 0.22, 0.000111, 0.00982),
 }
 #: The same against reference_model.rk4_kink_solve (the kernel's step plan on the
-#: reference RHS): z, v, p, a. What is left is the flow table of §4.3 (|Δψ| ≤ 1e-6·C1).
+#: reference RHS), same dt and commit: z, v, p, a. What is left is the flow table of
+#: §4.3 (|Δψ| ≤ 1e-6·C1), and with the tube delay the side of the delayed-flow Re
+#: switch's root each cut falls on (module docstring).
 MEASURED_SAME = {
-    "default": (8.41e-10, 1.54e-08, 0.00117, 1.52e-05),
-    "8Hz-2kg": (6.99e-10, 1.7e-08, 0.00103, 8.06e-07),
-    "10psig-8kg": (5.4e-10, 3.47e-07, 0.00295, 0.00021),
-    "iso6358-b0.3": (6.11e-10, 1.71e-07, 0.00247, 0.000165),
-    "cross_leakage": (8e-10, 1.09e-07, 0.00146, 8.21e-05),
-    "rod_leakage": (9.21e-10, 7.75e-08, 0.00163, 6.64e-05),
-    "valve_dead_time": (8.33e-10, 1.73e-08, 0.00111, 1.61e-05),
-    "coulomb_friction": (7.9e-10, 1.77e-07, 0.00236, 0.000131),
-    "supply_droop": (7.4e-10, 7.49e-08, 0.00143, 6.35e-05),
-    "tube_delay": (7.86e-10, 4.76e-07, 0.00219, 0.000326),
-    "all_effects": (5.33e-10, 7.06e-08, 0.000746, 5.26e-05),
-    "duty0.65": (2.15e-09, 1.59e-08, 0.00157, 7.12e-07),
-    "fric_alpha0.7": (8.84e-10, 3.55e-08, 0.00122, 3.03e-05),
-    "r_lin1": (9.16e-10, 2.06e-08, 0.00128, 1.76e-05),
-    "iso6358-leaks": (7.8e-10, 1.53e-07, 0.00317, 0.000105),
-    "geometry": (1.03e-09, 1.75e-08, 0.00187, 1.16e-06),
-    "polytropic": (8.51e-10, 5.71e-08, 0.00118, 5.55e-05),
-    "18Hz-restart": (6.08e-11, 5.47e-09, 0.000406, 4.56e-07),
+    "default": (8.35e-10, 1.79e-08, 0.00116, 1.59e-05),
+    "8Hz-2kg": (6.97e-10, 1.76e-08, 0.00113, 8.78e-07),
+    "10psig-8kg": (5.22e-10, 3.35e-07, 0.0029, 0.000203),
+    "iso6358-b0.3": (6.14e-10, 1.67e-07, 0.00242, 0.000162),
+    "cross_leakage": (7.94e-10, 1.24e-07, 0.00166, 9.35e-05),
+    "rod_leakage": (9.19e-10, 7.09e-08, 0.00149, 6.05e-05),
+    "valve_dead_time": (8.36e-10, 1.73e-08, 0.00111, 1.61e-05),
+    "coulomb_friction": (7.99e-10, 1.79e-07, 0.00236, 0.000132),
+    "supply_droop": (6.76e-10, 6.59e-08, 0.00134, 6.35e-05),
+    "tube_delay": (1.48e-08, 1.23e-05, 0.0718, 0.00848),
+    "all_effects": (4.78e-09, 1e-06, 0.0136, 0.000715),
+    "duty0.65": (2.15e-09, 1.59e-08, 0.00156, 7.11e-07),
+    "18Hz-restart": (6.2e-11, 5.4e-09, 0.000402, 4.42e-07),
+    "fric_alpha0.7": (8.87e-10, 3.63e-08, 0.00122, 3.1e-05),
+    "r_lin1": (9.16e-10, 2.05e-08, 0.00129, 1.76e-05),
+    "iso6358-leaks": (7.77e-10, 1.51e-07, 0.00311, 0.000104),
+    "geometry": (1.04e-09, 1.76e-08, 0.00186, 1.16e-06),
+    "polytropic": (8.46e-10, 1.75e-07, 0.00287, 0.000148),
 }
 TOL_FACTOR = 3.0
 TOL_FLOOR = dict(z=1e-9, v=1e-6, p=0.01, a_free=1e-4, a_contact=1e-4)
@@ -286,6 +306,21 @@ def test_same_scheme(name):
     assert not bad, "; ".join(bad)
 
 
+@cases
+def test_step_plan_matches_the_reference(name):
+    """The kernel's step plan (Trajectory.step_plan) counts what rk4_kink_solve does on
+    the reference RHS: the same sub-steps on known instants, stop-entry splits and
+    switch cuts (measured equal in every case). With the tube delay and no valve dead
+    time the kernel also takes one empty sub-step at τ, which is both the delay's
+    start and the delayed stream's first spool start (valve.hpp RunKinks)."""
+    p = _params(name)
+    got, want = _kernel(name).step_plan, _reference_rk4(name)["step_plan"]
+    assert got["switch_splits"] == want["switch_splits"] > 0
+    assert got["contact_splits"] == want["contact_splits"] >= 1
+    extra = 1 if p.tube_delay and p.valve_dead_time == 0 else 0
+    assert got["kink_substeps"] == want["kink_substeps"] + extra
+
+
 @pytest.mark.parametrize("name", EFFECT_CASES)
 def test_effect_is_visible(name):
     # the case would test nothing if its effect were within the tolerance
@@ -329,13 +364,15 @@ def _stop_events(ev: list) -> Any:
 
 #: §9 metrics over 12 measured-from cycles (13 simulated), kernel at DEFAULT_DT vs the
 #: reference at rtol 1e-11: 3x the worst difference over all CASES (measured, same
-#: revision as MEASURED): a_up 1.9e-3 m/s² (cross_leakage), a_down and a_mix 1.0e-3
-#: (coulomb_friction), amplitude 6.6e-7 m and z_mean 5.3e-7 m (coulomb_friction), impact
-#: counts equal everywhere, impact speeds 9.7e-6 m/s (r_lin1), air mass 4.0e-6 relative
-#: (coulomb_friction), spread 4.0e-5 (coulomb_friction); the steady class agrees in all.
-METRIC_TOL = dict(a_up=6e-3, a_down=6e-3, a_mix=6e-3, amplitude=2e-6, z_mean=2e-6,
-                  impact_speed_bottom=3e-5, impact_speed_top=3e-5, spread=1.2e-4)
-METRIC_TOL_AIR_REL = 1.2e-5
+#: commit as MEASURED): a_up 5.2e-4 m/s² (tube_delay), a_down and a_mix 6.6e-5
+#: (duty0.65), amplitude 7.8e-8 m (tube_delay), z_mean 3.3e-8 m (coulomb_friction),
+#: impact counts equal everywhere, impact speeds 6.8e-6 m/s (tube_delay), air mass
+#: 8.4e-7 relative (tube_delay), spread 5.9e-6 (all_effects); the steady class agrees in
+#: all. (At 2.5e-5 s before the new step plan the worst were 3-20x larger: a_up 1.9e-3,
+#: amplitude 6.6e-7 m, air mass 4.0e-6.)
+METRIC_TOL = dict(a_up=1.6e-3, a_down=2e-4, a_mix=2e-4, amplitude=2.4e-7, z_mean=1e-7,
+                  impact_speed_bottom=2.1e-5, impact_speed_top=2.1e-5, spread=1.8e-5)
+METRIC_TOL_AIR_REL = 2.5e-6
 
 
 @cases
