@@ -144,15 +144,25 @@ def test_small_batches_use_narrow_blocks_with_the_same_bits(params64, batch64):
 
 
 def test_trajectory_reports_dt_and_step_plan():
-    from jbr.simulate import DEFAULT_DT
+    from jbr.simulate import DEFAULT_DT, pack_params
 
     tr = jbr.simulate(jbr.Params(), n_cycles=2)
     assert tr.dt == DEFAULT_DT and tr.status == 0
     plan = tr.step_plan
+    assert set(plan) == {"dt", "grid_steps", "kink_substeps", "contact_splits",
+                         "switch_splits"}
     assert plan["dt"] == DEFAULT_DT
     assert plan["grid_steps"] == tr.n_steps == (len(tr.t) - 1) * round(tr.sample_dt / DEFAULT_DT)
-    # two spool motions per cycle, each cut at its start, stop and ~8 kink crossings
-    assert plan["kink_substeps"] > 20 * 2
+    # the valve law's kinks: two spool motions per cycle, each with its start, stop and
+    # ~10 breakpoint and tube-cap crossings (73 instants in these 3 cycles). Around
+    # every crossing the steps are graded (±dt/2 .. dt/16, 8 more instants): measured
+    # 682 sub-steps; landing on the kinks alone would give about 2 per instant
+    n_kinks = len(jbr._core.valve_kink_times(pack_params([tr.params]), tr.t[-1]))
+    assert n_kinks > 6 * 10
+    assert plan["kink_substeps"] > 5 * n_kinks
     assert plan["contact_splits"] >= 1  # the first landing on the bottom stop
+    # steps redone cut where a switch of the RHS changes sign (Re 2300, flow reversal,
+    # r_lin tail, choking, stop release): measured 46 in these 3 cycles
+    assert plan["switch_splits"] > 10
     ds = tr.to_xarray()
     assert ds.attrs["step_plan_dt"] == DEFAULT_DT

@@ -1,5 +1,7 @@
 """Convergence of the kernel's fixed-step RK4 (measured, not assumed)."""
 
+import functools
+
 import numpy as np
 
 import jbr
@@ -26,26 +28,50 @@ def test_rk4_is_fourth_order_where_the_model_is_smooth():
     assert all(12 < r < 21 for r in ratios), (errs, ratios)
 
 
-def test_default_dt_within_1p5_um_of_dt_over_8_over_13_cycles():
-    # measured 4.7e-7 m at DEFAULT_DT = 2.5e-5 s (steps on the valve kinks); 3x allowed
+@functools.cache
+def _default_fine() -> jbr.Trajectory:
+    """The default rig over 13 cycles at dt = 1e-4/128: 4.8e-9 m from the independent
+    reference (tests/reference_model.solve at rtol 1e-12)."""
+    return jbr.simulate(jbr.Params(), dt=1e-4 / 128)
+
+
+def test_default_dt_within_0p33_um_of_dt_over_8_over_13_cycles():
+    # measured 1.1e-7 m at DEFAULT_DT = 5e-5 s in the step plan of commit 121abcb (was
+    # 4.7e-7 m at the previous 2.5e-5 s with steps only on the valve kinks); 3x allowed
     p = jbr.Params()
     tr = jbr.simulate(p)
     assert tr.dt == DEFAULT_DT
     ref = jbr.simulate(p, dt=DEFAULT_DT / 8)
     assert tr.t.shape == ref.t.shape
-    assert np.max(np.abs(tr.z - ref.z)) < 1.5e-6
+    assert np.max(np.abs(tr.z - ref.z)) < 3.3e-7
 
 
-def test_error_falls_at_least_second_order_on_the_full_model():
-    """On the full default rig the RHS keeps state-dependent kinks and jumps (Re = 2300
-    in the tube law, the r_lin tail, the G+/G- split, stop exits; the valve law's kinks
-    in time are landed on and stop entries split by the kernel), so fixed-step RK4 is
-    not fourth order there. Measured: the RMS error of z over 13 cycles falls by a
-    least-squares order of 1.96 (2e-4 .. 1.25e-5 s), by 191x over the range."""
-    p = jbr.Params()
-    ref = jbr.simulate(p, dt=1e-4 / 128)
+def test_dt_1e4_within_0p5_um_over_13_cycles():
+    """The step plan keeps a coarse step accurate: at dt = 1e-4 the default rig is
+    1.6e-7 m from the fine solution over 13 cycles (measured, commit 121abcb; its
+    message gives 12 µm before steps were cut at the RHS switches, graded toward port
+    openings and stop entries located on a free-flight step). 3x allowed.
+
+    Not asserted: that the error falls ~8x from 1e-4 to 5e-5. It does not, measured:
+    the max over 13 cycles goes 1.6e-7 -> 1.1e-7 m (the RMS 5.3e-8 -> 2.0e-8); over the
+    3 cycles of test_independent against the rtol-1e-12 reference it falls 9.9x on the
+    default rig but only 0.7-6.2x in 13 of its 18 cases."""
+    tr = jbr.simulate(jbr.Params(), dt=1e-4)
+    assert np.max(np.abs(tr.z - _default_fine().z)) < 4.8e-7
+
+
+def test_error_falls_faster_than_second_order_on_the_full_model():
+    """On the full default rig the RHS keeps state-dependent kinks and jumps that no
+    cut removes (the Re = 2300 jump of the tube law is cut at its root, but the stage
+    at the cut lies on one side of it for both sub-steps; β|v|·tanh(v/v_eps), whose
+    second derivative jumps at v = 0), so fixed-step RK4 is not fourth order there.
+    Measured (commit 121abcb): the RMS error of z over 13 cycles falls by a
+    least-squares order of 2.57 (2e-4 .. 1.25e-5 s), by 1581x over the range (1.96
+    and 191x with the previous step plan)."""
+    ref = _default_fine()
     dts = np.array([2e-4, 1e-4, 5e-5, 2.5e-5, 1.25e-5])
-    errs = np.array([np.sqrt(np.mean((jbr.simulate(p, dt=dt).z - ref.z) ** 2)) for dt in dts])
+    errs = np.array([np.sqrt(np.mean((jbr.simulate(jbr.Params(), dt=dt).z - ref.z) ** 2))
+                     for dt in dts])
     order = np.polyfit(np.log(dts), np.log(errs), 1)[0]
-    assert order >= 1.8, f"observed order {order:.2f}; RMS errors {errs}"
-    assert errs[0] / errs[-1] > 100, errs
+    assert order >= 2.35, f"observed order {order:.2f}; RMS errors {errs}"
+    assert errs[0] / errs[-1] > 800, errs

@@ -138,7 +138,8 @@ class Trajectory:
     #: RK4 steps of the fixed grid (t = 0 .. last sample), and what the kernel integrated:
     #: ``step_plan`` = {"dt", "grid_steps", "kink_substeps" (sub-steps of the steps cut
     #: at the valve law's known kinks, MODEL.md §7), "contact_splits" (steps split at a
-    #: stop entry)}; ``status`` 0 ok, 1 numerical blow-up (simulated runs only).
+    #: stop entry), "switch_splits" (steps cut where a switch of the RHS changes sign)};
+    #: ``status`` 0 ok, 1 numerical blow-up (simulated runs only).
     n_steps: int = 0
     step_plan: dict | None = None
     status: int = 0
