@@ -310,15 +310,13 @@ def test_same_scheme(name):
 def test_step_plan_matches_the_reference(name):
     """The kernel's step plan (Trajectory.step_plan) counts what rk4_kink_solve does on
     the reference RHS: the same sub-steps on known instants, stop-entry splits and
-    switch cuts (measured equal in every case). With the tube delay and no valve dead
-    time the kernel also takes one empty sub-step at τ, which is both the delay's
-    start and the delayed stream's first spool start (valve.hpp RunKinks)."""
-    p = _params(name)
+    switch cuts (measured equal in every case; with the tube delay and no valve dead
+    time, τ is both the delay's start and the delayed spool's first start, and is landed
+    on once)."""
     got, want = _kernel(name).step_plan, _reference_rk4(name)["step_plan"]
     assert got["switch_splits"] == want["switch_splits"] > 0
     assert got["contact_splits"] == want["contact_splits"] >= 1
-    extra = 1 if p.tube_delay and p.valve_dead_time == 0 else 0
-    assert got["kink_substeps"] == want["kink_substeps"] + extra
+    assert got["kink_substeps"] == want["kink_substeps"]
 
 
 @pytest.mark.parametrize("name", EFFECT_CASES)

@@ -265,14 +265,13 @@ class RunKinks {
         }
     }
     double peek() const { return std::min({now_.peek(), late_.peek(), start_}); }
+    // pops the next instant from every stream that holds it (with no dead time, tau is
+    // both the delay's start and the delayed spool's first start: one landing, not two)
     void pop() {
         const double p = peek();
-        if (start_ == p)
-            start_ = kInf;
-        else if (now_.peek() == p)
-            now_.pop();
-        else
-            late_.pop();
+        if (start_ == p) start_ = kInf;
+        if (now_.peek() == p) now_.pop();
+        if (late_.peek() == p) late_.pop();
     }
 
  private:
