@@ -14,6 +14,7 @@ sys.path.insert(0, str(HERE))
 
 import jbr  # noqa: E402
 from _results import write_section  # noqa: E402
+from jbr.simulate import DEFAULT_DT  # noqa: E402
 from synthetic import OPERATING_POINTS, TRUE_RIG, make_runs  # noqa: E402
 
 FREE = ("cf", "lv", "fric_beta", "fric_alpha")
@@ -22,9 +23,10 @@ FREE = ("cf", "lv", "fric_beta", "fric_alpha")
 def main() -> None:
     runs = make_runs(points=OPERATING_POINTS[:6], n_cycles=12, seed=0)
     load0 = os.getloadavg()[0]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = jbr.fit(runs, observation=jbr.Observation(lag=2e-3), n_starts=3, progress=False)
-    elapsed = time.perf_counter() - t0
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    load1 = os.getloadavg()[0]
     rows = []
     for n in FREE:
         true = getattr(TRUE_RIG, n)
@@ -37,8 +39,10 @@ def main() -> None:
         "",
         f"Four empirical parameters fitted jointly to 6 synthetic runs of 12 cycles each "
         f"(0.8 mm position rounding, 0.5 kPa pressure noise, 2 ms transducer lag), 3 starts: "
-        f"**{elapsed:.1f} s** (target < 60 s), {res.n_simulations} simulations, "
-        f"load average at start {load0:.2f}.",
+        f"**{elapsed:.1f} s** wall (target < 60 s), {cpu:.1f} s of CPU (all threads; the "
+        f"machine is shared, so the CPU time is the comparable figure), "
+        f"{res.n_simulations} simulations, default dt {DEFAULT_DT:g} s, load average "
+        f"{load0:.2f} at start and {load1:.2f} at end.",
         "",
         "| parameter | truth | fitted | std err | (fitted − truth)/se |",
         "|---|---|---|---|---|",
