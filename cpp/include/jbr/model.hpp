@@ -208,26 +208,29 @@ template <int W>
 inline void switches(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
                      const ValveLanes<W>& vs, const Vec<W>& gl, const Vec<W>& gu, const Vec<W>& g_l,
                      const Vec<W>& g_u, const Vec<W>& r_l, const Vec<W>& r_u, SwitchValues<W>& sw) {
-    const Vec<W> one = Vec<W>::Ones();
-    sw[kSwReL] = c.re_k * gl.abs() - 2300.0;
-    sw[kSwReU] = c.re_k * gu.abs() - 2300.0;
-    sw[kSwGL] = (c.k_in != c.k_out).select(g_l, one);
-    sw[kSwGU] = (c.k_in != c.k_out).select(g_u, one);
-    // r − r_lin where the passage is open and the table has a tail (r_lin < 1), else +1
-    const Vec<W> tail_l = (vs.cal > 0.0).select(c.tab.r_lin, 2.0 * one);
-    const Vec<W> tail_u = (vs.cau > 0.0).select(c.tab.r_lin, 2.0 * one);
-    sw[kSwLinL] = (tail_l < 1.0).select(r_l - c.tab.r_lin, one);
-    sw[kSwLinU] = (tail_u < 1.0).select(r_u - c.tab.r_lin, one);
-    sw[kSwChokeL] = (vs.cal > 0.0).select(r_l - c.tab.b, one);
-    sw[kSwChokeU] = (vs.cau > 0.0).select(r_u - c.tab.b, one);
-    // in contact the unclamped force −k z − c v (bottom) or k (z − stroke) + c v (top) is
-    // positive while the stop pushes; free flight is −1, so the entry (split separately)
-    // is no sign change here and only the release is
+    // plain lane loops with selects: GCC vectorises them (Eigen's select does not)
     const Vec<W>& z = y[S_Z];
     const Vec<W>& v = y[S_V];
-    const Vec<W> bottom = -c.stop_k * z - c.stop_c * v;
-    const Vec<W> top = c.stop_k * (z - c.stroke) + c.stop_c * v;
-    sw[kSwStop] = (z < 0.0).select(bottom, (z > c.stroke).select(top, -one));
+    for (int l = 0; l < W; ++l) {
+        sw[kSwReL][l] = c.re_k[l] * std::abs(gl[l]) - 2300.0;
+        sw[kSwReU][l] = c.re_k[l] * std::abs(gu[l]) - 2300.0;
+        const bool differ = c.k_in[l] != c.k_out[l];
+        sw[kSwGL][l] = differ ? g_l[l] : 1.0;
+        sw[kSwGU][l] = differ ? g_u[l] : 1.0;
+        // r − r_lin where the passage is open and the table has a tail (r_lin < 1)
+        const bool tail = c.tab.r_lin[l] < 1.0;
+        const bool open_l = vs.cal[l] > 0.0, open_u = vs.cau[l] > 0.0;
+        sw[kSwLinL][l] = open_l && tail ? r_l[l] - c.tab.r_lin[l] : 1.0;
+        sw[kSwLinU][l] = open_u && tail ? r_u[l] - c.tab.r_lin[l] : 1.0;
+        sw[kSwChokeL][l] = open_l ? r_l[l] - c.tab.b[l] : 1.0;
+        sw[kSwChokeU][l] = open_u ? r_u[l] - c.tab.b[l] : 1.0;
+        // in contact the unclamped force −k z − c v (bottom) or k (z − stroke) + c v (top)
+        // is positive while the stop pushes; free flight is −1, so the entry (split
+        // separately) is no sign change here and only the release is
+        const double bottom = -c.stop_k[l] * z[l] - c.stop_c[l] * v[l];
+        const double top = c.stop_k[l] * (z[l] - c.stroke[l]) + c.stop_c[l] * v[l];
+        sw[kSwStop][l] = z[l] < 0.0 ? bottom : (z[l] > c.stroke[l] ? top : -1.0);
+    }
 }
 
 // RHS of the model. gdl/gdu: the delayed valve flows G_v(t − τ) (used by lanes with the
@@ -304,8 +307,11 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     out.dy[S_Z] = v;
     out.dy[S_V] = (pl * c.a_l - pu * c.a_u - c.p_atm * c.a_r - ff + fs) * c.inv_m - kG;
     if (sw) {  // the valve's pressure ratios again, apart: the flow loop stays vectorised
-        const Vec<W> r_l = (pl >= far_l).select(far_l * inv_pl, pl * inv_far_l);
-        const Vec<W> r_u = (pu >= far_u).select(far_u * inv_pu, pu * inv_far_u);
+        Vec<W> r_l, r_u;
+        for (int l = 0; l < W; ++l) {
+            r_l[l] = pl[l] >= far_l[l] ? far_l[l] * inv_pl[l] : pl[l] * inv_far_l[l];
+            r_u[l] = pu[l] >= far_u[l] ? far_u[l] * inv_pu[l] : pu[l] * inv_far_u[l];
+        }
         switches<W>(c, y, vs, gl, gu, g_l, g_u, r_l, r_u, *sw);
     }
 }

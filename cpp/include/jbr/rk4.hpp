@@ -276,13 +276,15 @@ class BlockIntegrator {
     bool crossings(const std::array<bool, W>& plain, const std::array<bool, W>& entered,
                    const SwitchValues<W>& sw0, const SwitchValues<W>& sw1,
                    std::array<bool, W>& crossed) const {
-        // one vector pass over the switches (selects on doubles vectorise, bool arrays do
-        // not); lanes are visited only if any lane crossed
-        const Vec<W> one = Vec<W>::Ones(), zero = Vec<W>::Zero();
-        Vec<W> hits = zero;
+        // one branch-free pass over the switches (GCC vectorises the lane loop); lanes
+        // are visited only if any lane crossed
+        std::array<double, W> hits{};
         for (int j = 0; j < kNumSwitches; ++j)
-            hits += ((sw0[j] > 0.0).select(one, zero) - (sw1[j] > 0.0).select(one, zero)).abs();
-        if (!(hits.maxCoeff() > 0.0)) return false;
+            for (int l = 0; l < W; ++l)
+                hits[l] += (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0) ? 1.0 : 0.0;
+        double total = 0.0;
+        for (int l = 0; l < W; ++l) total += hits[l];
+        if (!(total > 0.0)) return false;
         bool any = false;
         for (int l = 0; l < W; ++l) {
             crossed[l] = hits[l] > 0.0 && plain[l] && !entered[l];
