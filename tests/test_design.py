@@ -8,12 +8,15 @@ import pytest
 
 import jbr
 from jbr import _core
+from jbr.metrics import STEADY_CLASSES
 from jbr.params import C1, PSI
 from jbr.rigdesign import Search, Uncertainty, parse_catalogue, read_catalogue, valve_model
 from jbr.rigdesign.catalogue import RHO0, T0, Valve
 
+# the settling check off (max_cycles = n_cycles): the brute-force reference is
+# jbr.operating_map, whose runs are MODEL.md §9's fixed length
 SEARCH = Search(resolution=jbr.psig(10), tol=jbr.psig(2), screen_resolution=jbr.psig(20),
-                n_cycles=8, n_measure=4)
+                n_cycles=8, n_measure=4, max_cycles=8)
 LOADS, FREQS, SUPPLY = [2.0, 4.0], [4.0, 5.0], jbr.psig(80)
 
 CAT = {
@@ -223,3 +226,58 @@ def test_report_pareto_and_cli(nominal, tmp_path, capsys):
     assert (tmp_path / "out" / "index.html").exists()
     assert main(["design", "--catalog", str(tmp_path / "nope.toml"), "--load", "2",
                  "--frequency", "4"]) == 2
+
+
+# ------------------------------------------------------------------ settling check
+# the thesis rig where MODEL.md's 12 cycles end in a transient (8 Hz / 3 kg settles by
+# cycle 15-20; 6.5 Hz / 4 kg ends period-2) at frequencies whose cycle is not a whole
+# number of 1 ms samples (5.5, 6.5, 7 Hz: a continuation starts off the boundary)
+SETTLE_POINTS = [(f, m, p) for f in (5.5, 6.5, 7.0, 8.0) for m in (3.0, 4.0, 6.0)
+                 for p in (60.0, 100.0)]
+
+
+@pytest.fixture(scope="module")
+def settled():
+    from jbr.rigdesign.settling import settled_grid
+
+    rigs = [jbr.Params(frequency=f, m_load=m, p_feed=jbr.psig(p)) for f, m, p in SETTLE_POINTS]
+    out, stats = settled_grid(rigs, n_cycles=12, n_measure=5, step=12, max_cycles=38,
+                              desc="test", progress=False)
+    return rigs, out, stats
+
+
+def test_settling_continues_only_unsettled_runs(settled):
+    from jbr.rigdesign.settling import SETTLED, UNSETTLED
+    from jbr.sweep import run_grid
+
+    rigs, out, stats = settled
+    first = run_grid(rigs, n_cycles=12, n_measure=5, progress=False)
+    unsettled = first["steady"] == UNSETTLED
+    assert unsettled.sum() >= 4 and (~unsettled).sum() >= 4  # both kinds among the points
+    assert stats.runs == len(rigs) and stats.continued == int(unsettled.sum())
+    np.testing.assert_array_equal(out["cycles"][~unsettled], 12)
+    for k in ("a_mix", "air_nlpm", "amplitude", "spread"):  # untouched where settled
+        np.testing.assert_array_equal(out[k][~unsettled], first[k][~unsettled])
+    assert set(out["cycles"][unsettled]) <= {25, 38}
+    # some settle on the way, the rest are unsettled at the maximum, and the record adds up
+    now = np.isin(out["steady"], SETTLED)
+    assert now[unsettled].any()
+    assert sum(stats.settled_at.values()) == int(now.sum())
+    assert stats.unsettled == int((out["steady"] == UNSETTLED).sum())
+    assert stats.continuation_runs == int(((out["cycles"] - 12) // 13).sum())
+    assert stats.restarted == 0  # the thesis rig's state is (z, v, p_L, p_U)
+
+
+def test_settled_figures_are_those_of_one_long_run(settled):
+    """The independent route: each continued point simulated once from rest for the
+    cycles its figures claim, and classified directly by jbr.metrics."""
+    rigs, out, _ = settled
+    cont = np.flatnonzero(out["cycles"] > 12)
+    assert cont.size >= 4
+    assert {rigs[i].frequency for i in cont} & {5.5, 6.5, 7.0}  # off-boundary starts
+    for i in cont:
+        n = int(out["cycles"][i])
+        m = jbr.metrics(jbr.simulate(rigs[i], n_cycles=n), n_cycles=n, n_measure=5)
+        assert m.steady == STEADY_CLASSES[out["steady"][i]], SETTLE_POINTS[i]
+        for k in ("a_mix", "a_up", "a_down", "amplitude", "air_nlpm", "spread"):
+            assert out[k][i] == pytest.approx(getattr(m, k), rel=1e-9), (SETTLE_POINTS[i], k)

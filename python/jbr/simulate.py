@@ -78,6 +78,10 @@ class StopEvents:
         nb, nt = int(np.sum(self.kind == 0)), int(np.sum(self.kind == 2))
         return f"StopEvents({nb} bottom and {nt} top impacts)"
 
+    def shifted(self, dt: float) -> StopEvents:
+        """The same events with every instant moved by ``dt`` (s)."""
+        return StopEvents(self.t + dt, self.speed, self.kind)
+
     def entries(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         """(times, entry speeds) of the impacts at ``side`` ("bottom" or "top")."""
         code = {"bottom": 0, "top": 2}.get(side)
@@ -405,9 +409,16 @@ def simulate_batch(
     return _unpack(raw, plist, dt, every * dt, throw)
 
 
+#: How far beyond an end of the stroke an initial z may lie, as a fraction of the stroke:
+#: the end stops are stiff springs (MODEL.md §7), so a state taken from a run in
+#: contact (a restart) has z slightly below 0 or above the stroke.
+Y0_STOP_REACH = 0.05
+
+
 def _check_y0(y0: Any, plist: list[Params]) -> np.ndarray:
-    """Initial states as an (n_runs, 4) array: z within the stroke, v finite, both
-    pressures finite and positive (absolute)."""
+    """Initial states as an (n_runs, 4) array: z within the stroke (or pressed into a
+    stop, see :data:`Y0_STOP_REACH`), v finite, both pressures finite and positive
+    (absolute)."""
     arr = np.array(y0, dtype=float)
     if arr.shape == (4,):
         arr = np.tile(arr, (len(plist), 1))
@@ -415,8 +426,11 @@ def _check_y0(y0: Any, plist: list[Params]) -> np.ndarray:
         raise ValueError(f"y0 has shape {np.shape(y0)}; allowed: (4,) or ({len(plist)}, 4) "
                          "rows of (z m, v m/s, p_lower Pa, p_upper Pa)")
     for i, (p, (z, v, pl, pu)) in enumerate(zip(plist, arr.tolist())):
-        if not (np.isfinite(z) and 0.0 <= z <= p.stroke):
-            raise ValueError(f"run {i}: y0 z={z!r} m: must lie in [0, stroke={p.stroke:g}] m")
+        reach = Y0_STOP_REACH * p.stroke
+        if not (np.isfinite(z) and -reach <= z <= p.stroke + reach):
+            raise ValueError(f"run {i}: y0 z={z!r} m: must lie in [0, stroke={p.stroke:g}] m "
+                             f"(or up to {reach:g} m beyond an end: a piston pressed into "
+                             "a stop, as a run in contact is)")
         if not np.isfinite(v):
             raise ValueError(f"run {i}: y0 v={v!r} m/s: must be finite")
         for name, x in (("p_lower", pl), ("p_upper", pu)):

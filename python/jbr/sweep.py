@@ -89,35 +89,51 @@ def estimate_seconds(params: Sequence[Params], n_cycles: float, dt: float,
 
 
 def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: int,
-                   n_measure: int, fps: float, threads: int | None) -> dict[str, np.ndarray]:
+                   n_measure: int, fps: float, threads: int | None,
+                   y0: np.ndarray | None = None, lead: np.ndarray | None = None,
+                   keep_state: bool = False) -> dict[str, np.ndarray]:
     """Simulate one chunk and reduce it to §9 metrics (runs on a worker). Runs that
-    cannot be integrated at this dt, or blow up, get success=False and a message."""
+    cannot be integrated at this dt, or blow up, get success=False and a message.
+    ``y0``, ``lead``, ``keep_state``: a continuation's start and end (:func:`run_grid`)."""
     from .simulate import check_run_args
 
     n = len(params)
-    out = _empty_result(n)
+    out = _empty_result(n, keep_state)
+    lead = np.zeros(n) if lead is None else np.asarray(lead, dtype=float)
+    # a run that starts `lead` before its cycle boundary: its valve schedule is that much
+    # later (every spool motion waits `lead` more, MODEL.md §8 valve_dead_time), and it
+    # runs that much longer, so that its cycles are the continued run's
+    rigs = [p.replace(valve_dead_time=p.valve_dead_time + ld) if ld > 0 else p
+            for p, ld in zip(params, lead)]
+    ends = [(n_cycles + 1) / p.frequency + ld for p, ld in zip(params, lead)]
     ok_idx = []
-    for i, p in enumerate(params):
+    for i, p in enumerate(rigs):
         try:
-            check_run_args(p, (n_cycles + 1) / p.frequency, dt, sample_dt)
+            check_run_args(p, ends[i], dt, sample_dt)
             ok_idx.append(i)
         except ValueError as exc:
             out["message"][i] = str(exc)
-    res = simulate_batch([params[i] for i in ok_idx], dt=dt, sample_dt=sample_dt,
-                         n_cycles=n_cycles, threads=threads, throw=False,
-                         check_stability=False)  # checked just above, run by run
-    groups: dict[tuple[float, float, int], list[int]] = {}
+    res = simulate_batch([rigs[i] for i in ok_idx], t_end=[ends[i] for i in ok_idx], dt=dt,
+                         sample_dt=sample_dt, threads=threads, throw=False,
+                         check_stability=False,  # checked just above, run by run
+                         y0=None if y0 is None else np.asarray(y0)[ok_idx])
+    groups: dict[tuple[float, float, int, float], list[int]] = {}
     for k, (i, tr) in enumerate(zip(ok_idx, res.runs)):
         out["success"][i] = tr.success
         out["message"][i] = res.messages[k]
         if tr.success:
-            groups.setdefault((params[i].frequency, params[i].duty, len(tr.t)), []).append(k)
-    for (f, duty, _), ks in groups.items():
+            groups.setdefault((params[i].frequency, params[i].duty, len(tr.t), lead[i]),
+                              []).append(k)
+            if keep_state:
+                _end_state(out, i, tr, ends[i], sample_dt)
+    for (f, duty, _, ld), ks in groups.items():
         runs = [res.runs[k] for k in ks]
-        m = metrics_arrays(runs[0].t, np.stack([r.z for r in runs]), f, duty,
+        # the metrics on the cycles' own clock: t = 0 at the boundary, `ld` after the start
+        m = metrics_arrays(runs[0].t - ld, np.stack([r.z for r in runs]), f, duty,
                            n_cycles=n_cycles, n_measure=n_measure, fps=fps,
                            m_supply=np.stack([r.m_supply for r in runs]),
-                           stop_events=[r.stop_events for r in runs])
+                           stop_events=[r.stop_events.shifted(-ld) if ld else r.stop_events
+                                        for r in runs])
         idx = [ok_idx[k] for k in ks]
         for name in METRIC_NAMES:
             out[name][idx] = m[name]
@@ -125,12 +141,27 @@ def _chunk_metrics(params: list[Params], dt: float, sample_dt: float, n_cycles: 
     return out
 
 
-def _empty_result(n: int) -> dict[str, np.ndarray]:
+def _end_state(out: dict[str, np.ndarray], i: int, tr: Any, t_cycle: float,
+               sample_dt: float) -> None:
+    """Run ``i``'s state at the last sample at or before the end of its last simulated
+    cycle, run time ``t_cycle`` (where the next UP command starts), its spool position
+    there and how long before ``t_cycle`` that sample lies."""
+    k = min(math.floor(t_cycle / sample_dt + 1e-9), len(tr.t) - 1)
+    out["y_end"][i] = (tr.z[k], tr.v[k], tr.p_lower[k], tr.p_upper[k])
+    out["spool_end"][i] = tr.spool[k]
+    out["t_before_end"][i] = t_cycle - tr.t[k]
+
+
+def _empty_result(n: int, keep_state: bool = False) -> dict[str, np.ndarray]:
     """Metric arrays for n runs, NaN (steady -1) until a run fills them."""
     out: dict[str, np.ndarray] = {k: np.full(n, np.nan) for k in METRIC_NAMES}
     out["steady"] = np.full(n, -1, dtype=np.int64)
     out["success"] = np.zeros(n, dtype=bool)
     out["message"] = np.full(n, "", dtype=object)
+    if keep_state:
+        out["y_end"] = np.full((n, 4), np.nan)
+        out["spool_end"] = np.full(n, np.nan)
+        out["t_before_end"] = np.full(n, np.nan)
     return out
 
 
@@ -148,39 +179,74 @@ def _resolve_executor(executor: Any) -> Executor | None:
 def run_grid(params: list[Params], *, dt: float = DEFAULT_DT, sample_dt: float = 1e-3,
              n_cycles: int = 12, n_measure: int = 5, fps: float = 1000.0,
              threads: int | None = None, executor: Any = None, progress: bool | None = None,
-             chunk_size: int | None = None, desc: str = "jbr") -> dict[str, np.ndarray]:
+             chunk_size: int | None = None, desc: str = "jbr", y0: Any = None,
+             lead: Any = None, keep_state: bool = False) -> dict[str, np.ndarray]:
     """Metrics of a flat list of parameter sets, in chunks (locally or on ``executor``).
 
     Each run simulates ``n_cycles + 1`` cycles and measures the last ``n_measure`` of
     the first ``n_cycles`` (MODEL.md §9). Returns metric name -> array (NaN where the
     run failed), ``steady`` (codes of ``STEADY_CLASSES``, -1 where the run failed),
     ``success`` and ``message`` (why a run failed; empty where it succeeded).
+
+    Continuing runs: ``y0`` (rows of z m, v m/s, p_lower Pa, p_upper Pa, one per run)
+    starts each run from that state instead of MODEL.md §7's rest state
+    (:func:`jbr.simulate_batch`), and ``lead`` (s, per run, default 0) says how long
+    before a cycle boundary that state was taken: the run's valve schedule is delayed
+    by ``lead`` (every spool motion waits that much longer, as ``valve_dead_time``
+    does), it runs ``lead`` longer, and its metrics are taken on the cycles' clock
+    (t − lead), so a run continued from a state taken off the boundary has the cycles
+    of the run it continues. With ``keep_state`` the result also has, per run,
+    ``y_end`` (n × 4: the state at the last output sample at or before the end of the
+    last simulated cycle, where the next UP command is due), ``spool_end`` (the spool
+    position there, m; a continuation from it is faithful when it is 0, the spool at
+    rest where MODEL.md §7 starts it) and ``t_before_end`` (how long before the end of
+    the cycle that sample lies, s, below ``sample_dt``: the next ``lead``). The state
+    holds z, v and the chamber pressures only: a rig with supply droop (p_s) or the
+    tube delay (a history of the valve flow) is not continued faithfully by it.
     """
     if int(n_cycles) != n_cycles or n_cycles < 1:
         raise ValueError(f"n_cycles={n_cycles!r}: sweeps need a whole number of cycles >= 1")
     if not 1 <= n_measure <= n_cycles:
         raise ValueError(f"n_measure={n_measure!r}: must be in [1, n_cycles={n_cycles}]")
     n = len(params)
+    if y0 is not None:
+        y0 = np.asarray(y0, dtype=float)
+        if y0.shape != (n, 4):
+            raise ValueError(f"y0 has shape {y0.shape}; allowed: ({n}, 4), one row of "
+                             "(z m, v m/s, p_lower Pa, p_upper Pa) per run")
+    if lead is not None:
+        lead = np.asarray(lead, dtype=float)
+        bad = ~(np.isfinite(lead) & (lead >= 0)) if lead.shape == (n,) else None
+        if bad is None or bad.any():
+            what = (f"shape {lead.shape}" if bad is None else
+                    f"lead={float(lead[bad][0])!r} s at run {int(np.flatnonzero(bad)[0])}")
+            raise ValueError(f"{what}; allowed: ({n},) times >= 0 s, one per run")
     ex = _resolve_executor(executor)
     if chunk_size is None:
         chunk_size = 128 if ex is None else 64
     if int(chunk_size) != chunk_size or chunk_size < 1:
         raise ValueError(f"chunk_size={chunk_size!r}: must be a positive integer")
-    out = _empty_result(n)
+    out = _empty_result(n, keep_state)
     if n == 0:
         return out
     chunks = [(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
     est = estimate_seconds(params, n_cycles + 1, dt, threads)
     bar = progress_bar(n, desc, "run", progress, long=est > 2.0)
     args = (dt, sample_dt, int(n_cycles), n_measure, fps)
+
+    def cont(a: int, b: int) -> tuple[np.ndarray | None, np.ndarray | None, bool]:
+        return (None if y0 is None else y0[a:b], None if lead is None else lead[a:b],
+                keep_state)
+
     try:
         if ex is None:
             for a, b in chunks:
-                _store(out, a, _chunk_metrics(params[a:b], *args, threads))
+                _store(out, a, _chunk_metrics(params[a:b], *args, threads, *cont(a, b)))
                 bar.update(b - a)
         else:
             futs: dict[Future, tuple[int, int]] = {
-                ex.submit(_chunk_metrics, params[a:b], *args, None): (a, b) for a, b in chunks}
+                ex.submit(_chunk_metrics, params[a:b], *args, None, *cont(a, b)): (a, b)
+                for a, b in chunks}
             for fut in as_completed(futs):
                 a, b = futs[fut]
                 _store(out, a, fut.result())

@@ -47,6 +47,9 @@ def add_subcommand(subparsers: Any) -> None:
     p.add_argument("--threads", type=int, help="kernel threads (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster")
     p.add_argument("--cycles", type=int, default=12, help="cycles per simulation (12)")
+    p.add_argument("--max-cycles", type=int, default=None,
+                   help="runs unsettled after --cycles are continued up to this many "
+                        "cycles (51; equal to --cycles: no settling check)")
     p.add_argument("--yes", action="store_true", help="run even if it would take hours")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -73,8 +76,11 @@ def run(args: argparse.Namespace) -> int:
     cat = builtin_catalogue() if args.catalog is None else read_catalogue(args.catalog)
     loads = parse_values(args.load, "--load")
     freqs = parse_values(args.frequency, "--frequency")
+    max_cycles = (max(Search.max_cycles, args.cycles) if args.max_cycles is None
+                  else args.max_cycles)
     search = Search(resolution=_pressure(args.resolution, "--resolution"),
-                    n_cycles=args.cycles, n_measure=min(5, args.cycles))
+                    n_cycles=args.cycles, n_measure=min(5, args.cycles),
+                    max_cycles=max_cycles)
     executor = None
     if args.scheduler:
         try:

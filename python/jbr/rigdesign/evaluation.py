@@ -17,14 +17,14 @@ from ..metrics import A_MIX_GOOD, STEADY_CLASSES
 from ..opmap import DEFAULT_BAND, RATED_PRESSURE, robust_index
 from ..params import PSI, Params, psig
 from ..simulate import DEFAULT_DT
-from ..sweep import estimate_seconds, run_grid
+from ..sweep import estimate_seconds
 from .catalogue import Catalogue, Design, builtin_catalogue
+from .settling import SETTLED, SettleStats, settled_grid
 
 __all__ = ["Duty", "Uncertainty", "Search", "PointResults", "robust_search", "UNCERTAIN"]
 
 #: The empirical parameters a new rig does not know until it is fitted.
 UNCERTAIN = ("cf", "lv", "fric_beta", "fric_alpha")
-_PERIODIC = STEADY_CLASSES.index("periodic")
 
 
 def _values(x: Any, name: str, unit: str) -> tuple[float, ...]:
@@ -45,7 +45,10 @@ class Duty:
     """What the rig must serve: every (load, frequency) pair of ``loads`` (kg) ×
     ``frequencies`` (Hz), with a_mix ≥ ``a_target`` (m/s²) at a robust pressure
     (``band``, Pa) at most ``supply`` (Pa gauge), end-stop impacts no faster than
-    ``impact_limit`` (m/s; None: no limit), and a periodic run there."""
+    ``impact_limit`` (m/s; None: no limit), and (``require_periodic``) a repeatable
+    motion there: periodic or period-2 once settled (:data:`.settling.SETTLED` says
+    why period-2 counts; the settling check continues unsettled runs up to
+    :attr:`Search.max_cycles`)."""
 
     loads: Sequence[float]
     frequencies: Sequence[float]
@@ -154,7 +157,14 @@ DEFAULT_UNCERTAINTY = Uncertainty.from_ranges(cf=(0.68, 0.92), lv=(0.25, 1.0),
 
 @dataclass(frozen=True)
 class Search:
-    """The pressure search (the operating map's, MODEL.md §9) and the run settings."""
+    """The pressure search (the operating map's, MODEL.md §9) and the run settings.
+
+    Every run simulates ``n_cycles`` (MODEL.md's 12) and measures the last
+    ``n_measure`` (5); runs still "unsettled" there are continued from their final
+    state ``settle_step`` (+ 1) cycles at a time until they settle or their equivalent
+    length would pass ``max_cycles`` (default 51: three rounds, 25, 38, 51 cycles;
+    ``max_cycles = n_cycles`` turns the check off), :func:`.settling.settled_grid`.
+    """
 
     p_low: float = psig(5)
     over_supply: float = psig(10)
@@ -166,6 +176,33 @@ class Search:
     n_cycles: int = 12
     n_measure: int = 5
     fps: float = 1000.0
+    settle_step: int = 12
+    max_cycles: int = 51
+
+    def __post_init__(self) -> None:
+        for name in ("n_cycles", "n_measure", "settle_step", "max_cycles"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, np.integer)) and v >= 1):
+                raise ValueError(f"{name}={v!r}: must be a whole number of cycles >= 1")
+        if self.n_measure > self.n_cycles:
+            raise ValueError(f"n_measure={self.n_measure!r}: must be at most n_cycles="
+                             f"{self.n_cycles}")
+        if self.settle_step < self.n_measure:
+            raise ValueError(f"settle_step={self.settle_step!r}: must be at least n_measure="
+                             f"{self.n_measure} (each continuation measures its own cycles)")
+        if self.max_cycles < self.n_cycles:
+            raise ValueError(f"max_cycles={self.max_cycles!r}: must be at least n_cycles="
+                             f"{self.n_cycles} (equal: no settling check)")
+
+    @property
+    def rounds(self) -> int:
+        """Continuation rounds at most: equivalent lengths n_cycles + r (settle_step + 1)."""
+        return (self.max_cycles - self.n_cycles) // (self.settle_step + 1)
+
+    def run_settings(self, **run: Any) -> dict[str, Any]:
+        """Keywords of :func:`.settling.settled_grid` (plus ``run``'s)."""
+        return dict(dt=self.dt, n_cycles=self.n_cycles, n_measure=self.n_measure,
+                    fps=self.fps, step=self.settle_step, max_cycles=self.max_cycles, **run)
 
     def p_range(self, duty: Duty) -> tuple[float, float]:
         hi = min(duty.supply + max(self.over_supply, duty.band), RATED_PRESSURE)
@@ -186,8 +223,9 @@ class Search:
 @dataclass(frozen=True)
 class PointResults:
     """Per (rig, duty point) of a search: the robust pressure (Pa gauge; NaN: none in
-    range) and the metrics of the run there, the best a_mix on the grid at or below
-    the supply, and the scan."""
+    range) and the metrics of the run there (settled: ``cycles`` is the equivalent
+    run length they come from), the best a_mix on the grid at or below the supply, the
+    scan, and what the settling check did."""
 
     p_robust: np.ndarray
     air_nlpm: np.ndarray
@@ -196,7 +234,9 @@ class PointResults:
     a_mix: np.ndarray
     best_a_mix: np.ndarray
     a_mix_scan: np.ndarray
+    cycles: np.ndarray
     n_simulations: int
+    settling: SettleStats
 
 
 def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float, band: float,
@@ -205,15 +245,18 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
     """``p_feed_robust`` of every rig (each with its frequency and m_load set) by the
     rule of :func:`jbr.operating_map`: every rig at every grid pressure in one batched
     call, the least grid pressure from which a_mix ≥ ``a_target`` holds over ``band``,
-    refined by bisection below it to ``tol`` (all open brackets per batched call)."""
+    refined by bisection below it to ``tol`` (all open brackets per batched call). Every
+    run's figures are settled ones (:func:`.settling.settled_grid` with ``run``, the
+    keywords of :meth:`Search.run_settings`)."""
     n, n_grid = len(rigs), len(scan_p)
     spacing = float(scan_p[1] - scan_p[0]) if n_grid > 1 else 1.0
     n_band = math.floor(band / spacing + 1e-9)
-    scan = run_grid([r.replace(p_feed=float(p)) for r in rigs for p in scan_p],
-                    desc=f"{desc}: scan", **run)
-    n_sims = n * n_grid
+    scan, stats = settled_grid([r.replace(p_feed=float(p)) for r in rigs for p in scan_p],
+                               desc=f"{desc}: scan", **run)
+    n_sims = n * n_grid + stats.continuation_runs
     grid = {k: np.asarray(scan[k]).reshape(n, n_grid)
-            for k in ("a_mix", "air_nlpm", "impact_speed_bottom", "impact_speed_top", "steady")}
+            for k in ("a_mix", "air_nlpm", "impact_speed_bottom", "impact_speed_top", "steady",
+                      "cycles")}
     good = grid["a_mix"] >= a_target
     j = robust_index(good, n_band)
     has = j >= 0
@@ -221,7 +264,7 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
     rows = np.arange(n)
     hi = np.where(has, scan_p[jj], np.nan)
     lo = np.where(has, scan_p[np.maximum(j - 1, 0)], np.nan)
-    best = {k: np.where(has, v[rows, jj], np.nan if k != "steady" else -1)
+    best = {k: np.where(has, v[rows, jj], np.nan if k not in ("steady", "cycles") else -1)
             for k, v in grid.items()}
     step = 0
     while bisect:
@@ -230,9 +273,10 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
             break
         step += 1
         mids = 0.5 * (lo[todo] + hi[todo])
-        res = run_grid([rigs[i].replace(p_feed=float(m)) for i, m in zip(todo, mids)],
-                       desc=f"{desc}: bisection {step}", **run)
-        n_sims += todo.size
+        res, st = settled_grid([rigs[i].replace(p_feed=float(m)) for i, m in zip(todo, mids)],
+                               desc=f"{desc}: bisection {step}", **run)
+        n_sims += todo.size + st.continuation_runs
+        stats = stats + st
         up = np.asarray(res["a_mix"]) >= a_target
         for r, i in enumerate(todo):
             if up[r]:
@@ -247,8 +291,10 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
                      np.nan_to_num(best["impact_speed_top"], nan=0.0))
     return PointResults(p_robust=hi, air_nlpm=best["air_nlpm"],
                         impact_speed=np.where(has, impact, np.nan),
-                        steady=best["steady"].astype(np.int64), a_mix=best["a_mix"], best_a_mix=a_under.max(axis=1),
-                        a_mix_scan=grid["a_mix"], n_simulations=n_sims)
+                        steady=best["steady"].astype(np.int64), a_mix=best["a_mix"],
+                        best_a_mix=a_under.max(axis=1), a_mix_scan=grid["a_mix"],
+                        cycles=best["cycles"].astype(np.int64), n_simulations=n_sims,
+                        settling=stats)
 
 
 @dataclass(frozen=True)
@@ -266,7 +312,8 @@ class Judgement:
 
 def judge(duty: Duty, pts: PointResults, rows: np.ndarray, p_hi: float) -> Judgement:
     """Feasibility of one design from its duty points' rows of a search: p_feed_robust
-    ≤ supply everywhere, the impact limit held, periodic; what it misses and by how much."""
+    ≤ supply everywhere, the impact limit held, a repeatable (period-1 or period-2)
+    motion once settled; what it misses and by how much."""
     pts_fm = duty.points
     p = pts.p_robust[rows]
     imp = pts.impact_speed[rows]
@@ -292,20 +339,21 @@ def judge(duty: Duty, pts: PointResults, rows: np.ndarray, p_hi: float) -> Judge
             f, m = pts_fm[k]
             reasons.append(f"impact {imp[k]:.3g} m/s > limit {duty.impact_limit:g} m/s at "
                            f"{f:g} Hz {m:g} kg ({int(fast.sum())} point(s))")
-    notper = ~none & (steady != _PERIODIC) & duty.require_periodic
+    notper = ~none & ~np.isin(steady, SETTLED) & duty.require_periodic
     if notper.any():
         k = int(np.flatnonzero(notper)[0])
         f, m = pts_fm[k]
         lab = STEADY_CLASSES[steady[k]] if steady[k] >= 0 else "failed"
-        reasons.append(f"not periodic at {int(notper.sum())} point(s), e.g. {f:g} Hz {m:g} kg "
-                       f"({lab})")
+        reasons.append(f"no repeatable motion at {int(notper.sum())} point(s), e.g. {f:g} Hz "
+                       f"{m:g} kg ({lab} after {int(pts.cycles[rows][k])} cycles)")
     miss = np.inf if none.any() else max(0.0, float(np.max(p) - duty.supply) / PSI)
     return Judgement(feasible=not reasons, p_required=float(np.max(p)) if not none.any() else np.nan,
                      air_mean=float(np.mean(pts.air_nlpm[rows])) if not none.any() else np.nan,
                      impact_max=float(np.nanmax(imp)) if (~none).any() else np.nan,
                      why="; ".join(reasons), miss_psig=miss,
                      per_point={"p_robust": p, "air_nlpm": pts.air_nlpm[rows],
-                                "impact_speed": imp, "steady": steady})
+                                "impact_speed": imp, "steady": steady,
+                                "cycles": pts.cycles[rows]})
 
 
 def check_catalogue(catalogue: Catalogue | None) -> list[Design]:
@@ -449,10 +497,10 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                          f"points) would take about {est / 3600:.1f} h on this machine "
                          f"({est / 60:.0f} min); pass yes=True (--yes) to run it anyway, or "
                          "use a smaller catalogue/duty or an executor (Dask cluster)")
-    run = dict(dt=search.dt, n_cycles=search.n_cycles, n_measure=search.n_measure,
-               fps=search.fps, threads=threads, executor=executor, progress=progress)
+    run = search.run_settings(threads=threads, executor=executor, progress=progress)
     t0 = time.perf_counter()
     n_sims = {"screen": 0, "nominal": 0, "uncertainty": 0}
+    settling: dict[str, SettleStats] = {}
     rows: dict[int, dict[str, Any]] = {i: {"stage": "not simulated", "why": ""}
                                        for i in range(len(designs))}
 
@@ -479,6 +527,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                         band=duty.band, tol=search.tol, supply=duty.supply, run=run,
                         desc="jbr design: screen", bisect=False)
     n_sims["screen"] = scr.n_simulations
+    settling["screen"] = scr.settling
     survivors = []
     for k, i in enumerate(live):
         best = scr.best_a_mix[k * len(corners):(k + 1) * len(corners)]
@@ -503,6 +552,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                             tol=search.tol, supply=duty.supply, run=run,
                             desc="jbr design: nominal")
         n_sims["nominal"] = nom.n_simulations
+        settling["nominal"] = nom.settling
         for k, i in enumerate(survivors):
             jd = judge(duty, nom, np.arange(k * npt, (k + 1) * npt), p_hi)
             nominal[i] = jd
@@ -524,6 +574,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                             tol=search.tol, supply=duty.supply, run=run,
                             desc="jbr design: uncertainty")
         n_sims["uncertainty"] = unc.n_simulations
+        settling["uncertainty"] = unc.settling
         for c, i in enumerate(chosen):
             js = [judge(duty, unc, np.arange((c * n_samples + s) * npt,
                                              (c * n_samples + s + 1) * npt), p_hi)
@@ -542,7 +593,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                               objective=objective, confidence=confidence, rows=rows,
                               nominal=nominal, per_sample=per_sample, samples=samples,
                               uncertainty=uncertainty if chosen else None,
-                              n_simulations=dict(n_sims), elapsed_s=elapsed,
+                              n_simulations=dict(n_sims), settling=settling, elapsed_s=elapsed,
                               estimate_s=est, p_range=(p_lo, p_hi))
 
 

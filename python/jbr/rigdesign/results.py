@@ -13,6 +13,7 @@ import numpy as np
 from ..params import PSI
 from .catalogue import Design
 from .evaluation import Duty, Judgement, Search, Uncertainty, objective_value
+from .settling import SettleStats
 
 __all__ = ["DesignResult", "STAGES"]
 
@@ -26,7 +27,9 @@ class DesignResult:
     """Designs ranked for a duty. ``status`` is ``"found"`` when a design meets the
     duty (robustly, if the uncertainty stage ran), ``"nominal only"`` when designs meet
     it at nominal parameters but none with the asked confidence, ``"none"`` when no
-    design meets it (``table()`` says by how much each missed)."""
+    design meets it (``table()`` says by how much each missed). ``settling`` says,
+    per stage, how many runs the settling check continued and to how many cycles
+    (:class:`.settling.SettleStats`; :attr:`settled` over all stages)."""
 
     designs: tuple[Design, ...]
     duty: Duty
@@ -40,6 +43,7 @@ class DesignResult:
     samples: np.ndarray
     uncertainty: Uncertainty | None
     n_simulations: dict[str, int]
+    settling: dict[str, SettleStats]
     elapsed_s: float
     estimate_s: float
     p_range: tuple[float, float]
@@ -82,7 +86,7 @@ class DesignResult:
         """One row per design, ranked (pandas DataFrame): the parts, the valve as the
         model sees it (cf, iso_b), the stage reached, feasibility, the highest robust
         pressure (psig), margin below the supply, mean air (NL/min), largest impact
-        (m/s), probability of meeting the duty, the pressure that meets it with the
+        (m/s), the longest run its nominal figures needed to settle (cycles), probability of meeting the duty, the pressure that meets it with the
         asked confidence, and why it failed where it did."""
         import pandas as pd
 
@@ -103,6 +107,8 @@ class DesignResult:
                 "margin_psig": (self.duty.supply - p_req) / PSI,
                 "air_nlpm_mean": r.get("air", np.nan),
                 "impact_max_m_s": r.get("impact", np.nan),
+                "cycles_max": (int(self.nominal[i].per_point["cycles"].max())
+                               if i in self.nominal else np.nan),
                 "p_meet": r.get("p_meet", np.nan),
                 f"p_{round(100 * self.confidence)}_psig": r.get("p_confident", np.nan) / PSI,
                 "why": r["why"] or ("; ".join(d.notes) if d.notes else ""),
@@ -154,6 +160,14 @@ class DesignResult:
         lines = [f"DesignResult({head}; {len(self.designs)} designs, "
                  f"{sum(n.values())} simulations: screen {n['screen']}, nominal "
                  f"{n['nominal']}, uncertainty {n['uncertainty']}; {self.elapsed_s:.1f} s)"]
+        st = self.settled
+        if st.runs:
+            at = ", ".join(f"{v} at {k}" for k, v in st.settled_at.items())
+            lines.append(f"  settling: {st.continued} of {st.runs} runs unsettled at "
+                         f"{self.search.n_cycles} cycles were continued "
+                         f"({st.continuation_runs} continuation runs, {st.restarted} from "
+                         f"rest); settled (period-1 or -2): {at} cycles; "
+                         f"{st.unsettled} still unsettled at {self.search.max_cycles}")
         if best is not None:
             r = self.rows[self.ranking[0]]
             lines.append(f"  best: {best.name}: needs {r['p_required'] / PSI:.4g} psig of "
@@ -183,6 +197,14 @@ class DesignResult:
         return report.html(self, Path(out_dir))
 
     @property
+    def settled(self) -> SettleStats:
+        """The settling check over all stages (:attr:`settling` has it per stage)."""
+        total = SettleStats()
+        for st in self.settling.values():
+            total = total + st
+        return total
+
+    @property
     def settings(self) -> dict[str, Any]:
         d, s = self.duty, self.search
         return {"loads_kg": list(d.loads), "frequencies_hz": list(d.frequencies),
@@ -192,6 +214,9 @@ class DesignResult:
                 "resolution_psig": s.resolution / PSI, "tol_psig": s.tol / PSI,
                 "screen_resolution_psig": s.screen_resolution / PSI,
                 "drop_margin": s.drop_margin, "n_cycles": s.n_cycles,
+                "n_measure": s.n_measure, "settle_step": s.settle_step,
+                "max_cycles": s.max_cycles,
+                "settling": {k: v.as_dict() for k, v in self.settling.items()},
                 "objective": self.objective, "confidence": self.confidence,
                 "n_samples": int(self.samples.shape[0]),
                 "uncertain": list(self.uncertainty.names) if self.uncertainty else [],
