@@ -100,27 +100,49 @@ def test_constraints_hold_in_every_feasible_design(nominal):
     assert "impact" in " ".join(res2.table()["why"])
 
 
-def test_a_design_failing_at_low_cf_ranks_below_a_robust_one(nominal):
-    cat, res = nominal
-    t = res.table()
-    feas = t[t["feasible_nominal"]]
-    assert len(feas) >= 2
-    # a supply just above the second design's need: it meets the duty nominally only
-    robust, marginal = feas.iloc[0], feas.iloc[1]
-    supply = marginal["p_required_psig"] * PSI + jbr.psig(1)
-    assert robust["p_required_psig"] * PSI < supply - jbr.psig(20)
-    unc = Uncertainty.from_ranges(cf=(0.6, 0.8))  # the low end of cf: 0.75x the nominal
-    r = jbr.design(cat, loads=LOADS, frequencies=FREQS, supply=supply, search=SEARCH,
-                   uncertainty=unc, n_samples=4, top=2, require_periodic=False,
-                   progress=False)
-    tt = r.table().set_index("design")
-    assert tt.loc[marginal["design"], "feasible_nominal"]
-    assert tt.loc[marginal["design"], "p_meet"] < 0.95
-    assert tt.loc[marginal["design"], "stage"] == "uncertainty"
-    assert tt.loc[robust["design"], "p_meet"] > tt.loc[marginal["design"], "p_meet"]
-    assert tt.loc[robust["design"], "rank"] < tt.loc[marginal["design"], "rank"]
-    p95 = tt.loc[marginal["design"], "p_95_psig"]  # NaN: beyond the range searched
-    assert not p95 <= tt.loc[marginal["design"], "p_required_psig"]
+# The robustness pair, found by computation: the 18 designs of 1.5/2/2.5 in cylinders x
+# 1/4 and 3/8 in tubes x the three valves below, mapped on this duty (SEARCH) at nominal
+# cf and at 0.75 x cf. Among the designs meeting the duty at both, "1.5 in, 1/4 in tube,
+# 3/8 in valve" needs the least air (85.7 NL/min at 36.0 psig) but 71.8 psig at 0.75 x cf;
+# "1.5 in, 3/8 in tube, thesis valve" needs more air (89.0 NL/min at 33.6 psig) and only
+# 38.4 psig at 0.75 x cf. A supply midway between the two low-cf needs separates them.
+# (The product of these parts has two more designs; the test is about the pair.)
+PAIR = {
+    "cylinder": [{"name": "1.5 in", "bore": "1.5 in", "stroke": "8 in", "rod_d": "0.625 in",
+                  "m_piston": "0.4 kg"}],
+    "tube": [{"name": "1/4", "d": "0.25 in", "lengths": ["0.5 m"]},
+             {"name": "3/8", "d": "0.375 in", "lengths": ["0.5 m"]}],
+    "valve": [{"name": "thesis", "C": 10.094, "b": 0.528, "port_radius": "6.35 mm"},
+              {"name": "3/8", "C": 5.9, "b": 0.30, "port_radius": "4 mm"}],
+}
+LEAN, ROBUST = "1.5 in | 1/4 x 0.5 m | 3/8", "1.5 in | 3/8 x 0.5 m | thesis"
+
+
+def test_a_nominally_better_design_failing_at_low_cf_ranks_below_a_robust_one():
+    cat = parse_catalogue(PAIR)
+    supply = jbr.psig(55)
+    kw = dict(loads=LOADS, frequencies=FREQS, supply=supply, search=SEARCH,
+              require_periodic=False, progress=False, objective="air")
+    nom = jbr.design(cat, n_samples=0, **kw).table().set_index("design")
+    # nominally the lean design is the better one: both feasible, it needs less air
+    assert nom.loc[LEAN, "feasible_nominal"] and nom.loc[ROBUST, "feasible_nominal"]
+    assert nom.loc[LEAN, "air_nlpm_mean"] < nom.loc[ROBUST, "air_nlpm_mean"]
+    assert nom.loc[LEAN, "rank"] < nom.loc[ROBUST, "rank"]
+    unc = Uncertainty.from_ranges(cf=(0.6, 0.8))  # 0.75 x to 1 x the catalogue's cf
+    res = jbr.design(cat, uncertainty=unc, n_samples=4, top=4, **kw)
+    t = res.table().set_index("design")
+    assert t.loc[LEAN, "stage"] == "uncertainty" and t.loc[ROBUST, "stage"] == "robust"
+    assert t.loc[ROBUST, "p_meet"] == 1.0
+    assert t.loc[LEAN, "p_meet"] < res.confidence
+    assert t.loc[ROBUST, "rank"] < t.loc[LEAN, "rank"]  # the order the nominal maps reverse
+    # and the lean design fails at the low end of cf: every failing sample's cf lies
+    # below every passing one's
+    i = [d.name for d in res.designs].index(LEAN)
+    cf = res.samples[:, list(unc.names).index("cf")]
+    ok = np.array([j.feasible for j in res.per_sample[i]])
+    assert (~ok).any() and cf[~ok].max() < cf[ok].min()
+    assert all("> supply" in j.why or "no robust pressure" in j.why
+               for j in res.per_sample[i] if not j.feasible)
 
 
 @pytest.mark.parametrize("C,b,rh", [(10.094, 0.528, 6.35e-3), (3.6, 0.32, 3e-3),

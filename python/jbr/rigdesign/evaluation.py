@@ -19,7 +19,7 @@ from ..params import PSI, Params, psig
 from ..simulate import DEFAULT_DT
 from ..sweep import estimate_seconds
 from .catalogue import Catalogue, Design, builtin_catalogue
-from .settling import SETTLED, SettleStats, settled_grid
+from .settling import SETTLED, Settler, SettleStats, settled_grid
 
 __all__ = ["Duty", "Uncertainty", "Search", "PointResults", "robust_search", "UNCERTAIN"]
 
@@ -245,14 +245,20 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
     """``p_feed_robust`` of every rig (each with its frequency and m_load set) by the
     rule of :func:`jbr.operating_map`: every rig at every grid pressure in one batched
     call, the least grid pressure from which a_mix ≥ ``a_target`` holds over ``band``,
-    refined by bisection below it to ``tol`` (all open brackets per batched call). Every
-    run's figures are settled ones (:func:`.settling.settled_grid` with ``run``, the
-    keywords of :meth:`Search.run_settings`)."""
+    refined by bisection below it to ``tol`` (all open brackets per batched call).
+
+    The figures decisions rest on are settled ones (:class:`.settling.Settler` with
+    ``run``, the keywords of :meth:`Search.run_settings`): every bisection run, and
+    the scan's runs up to the top of each row's robust band (every one on a row
+    without a band); above a band that holds, a run's class decides nothing, and it is
+    left as it is."""
     n, n_grid = len(rigs), len(scan_p)
     spacing = float(scan_p[1] - scan_p[0]) if n_grid > 1 else 1.0
     n_band = math.floor(band / spacing + 1e-9)
-    scan, stats = settled_grid([r.replace(p_feed=float(p)) for r in rigs for p in scan_p],
-                               desc=f"{desc}: scan", **run)
+    settler = Settler([r.replace(p_feed=float(p)) for r in rigs for p in scan_p],
+                      desc=f"{desc}: scan", **run)
+    settle_scan(settler, (n, n_grid), a_target, n_band)
+    scan, stats = settler.out, settler.stats()
     n_sims = n * n_grid + stats.continuation_runs
     grid = {k: np.asarray(scan[k]).reshape(n, n_grid)
             for k in ("a_mix", "air_nlpm", "impact_speed_bottom", "impact_speed_top", "steady",
@@ -295,6 +301,22 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
                         best_a_mix=a_under.max(axis=1), a_mix_scan=grid["a_mix"],
                         cycles=best["cycles"].astype(np.int64), n_simulations=n_sims,
                         settling=stats)
+
+
+def settle_scan(settler: Settler, shape: tuple[int, int], a_target: float,
+                n_band: int) -> None:
+    """Continue a scan's unsettled runs (rows: rigs, columns: grid pressures) that the
+    robust answer depends on, a round at a time until none is left: on a row with a
+    robust band, the pressures up to the band's top (a lower band may appear once
+    they settle; the band itself must hold), on a row without one, all of them."""
+    cols = np.arange(shape[1])
+    while True:
+        j = robust_index(settler.out["a_mix"].reshape(shape) >= a_target, n_band)
+        need = np.where((j >= 0)[:, None], cols[None, :] <= (j + n_band)[:, None], True)
+        todo = np.flatnonzero(need.ravel() & settler.open())
+        if not todo.size:
+            return
+        settler.round(todo)
 
 
 @dataclass(frozen=True)

@@ -167,7 +167,8 @@ class DesignResult:
                          f"{self.search.n_cycles} cycles were continued "
                          f"({st.continuation_runs} continuation runs, {st.restarted} from "
                          f"rest); settled (period-1 or -2): {at} cycles; "
-                         f"{st.unsettled} still unsettled at {self.search.max_cycles}")
+                         f"{st.unsettled} still unsettled at {self.search.max_cycles}, "
+                         f"{st.not_needed} left unsettled (no decision rests on them)")
         if best is not None:
             r = self.rows[self.ranking[0]]
             lines.append(f"  best: {best.name}: needs {r['p_required'] / PSI:.4g} psig of "

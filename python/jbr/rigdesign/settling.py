@@ -19,7 +19,7 @@ from ..metrics import STEADY_CLASSES
 from ..params import Params
 from ..sweep import run_grid
 
-__all__ = ["SettleStats", "settled_grid", "SETTLED", "UNSETTLED"]
+__all__ = ["SettleStats", "Settler", "settled_grid", "SETTLED", "UNSETTLED"]
 
 UNSETTLED = STEADY_CLASSES.index("unsettled")
 #: The classes a design accepts as a repeatable motion: period-1 and period-2. A stable
@@ -35,20 +35,23 @@ SETTLED = (STEADY_CLASSES.index("periodic"), STEADY_CLASSES.index("period-2"))
 class SettleStats:
     """What the settling check did in one stage of a design run.
 
-    ``runs``: runs at the map's cycles; ``continued``: of those, runs unsettled there
-    and continued; ``settled_at``: equivalent run length (cycles, as a single run
-    from rest) -> runs first settled there (period-1 or period-2), the map's own
-    cycles included; ``unsettled``: runs still unsettled at the maximum;
-    ``continuation_runs``: continuation simulations, each ``step + 1`` cycles long;
-    ``restarted``: of those, runs simulated again from rest for the longer length
-    because their state could not be carried (supply droop, tube delay, or the spool
-    not at rest at the cycle's end); ``cycles``: simulated cycles of all runs, the
-    continuations included."""
+    ``runs``: runs at the map's cycles; ``continued``: runs continued at least once
+    (unsettled there, and a decision depends on them); ``settled_at``: equivalent run
+    length (cycles, as one run from rest) -> runs settled (period-1 or period-2) with
+    figures of that length, the map's own cycles included; ``unsettled``: runs still
+    unsettled at the maximum; ``not_needed``: runs left unsettled short of the
+    maximum because no decision depends on them (a pressure above a robust band that
+    already holds); ``continuation_runs``: continuation simulations, each ``step + 1``
+    cycles long; ``restarted``: of those, runs simulated again from rest for the
+    longer length because their state could not be carried (supply droop, tube delay,
+    or the spool not at rest at the cycle's end); ``cycles``: simulated cycles of all
+    runs, the continuations included."""
 
     runs: int = 0
     continued: int = 0
     settled_at: dict[int, int] = field(default_factory=dict)
     unsettled: int = 0
+    not_needed: int = 0
     continuation_runs: int = 0
     restarted: int = 0
     cycles: float = 0.0
@@ -59,13 +62,14 @@ class SettleStats:
             at[k] = at.get(k, 0) + v
         return SettleStats(self.runs + other.runs, self.continued + other.continued,
                            dict(sorted(at.items())), self.unsettled + other.unsettled,
+                           self.not_needed + other.not_needed,
                            self.continuation_runs + other.continuation_runs,
                            self.restarted + other.restarted, self.cycles + other.cycles)
 
     def as_dict(self) -> dict[str, Any]:
         return {"runs": self.runs, "continued": self.continued,
                 "settled_at_cycles": {str(k): v for k, v in self.settled_at.items()},
-                "unsettled_at_max": self.unsettled,
+                "unsettled_at_max": self.unsettled, "not_needed": self.not_needed,
                 "continuation_runs": self.continuation_runs, "restarted": self.restarted,
                 "cycles_simulated": self.cycles}
 
@@ -76,22 +80,19 @@ def _carries_state(p: Params) -> bool:
     return not (p.supply_volume > 0 and p.supply_area > 0) and not p.tube_delay
 
 
-def settled_grid(params: Sequence[Params], *, n_cycles: int, n_measure: int, step: int,
-                 max_cycles: int, desc: str, **run: Any) -> tuple[dict[str, np.ndarray],
-                                                                    SettleStats]:
-    """Metrics of ``params`` (as :func:`jbr.sweep.run_grid`) with unsettled runs
-    continued until they settle or reach ``max_cycles``.
+class Settler:
+    """Runs of ``params`` whose unsettled ones are continued round by round.
 
-    Every run first simulates ``n_cycles`` (+ 1) cycles. The runs classified
-    "unsettled" are continued, all in one batched call per round, from their state at
-    the end of their last simulated cycle for ``step`` (+ 1) more cycles, and their
-    metrics replaced by those of the continuation's measured cycles: after ``r`` rounds
-    a run's figures are those of a single run from rest of ``n_cycles + r (step + 1)``
-    cycles (the same cycles measured, to rounding: the state is taken at the last
-    output sample before the boundary and the valve schedule shifted by the gap, see
-    :func:`jbr.sweep.run_grid`'s ``lead``). Runs whose state cannot be carried are
-    simulated again from rest for that length instead. Rounds stop when no run is
-    unsettled or the next would exceed ``max_cycles``.
+    The first runs simulate ``n_cycles`` (+ 1) cycles. :meth:`round` continues the
+    runs asked, all in one batched call, from their state at the end of their last
+    simulated cycle for ``step`` (+ 1) more cycles, and replaces their metrics by those
+    of the continuation's measured cycles: after ``r`` rounds a run's figures are those
+    of a single run from rest of ``n_cycles + r (step + 1)`` cycles (the same cycles
+    measured, to rounding: the state is taken at the last output sample before the
+    boundary and the valve schedule shifted by the gap, see :func:`jbr.sweep.run_grid`'s
+    ``lead``). Runs whose state cannot be carried are simulated again from rest for
+    that length instead. ``out`` holds run_grid's arrays plus ``cycles`` (the
+    equivalent run length of each run's figures).
 
     Parameters
     ----------
@@ -108,6 +109,84 @@ def settled_grid(params: Sequence[Params], *, n_cycles: int, n_measure: int, ste
     **run
         ``dt``, ``fps``, ``threads``, ``executor``, ``progress`` for
         :func:`jbr.sweep.run_grid`.
+    """
+
+    def __init__(self, params: Sequence[Params], *, n_cycles: int, n_measure: int, step: int,
+                 max_cycles: int, desc: str, **run: Any) -> None:
+        if not n_measure <= step:
+            raise ValueError(f"step={step!r}: must be at least n_measure={n_measure} cycles")
+        if max_cycles < n_cycles:
+            raise ValueError(f"max_cycles={max_cycles!r}: must be at least n_cycles="
+                             f"{n_cycles}")
+        self.params = list(params)
+        self.n_cycles, self.n_measure, self.step, self.max_cycles = (n_cycles, n_measure,
+                                                                     step, max_cycles)
+        self.desc, self.run = desc, run
+        n = len(self.params)
+        self.out = run_grid(self.params, n_cycles=n_cycles, n_measure=n_measure,
+                            keep_state=True, desc=desc, **run)
+        self.out["cycles"] = np.full(n, n_cycles, dtype=np.int64)
+        self.touched = np.zeros(n, dtype=bool)
+        self.rounds = self.continuation_runs = self.restarted = 0
+        self.sim_cycles = float(n * (n_cycles + 1))
+
+    def open(self) -> np.ndarray:
+        """Runs still unsettled with a round left before the maximum (bool per run)."""
+        return ((self.out["steady"] == UNSETTLED)
+                & (self.out["cycles"] + self.step + 1 <= self.max_cycles))
+
+    def round(self, which: np.ndarray) -> None:
+        """Continue the runs ``which`` (indices, each :meth:`open`) one round."""
+        which = np.asarray(which, dtype=np.int64)
+        if not which.size:
+            return
+        self.rounds += 1
+        out, plist, step = self.out, self.params, self.step
+        keep = np.array([_carries_state(plist[i]) and out["spool_end"][i] == 0.0
+                         for i in which], dtype=bool)
+        parts = []
+        if keep.any():
+            idx = which[keep]
+            parts.append((idx, run_grid([plist[i] for i in idx], n_cycles=step,
+                                        n_measure=self.n_measure, y0=out["y_end"][idx],
+                                        lead=out["t_before_end"][idx], keep_state=True,
+                                        desc=f"{self.desc}: settling {self.rounds}",
+                                        **self.run)))
+            self.sim_cycles += idx.size * (step + 1)
+        for length in np.unique(out["cycles"][which[~keep]] + step + 1):
+            idx = which[~keep][out["cycles"][which[~keep]] + step + 1 == length]
+            parts.append((idx, run_grid([plist[i] for i in idx], n_cycles=int(length),
+                                        n_measure=self.n_measure, keep_state=True,
+                                        desc=f"{self.desc}: settling {self.rounds} "
+                                             "(from rest)", **self.run)))
+            self.sim_cycles += idx.size * (length + 1)
+            self.restarted += idx.size
+        self.continuation_runs += which.size
+        self.touched[which] = True
+        length = out["cycles"][which] + step + 1
+        for idx, res in parts:
+            for k, v in res.items():
+                out[k][idx] = v
+        out["cycles"][which] = length
+
+    def stats(self) -> SettleStats:
+        out = self.out
+        ok = np.isin(out["steady"], SETTLED)
+        lengths, counts = np.unique(out["cycles"][ok], return_counts=True)
+        uns = out["steady"] == UNSETTLED
+        return SettleStats(runs=len(self.params), continued=int(self.touched.sum()),
+                           settled_at={int(k): int(v) for k, v in zip(lengths, counts)},
+                           unsettled=int((uns & ~self.open()).sum()),
+                           not_needed=int((uns & self.open()).sum()),
+                           continuation_runs=self.continuation_runs,
+                           restarted=self.restarted, cycles=self.sim_cycles)
+
+
+def settled_grid(params: Sequence[Params], **kw: Any) -> tuple[dict[str, np.ndarray],
+                                                              SettleStats]:
+    """Metrics of ``params`` (as :func:`jbr.sweep.run_grid`) with every unsettled run
+    continued until it settles or reaches ``max_cycles``: :class:`Settler` (the same
+    keywords) with a round for every open run until none is left.
 
     Returns
     -------
@@ -115,56 +194,7 @@ def settled_grid(params: Sequence[Params], *, n_cycles: int, n_measure: int, ste
         run_grid's arrays plus ``cycles`` (the equivalent run length of each run's
         figures), and what the check did.
     """
-    if not n_measure <= step:
-        raise ValueError(f"step={step!r}: must be at least n_measure={n_measure} cycles")
-    if max_cycles < n_cycles:
-        raise ValueError(f"max_cycles={max_cycles!r}: must be at least n_cycles={n_cycles}")
-    plist = list(params)
-    n = len(plist)
-    out = run_grid(plist, n_cycles=n_cycles, n_measure=n_measure, keep_state=True,
-                   desc=desc, **run)
-    cycles = np.full(n, n_cycles, dtype=np.int64)
-    sim_cycles = float(n * (n_cycles + 1))
-    first = (out["steady"] == UNSETTLED)
-    settled_at: dict[int, int] = {}
-    n_settled0 = int(np.isin(out["steady"], SETTLED).sum())
-    if n_settled0:
-        settled_at[n_cycles] = n_settled0
-    n_cont = n_restart = 0
-    rnd = 0
-    while True:
-        todo = np.flatnonzero(out["steady"] == UNSETTLED)
-        length = n_cycles + (rnd + 1) * (step + 1)
-        if not todo.size or length > max_cycles:
-            break
-        rnd += 1
-        keep = np.array([_carries_state(plist[i]) and out["spool_end"][i] == 0.0
-                         for i in todo], dtype=bool)
-        parts = []
-        if keep.any():
-            idx = todo[keep]
-            parts.append((idx, run_grid([plist[i] for i in idx], n_cycles=step,
-                                        n_measure=n_measure, y0=out["y_end"][idx],
-                                        lead=out["t_before_end"][idx], keep_state=True,
-                                        desc=f"{desc}: settling {rnd}", **run)))
-            sim_cycles += idx.size * (step + 1)
-        if (~keep).any():
-            idx = todo[~keep]
-            parts.append((idx, run_grid([plist[i] for i in idx], n_cycles=length,
-                                        n_measure=n_measure, keep_state=True,
-                                        desc=f"{desc}: settling {rnd} (from rest)", **run)))
-            sim_cycles += idx.size * (length + 1)
-            n_restart += idx.size
-        n_cont += todo.size
-        for idx, res in parts:
-            for k, v in res.items():
-                out[k][idx] = v
-        cycles[todo] = length
-        now = int(np.isin(out["steady"][todo], SETTLED).sum())
-        if now:
-            settled_at[length] = settled_at.get(length, 0) + now
-    out["cycles"] = cycles
-    stats = SettleStats(runs=n, continued=int(first.sum()), settled_at=settled_at,
-                        unsettled=int((out["steady"] == UNSETTLED).sum()),
-                        continuation_runs=n_cont, restarted=n_restart, cycles=sim_cycles)
-    return out, stats
+    st = Settler(params, **kw)
+    while (todo := np.flatnonzero(st.open())).size:
+        st.round(todo)
+    return st.out, st.stats()
