@@ -1,6 +1,7 @@
 """jbr.design (issue 14): the catalogue, the valve conversion, the search against a
 brute-force reference built with jbr.operating_map, robustness and bad input."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -245,6 +246,7 @@ def test_report_pareto_and_cli(nominal, tmp_path, capsys):
                "--report", str(tmp_path / "out")])
     out = capsys.readouterr().out
     assert rc == 1 and "no design meets the duty" in out
+    assert "1 designs x 1 duty points, estimated" in out
     assert (tmp_path / "out" / "index.html").exists()
     assert main(["design", "--catalog", str(tmp_path / "nope.toml"), "--load", "2",
                  "--frequency", "4"]) == 2
@@ -303,3 +305,57 @@ def test_settled_figures_are_those_of_one_long_run(settled):
         assert m.steady == STEADY_CLASSES[out["steady"][i]], SETTLE_POINTS[i]
         for k in ("a_mix", "a_up", "a_down", "amplitude", "air_nlpm", "spread"):
             assert out[k][i] == pytest.approx(getattr(m, k), rel=1e-9), (SETTLE_POINTS[i], k)
+
+
+def test_cli_refuses_a_run_of_hours_without_yes(capsys):
+    from jbr.cli import main
+
+    args = ["design", "--load", "2:10:20", "--frequency", "4:8:20", "--no-progress"]
+    est = jbr.rigdesign.design_estimate(loads=np.linspace(2, 10, 20),
+                                        frequencies=np.linspace(4, 8, 20))
+    assert est > 3600  # the built-in catalogue against 400 duty points: hours
+    assert main(args) == 2
+    cap = capsys.readouterr()
+    assert "estimated" in cap.out
+    assert "pass yes=True (--yes)" in cap.err and " h on this machine" in cap.err
+
+
+def test_design_settles_the_runs_it_decides_on():
+    """The thesis rig at 7-8 Hz: at 12 cycles its runs at the robust pressures are
+    transients; with the settling check every duty point's answer is reproduced by one
+    long run from rest of the length the result states (class, a_mix above target,
+    air)."""
+    cat = parse_catalogue({k: [v[0]] for k, v in CAT.items()})  # the thesis rig alone
+    search = Search(resolution=jbr.psig(10), tol=jbr.psig(2), screen_resolution=jbr.psig(20),
+                    max_cycles=38)
+    kw = dict(loads=[3.0, 5.0], frequencies=[7.0, 8.0], supply=jbr.psig(100), n_samples=0,
+              progress=False)
+    off = jbr.design(cat, search=dataclasses.replace(search, max_cycles=12), **kw)
+    assert "no repeatable motion" in off.table()["why"][0]  # what the settling check is for
+    res = jbr.design(cat, search=search, **kw)
+    st = res.settling["nominal"]
+    assert st.continued > 0 and st.continuation_runs >= st.continued
+    assert "were continued" in res.summary()
+    assert res.status == "found"  # settled, the rig meets the duty it was refused
+    pp = res.nominal[0].per_point
+    assert (pp["cycles"] > 12).any()
+    for k, (f, m) in enumerate(res.duty.points):
+        if not np.isfinite(pp["p_robust"][k]):
+            continue
+        n = int(pp["cycles"][k])
+        rig = cat.designs()[0].params.replace(frequency=f, m_load=m, p_feed=pp["p_robust"][k])
+        mt = jbr.metrics(jbr.simulate(rig, n_cycles=n), n_cycles=n, n_measure=5)
+        assert mt.steady == STEADY_CLASSES[pp["steady"][k]], (f, m)
+        assert mt.a_mix >= jbr.A_MIX_GOOD
+        assert mt.air_nlpm == pytest.approx(pp["air_nlpm"][k], rel=1e-9)
+
+
+@pytest.mark.parametrize("change,match", [
+    (dict(max_cycles=10), r"max_cycles=10: must be at least n_cycles=12"),
+    (dict(settle_step=3), r"settle_step=3: must be at least n_measure=5"),
+    (dict(n_cycles=0), r"n_cycles=0: must be a whole number of cycles >= 1"),
+    (dict(n_measure=13), r"n_measure=13: must be at most n_cycles=12"),
+])
+def test_bad_search_settings(change, match):
+    with pytest.raises(ValueError, match=match):
+        Search(**change)

@@ -17,10 +17,10 @@ from .catalogue import (
                         read_catalogue,
                         valve_model,
 )
-from .evaluation import DEFAULT_UNCERTAINTY, Duty, Search, Uncertainty, design
+from .evaluation import DEFAULT_UNCERTAINTY, Duty, Search, Uncertainty, design, design_estimate
 from .results import DesignResult
 
-__all__ = ["design", "Duty", "Search", "Uncertainty", "DEFAULT_UNCERTAINTY", "DesignResult",
+__all__ = ["design", "design_estimate", "Duty", "Search", "Uncertainty", "DEFAULT_UNCERTAINTY", "DesignResult",
            "Catalogue", "Cylinder", "Tube", "Valve", "ValveModel", "Design",
            "read_catalogue", "parse_catalogue", "builtin_catalogue", "valve_model",
            "full_opening_area"]

@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     from ..cli import parse_values
     from ..metrics import A_MIX_GOOD
     from .catalogue import builtin_catalogue, read_catalogue
-    from .evaluation import Search, design
+    from .evaluation import Search, design, design_estimate
 
     cat = builtin_catalogue() if args.catalog is None else read_catalogue(args.catalog)
     loads = parse_values(args.load, "--load")
@@ -88,7 +88,14 @@ def run(args: argparse.Namespace) -> int:
         except ImportError:
             raise ValueError("--scheduler needs Dask: pip install 'jbr[dask]'") from None
         executor = Client(args.scheduler)
-    res = design(cat, loads=loads, frequencies=freqs, supply=_pressure(args.supply, "--supply"),
+    supply = _pressure(args.supply, "--supply")
+    est = design_estimate(cat, loads=loads, frequencies=freqs, supply=supply,
+                          n_samples=args.samples, top=args.top, search=search,
+                          threads=args.threads)
+    print(f"jbr design: {len(cat)} designs x {len(loads) * len(freqs)} duty points, "
+          f"estimated {est / 60:.1f} min on this machine"
+          + (" (a Dask cluster: less)" if executor is not None else ""), flush=True)
+    res = design(cat, loads=loads, frequencies=freqs, supply=supply,
                  a_target=A_MIX_GOOD if args.target is None else args.target,
                  impact_limit=args.impact_limit, band=_pressure(args.band, "--band"),
                  objective=args.objective, n_samples=args.samples, top=args.top,

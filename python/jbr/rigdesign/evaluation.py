@@ -21,7 +21,8 @@ from ..sweep import estimate_seconds
 from .catalogue import Catalogue, Design, builtin_catalogue
 from .settling import SETTLED, Settler, SettleStats, settled_grid
 
-__all__ = ["Duty", "Uncertainty", "Search", "PointResults", "robust_search", "UNCERTAIN"]
+__all__ = ["Duty", "Uncertainty", "Search", "PointResults", "robust_search", "UNCERTAIN",
+           "design_estimate", "SETTLE_ALLOWANCE"]
 
 #: The empirical parameters a new rig does not know until it is fitted.
 UNCERTAIN = ("cf", "lv", "fric_beta", "fric_alpha")
@@ -389,11 +390,18 @@ def check_catalogue(catalogue: Catalogue | None) -> list[Design]:
     return designs
 
 
+#: Extra simulated cycles of the settling check, as a fraction of the first runs'
+#: cycles, measured on the benchmark (bench/RESULTS.md "Rig design": the built-in
+#: catalogue against 5 loads x 5 frequencies, max_cycles 51).
+SETTLE_ALLOWANCE = 0.5
+
+
 def estimate(designs: Sequence[Design], duty: Duty, search: Search, n_samples: int,
              top: int, threads: int | None) -> float:
     """Seconds on this machine, from the kernel's measured throughput: the screen at
     the duty's corners, nominal maps for every design (an upper bound) and the
-    uncertainty stage for ``top`` designs."""
+    uncertainty stage for ``top`` designs, with :data:`SETTLE_ALLOWANCE` for the
+    settling check's continuations when it is on."""
     probe = [d.params.replace(frequency=f, m_load=m) for d in designs[:1] for f, m in duty.points]
     per_point = estimate_seconds(probe, search.n_cycles + 1, search.dt, threads) / max(len(probe), 1)
     n_grid = len(search.grid(duty))
@@ -401,7 +409,29 @@ def estimate(designs: Sequence[Design], duty: Duty, search: Search, n_samples: i
     n_screen = len(search.grid(duty, search.screen_resolution)) * 4
     per_map = len(duty.points) * (n_grid + n_bis)
     runs = len(designs) * (n_screen + per_map) + min(top, len(designs)) * n_samples * per_map
-    return per_point * runs
+    return per_point * runs * (1.0 + (SETTLE_ALLOWANCE if search.rounds > 0 else 0.0))
+
+
+def design_estimate(catalogue: Catalogue | None = None, *, loads: Sequence[float],
+                    frequencies: Sequence[float], supply: float = psig(100),
+                    n_samples: int = 8, top: int = 3, search: Search | None = None,
+                    threads: int | None = None) -> float:
+    """The wall time :func:`design` expects for these arguments on this machine, s
+    (what it compares with ``max_seconds`` before it starts).
+
+    Parameters
+    ----------
+    catalogue, loads, frequencies, supply, n_samples, top, search, threads
+        As in :func:`design`.
+
+    Returns
+    -------
+    float
+        Seconds.
+    """
+    duty = Duty(loads=loads, frequencies=frequencies, supply=supply)
+    return estimate(check_catalogue(catalogue), duty, Search() if search is None else search,
+                    int(n_samples), top, threads)
 
 
 # ----------------------------------------------------------------------------- stages
