@@ -476,7 +476,11 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
     2. **nominal**: the operating map's robust pressure (:func:`jbr.operating_map`'s
        rule, grid ``search.resolution`` over ``search.p_low`` to supply +
        ``search.over_supply``, bisection to ``search.tol``) at every duty point;
-       feasible: p_feed_robust ≤ supply everywhere, the impact limit held, periodic;
+       feasible: p_feed_robust ≤ supply everywhere, the impact limit held, a
+       repeatable motion (period-1 or period-2) at every robust pressure; runs still
+       "unsettled" at ``search.n_cycles`` are continued from their final state in
+       batched rounds up to ``search.max_cycles`` first (the settling check,
+       :mod:`.settling`; the result's ``settling`` says how many and how far);
     3. **uncertainty**: the ``top`` feasible designs by the objective, at
        ``n_samples`` Sobol samples of ``uncertainty`` (cf, lv, fric_beta, fric_alpha):
        the probability of meeting the duty and the pressure that meets it with
@@ -500,8 +504,10 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
         The stroke the motion needs, m: shorter cylinders are not simulated (and a
         catalogue with none longer is an error).
     require_periodic : bool
-        The run at every robust pressure must be periodic (default; False accepts
-        period-2 and unsettled runs).
+        The settled run at every robust pressure must be periodic or period-2 (default;
+        a stable period-2 motion repeats every two cycles, see
+        :data:`.settling.SETTLED`); False accepts runs still unsettled at
+        ``search.max_cycles`` too.
     objective : {"air", "pressure", "margin"}
         Ranks the feasible designs: least mean air consumption (NL/min) over the duty,
         least highest pressure needed, or largest margin below the supply.
