@@ -391,9 +391,10 @@ def check_catalogue(catalogue: Catalogue | None) -> list[Design]:
 
 
 #: Extra simulated cycles of the settling check, as a fraction of the first runs'
-#: cycles, measured on the benchmark (bench/RESULTS.md "Rig design": the built-in
-#: catalogue against 5 loads x 5 frequencies, max_cycles 51).
-SETTLE_ALLOWANCE = 0.5
+#: cycles, measured on the benchmark (bench/RESULTS.md "Rig design", code 9cd580c: the
+#: built-in catalogue against 5 loads x 5 frequencies, max_cycles 51, simulated 733,122
+#: cycles against 506,818 without the check: x1.45).
+SETTLE_ALLOWANCE = 0.45
 
 
 def estimate(designs: Sequence[Design], duty: Duty, search: Search, n_samples: int,
