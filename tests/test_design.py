@@ -1,6 +1,7 @@
 """jbr.design (issue 14): the catalogue, the valve conversion, the search against a
 brute-force reference built with jbr.operating_map, robustness and bad input."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -8,12 +9,15 @@ import pytest
 
 import jbr
 from jbr import _core
+from jbr.metrics import STEADY_CLASSES
 from jbr.params import C1, PSI
 from jbr.rigdesign import Search, Uncertainty, parse_catalogue, read_catalogue, valve_model
 from jbr.rigdesign.catalogue import RHO0, T0, Valve
 
+# the settling check off (max_cycles = n_cycles): the brute-force reference is
+# jbr.operating_map, whose runs are MODEL.md §9's fixed length
 SEARCH = Search(resolution=jbr.psig(10), tol=jbr.psig(2), screen_resolution=jbr.psig(20),
-                n_cycles=8, n_measure=4)
+                n_cycles=8, n_measure=4, max_cycles=8)
 LOADS, FREQS, SUPPLY = [2.0, 4.0], [4.0, 5.0], jbr.psig(80)
 
 CAT = {
@@ -97,27 +101,49 @@ def test_constraints_hold_in_every_feasible_design(nominal):
     assert "impact" in " ".join(res2.table()["why"])
 
 
-def test_a_design_failing_at_low_cf_ranks_below_a_robust_one(nominal):
-    cat, res = nominal
-    t = res.table()
-    feas = t[t["feasible_nominal"]]
-    assert len(feas) >= 2
-    # a supply just above the second design's need: it meets the duty nominally only
-    robust, marginal = feas.iloc[0], feas.iloc[1]
-    supply = marginal["p_required_psig"] * PSI + jbr.psig(1)
-    assert robust["p_required_psig"] * PSI < supply - jbr.psig(20)
-    unc = Uncertainty.from_ranges(cf=(0.6, 0.8))  # the low end of cf: 0.75x the nominal
-    r = jbr.design(cat, loads=LOADS, frequencies=FREQS, supply=supply, search=SEARCH,
-                   uncertainty=unc, n_samples=4, top=2, require_periodic=False,
-                   progress=False)
-    tt = r.table().set_index("design")
-    assert tt.loc[marginal["design"], "feasible_nominal"]
-    assert tt.loc[marginal["design"], "p_meet"] < 0.95
-    assert tt.loc[marginal["design"], "stage"] == "uncertainty"
-    assert tt.loc[robust["design"], "p_meet"] > tt.loc[marginal["design"], "p_meet"]
-    assert tt.loc[robust["design"], "rank"] < tt.loc[marginal["design"], "rank"]
-    p95 = tt.loc[marginal["design"], "p_95_psig"]  # NaN: beyond the range searched
-    assert not p95 <= tt.loc[marginal["design"], "p_required_psig"]
+# The robustness pair, found by computation: the 18 designs of 1.5/2/2.5 in cylinders x
+# 1/4 and 3/8 in tubes x the three valves below, mapped on this duty (SEARCH) at nominal
+# cf and at 0.75 x cf. Among the designs meeting the duty at both, "1.5 in, 1/4 in tube,
+# 3/8 in valve" needs the least air (85.7 NL/min at 36.0 psig) but 71.8 psig at 0.75 x cf;
+# "1.5 in, 3/8 in tube, thesis valve" needs more air (89.0 NL/min at 33.6 psig) and only
+# 38.4 psig at 0.75 x cf. A supply midway between the two low-cf needs separates them.
+# (The product of these parts has two more designs; the test is about the pair.)
+PAIR = {
+    "cylinder": [{"name": "1.5 in", "bore": "1.5 in", "stroke": "8 in", "rod_d": "0.625 in",
+                  "m_piston": "0.4 kg"}],
+    "tube": [{"name": "1/4", "d": "0.25 in", "lengths": ["0.5 m"]},
+             {"name": "3/8", "d": "0.375 in", "lengths": ["0.5 m"]}],
+    "valve": [{"name": "thesis", "C": 10.094, "b": 0.528, "port_radius": "6.35 mm"},
+              {"name": "3/8", "C": 5.9, "b": 0.30, "port_radius": "4 mm"}],
+}
+LEAN, ROBUST = "1.5 in | 1/4 x 0.5 m | 3/8", "1.5 in | 3/8 x 0.5 m | thesis"
+
+
+def test_a_nominally_better_design_failing_at_low_cf_ranks_below_a_robust_one():
+    cat = parse_catalogue(PAIR)
+    supply = jbr.psig(55)
+    kw = dict(loads=LOADS, frequencies=FREQS, supply=supply, search=SEARCH,
+              require_periodic=False, progress=False, objective="air")
+    nom = jbr.design(cat, n_samples=0, **kw).table().set_index("design")
+    # nominally the lean design is the better one: both feasible, it needs less air
+    assert nom.loc[LEAN, "feasible_nominal"] and nom.loc[ROBUST, "feasible_nominal"]
+    assert nom.loc[LEAN, "air_nlpm_mean"] < nom.loc[ROBUST, "air_nlpm_mean"]
+    assert nom.loc[LEAN, "rank"] < nom.loc[ROBUST, "rank"]
+    unc = Uncertainty.from_ranges(cf=(0.6, 0.8))  # 0.75 x to 1 x the catalogue's cf
+    res = jbr.design(cat, uncertainty=unc, n_samples=4, top=4, **kw)
+    t = res.table().set_index("design")
+    assert t.loc[LEAN, "stage"] == "uncertainty" and t.loc[ROBUST, "stage"] == "robust"
+    assert t.loc[ROBUST, "p_meet"] == 1.0
+    assert t.loc[LEAN, "p_meet"] < res.confidence
+    assert t.loc[ROBUST, "rank"] < t.loc[LEAN, "rank"]  # the order the nominal maps reverse
+    # and the lean design fails at the low end of cf: every failing sample's cf lies
+    # below every passing one's
+    i = [d.name for d in res.designs].index(LEAN)
+    cf = res.samples[:, list(unc.names).index("cf")]
+    ok = np.array([j.feasible for j in res.per_sample[i]])
+    assert (~ok).any() and cf[~ok].max() < cf[ok].min()
+    assert all("> supply" in j.why or "no robust pressure" in j.why
+               for j in res.per_sample[i] if not j.feasible)
 
 
 @pytest.mark.parametrize("C,b,rh", [(10.094, 0.528, 6.35e-3), (3.6, 0.32, 3e-3),
@@ -220,6 +246,121 @@ def test_report_pareto_and_cli(nominal, tmp_path, capsys):
                "--report", str(tmp_path / "out")])
     out = capsys.readouterr().out
     assert rc == 1 and "no design meets the duty" in out
+    assert "1 designs x 1 duty points, estimated" in out
     assert (tmp_path / "out" / "index.html").exists()
     assert main(["design", "--catalog", str(tmp_path / "nope.toml"), "--load", "2",
                  "--frequency", "4"]) == 2
+
+
+# ------------------------------------------------------------------ settling check
+# the thesis rig where MODEL.md's 12 cycles end in a transient (8 Hz / 3 kg settles by
+# cycle 15-20; 6.5 Hz / 4 kg ends period-2) at frequencies whose cycle is not a whole
+# number of 1 ms samples (5.5, 6.5, 7 Hz: a continuation starts off the boundary)
+SETTLE_POINTS = [(f, m, p) for f in (5.5, 6.5, 7.0, 8.0) for m in (3.0, 4.0, 6.0)
+                 for p in (60.0, 100.0)]
+
+
+@pytest.fixture(scope="module")
+def settled():
+    from jbr.rigdesign.settling import settled_grid
+
+    rigs = [jbr.Params(frequency=f, m_load=m, p_feed=jbr.psig(p)) for f, m, p in SETTLE_POINTS]
+    out, stats = settled_grid(rigs, n_cycles=12, n_measure=5, step=12, max_cycles=38,
+                              desc="test", progress=False)
+    return rigs, out, stats
+
+
+def test_settling_continues_only_unsettled_runs(settled):
+    from jbr.rigdesign.settling import SETTLED, UNSETTLED
+    from jbr.sweep import run_grid
+
+    rigs, out, stats = settled
+    first = run_grid(rigs, n_cycles=12, n_measure=5, progress=False)
+    unsettled = first["steady"] == UNSETTLED
+    assert unsettled.sum() >= 4 and (~unsettled).sum() >= 4  # both kinds among the points
+    assert stats.runs == len(rigs) and stats.continued == int(unsettled.sum())
+    np.testing.assert_array_equal(out["cycles"][~unsettled], 12)
+    for k in ("a_mix", "air_nlpm", "amplitude", "spread"):  # untouched where settled
+        np.testing.assert_array_equal(out[k][~unsettled], first[k][~unsettled])
+    assert set(out["cycles"][unsettled]) <= {25, 38}
+    # some settle on the way, the rest are unsettled at the maximum, and the record adds up
+    now = np.isin(out["steady"], SETTLED)
+    assert now[unsettled].any()
+    assert sum(stats.settled_at.values()) == int(now.sum())
+    assert stats.unsettled == int((out["steady"] == UNSETTLED).sum())
+    assert stats.continuation_runs == int(((out["cycles"] - 12) // 13).sum())
+    assert stats.restarted == 0  # the thesis rig's state is (z, v, p_L, p_U)
+
+
+def test_settled_figures_are_those_of_one_long_run(settled):
+    """The independent route: each continued point simulated once from rest for the
+    cycles its figures claim, and classified directly by jbr.metrics."""
+    rigs, out, _ = settled
+    cont = np.flatnonzero(out["cycles"] > 12)
+    assert cont.size >= 4
+    assert {rigs[i].frequency for i in cont} & {5.5, 6.5, 7.0}  # off-boundary starts
+    for i in cont:
+        n = int(out["cycles"][i])
+        m = jbr.metrics(jbr.simulate(rigs[i], n_cycles=n), n_cycles=n, n_measure=5)
+        assert m.steady == STEADY_CLASSES[out["steady"][i]], SETTLE_POINTS[i]
+        # equal to rounding, amplified by the motion: the continuation's valve clock is
+        # shifted by the lead, so its spool position differs in the last bit (6e-16 m),
+        # which the default rig grows to 1e-13 m of z within 1 s; over 25-38 cycles the
+        # worst figure measured was 5.5e-8 relative ('spread', 6.5 Hz / 3 kg, kernel
+        # 9b24000, steps cut at the RHS switches), 1.1e-8 for a peak: 3x allowed
+        for k in ("a_mix", "a_up", "a_down", "amplitude", "air_nlpm", "spread"):
+            assert out[k][i] == pytest.approx(getattr(m, k), rel=2e-7), (SETTLE_POINTS[i], k)
+
+
+def test_cli_refuses_a_run_of_hours_without_yes(capsys):
+    from jbr.cli import main
+
+    args = ["design", "--load", "2:10:20", "--frequency", "4:8:20", "--no-progress"]
+    est = jbr.rigdesign.design_estimate(loads=np.linspace(2, 10, 20),
+                                        frequencies=np.linspace(4, 8, 20))
+    assert est > 3600  # the built-in catalogue against 400 duty points: hours
+    assert main(args) == 2
+    cap = capsys.readouterr()
+    assert "estimated" in cap.out
+    assert "pass yes=True (--yes)" in cap.err and " h on this machine" in cap.err
+
+
+def test_design_settles_the_runs_it_decides_on():
+    """The thesis rig at 7-8 Hz: at 12 cycles its runs at the robust pressures are
+    transients; with the settling check every duty point's answer is reproduced by one
+    long run from rest of the length the result states (class, a_mix above target,
+    air)."""
+    cat = parse_catalogue({k: [v[0]] for k, v in CAT.items()})  # the thesis rig alone
+    search = Search(resolution=jbr.psig(10), tol=jbr.psig(2), screen_resolution=jbr.psig(20),
+                    max_cycles=38)
+    kw = dict(loads=[3.0, 5.0], frequencies=[7.0, 8.0], supply=jbr.psig(100), n_samples=0,
+              progress=False)
+    off = jbr.design(cat, search=dataclasses.replace(search, max_cycles=12), **kw)
+    assert "no repeatable motion" in off.table()["why"][0]  # what the settling check is for
+    res = jbr.design(cat, search=search, **kw)
+    st = res.settling["nominal"]
+    assert st.continued > 0 and st.continuation_runs >= st.continued
+    assert "were continued" in res.summary()
+    assert res.status == "found"  # settled, the rig meets the duty it was refused
+    pp = res.nominal[0].per_point
+    assert (pp["cycles"] > 12).any()
+    for k, (f, m) in enumerate(res.duty.points):
+        if not np.isfinite(pp["p_robust"][k]):
+            continue
+        n = int(pp["cycles"][k])
+        rig = cat.designs()[0].params.replace(frequency=f, m_load=m, p_feed=pp["p_robust"][k])
+        mt = jbr.metrics(jbr.simulate(rig, n_cycles=n), n_cycles=n, n_measure=5)
+        assert mt.steady == STEADY_CLASSES[pp["steady"][k]], (f, m)
+        assert mt.a_mix >= jbr.A_MIX_GOOD
+        assert mt.air_nlpm == pytest.approx(pp["air_nlpm"][k], rel=1e-9)
+
+
+@pytest.mark.parametrize("change,match", [
+    (dict(max_cycles=10), r"max_cycles=10: must be at least n_cycles=12"),
+    (dict(settle_step=3), r"settle_step=3: must be at least n_measure=5"),
+    (dict(n_cycles=0), r"n_cycles=0: must be a whole number of cycles >= 1"),
+    (dict(n_measure=13), r"n_measure=13: must be at most n_cycles=12"),
+])
+def test_bad_search_settings(change, match):
+    with pytest.raises(ValueError, match=match):
+        Search(**change)

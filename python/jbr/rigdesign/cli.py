@@ -47,6 +47,9 @@ def add_subcommand(subparsers: Any) -> None:
     p.add_argument("--threads", type=int, help="kernel threads (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster")
     p.add_argument("--cycles", type=int, default=12, help="cycles per simulation (12)")
+    p.add_argument("--max-cycles", type=int, default=None,
+                   help="runs unsettled after --cycles are continued up to this many "
+                        "cycles (51; equal to --cycles: no settling check)")
     p.add_argument("--yes", action="store_true", help="run even if it would take hours")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -68,14 +71,17 @@ def run(args: argparse.Namespace) -> int:
     from ..cli import parse_values
     from ..metrics import A_MIX_GOOD
     from .catalogue import builtin_catalogue, read_catalogue
-    from .evaluation import Search
+    from .evaluation import Search, design_estimate
     from .stages import design
 
     cat = builtin_catalogue() if args.catalog is None else read_catalogue(args.catalog)
     loads = parse_values(args.load, "--load")
     freqs = parse_values(args.frequency, "--frequency")
+    max_cycles = (max(Search.max_cycles, args.cycles) if args.max_cycles is None
+                  else args.max_cycles)
     search = Search(resolution=_pressure(args.resolution, "--resolution"),
-                    n_cycles=args.cycles, n_measure=min(5, args.cycles))
+                    n_cycles=args.cycles, n_measure=min(5, args.cycles),
+                    max_cycles=max_cycles)
     executor = None
     if args.scheduler:
         try:
@@ -83,7 +89,14 @@ def run(args: argparse.Namespace) -> int:
         except ImportError:
             raise ValueError("--scheduler needs Dask: pip install 'jbr[dask]'") from None
         executor = Client(args.scheduler)
-    res = design(cat, loads=loads, frequencies=freqs, supply=_pressure(args.supply, "--supply"),
+    supply = _pressure(args.supply, "--supply")
+    est = design_estimate(cat, loads=loads, frequencies=freqs, supply=supply,
+                          n_samples=args.samples, top=args.top, search=search,
+                          threads=args.threads)
+    print(f"jbr design: {len(cat)} designs x {len(loads) * len(freqs)} duty points, "
+          f"estimated {est / 60:.1f} min on this machine"
+          + (" (a Dask cluster: less)" if executor is not None else ""), flush=True)
+    res = design(cat, loads=loads, frequencies=freqs, supply=supply,
                  a_target=A_MIX_GOOD if args.target is None else args.target,
                  impact_limit=args.impact_limit, band=_pressure(args.band, "--band"),
                  objective=args.objective, n_samples=args.samples, top=args.top,

@@ -1,8 +1,7 @@
 """Evaluating designs against a duty: the duty and the uncertainty of the empirical
 parameters, the batched robust-pressure search (MODEL.md §9, the operating map's rule,
-across many rigs in one call), the judgement of one design's runs against the duty and
-the objective that ranks feasible designs. The three stages of :func:`jbr.design` that
-use them are in :mod:`.stages`."""
+across many rigs in one call), and the three stages of :func:`design`: screening at the
+duty's corners, the nominal maps, and the uncertainty stage on Sobol samples."""
 
 from __future__ import annotations
 
@@ -17,14 +16,15 @@ from ..metrics import A_MIX_GOOD, STEADY_CLASSES
 from ..opmap import DEFAULT_BAND, RATED_PRESSURE, robust_index
 from ..params import PSI, Params, psig
 from ..simulate import DEFAULT_DT
-from ..sweep import estimate_seconds, run_grid
+from ..sweep import estimate_seconds
 from .catalogue import Catalogue, Design, builtin_catalogue
+from .settling import SETTLED, Settler, SettleStats, settled_grid
 
-__all__ = ["Duty", "Uncertainty", "Search", "PointResults", "robust_search", "UNCERTAIN"]
+__all__ = ["Duty", "Uncertainty", "Search", "PointResults", "robust_search", "UNCERTAIN",
+           "design_estimate", "SETTLE_ALLOWANCE"]
 
 #: The empirical parameters a new rig does not know until it is fitted.
 UNCERTAIN = ("cf", "lv", "fric_beta", "fric_alpha")
-_PERIODIC = STEADY_CLASSES.index("periodic")
 
 
 def _values(x: Any, name: str, unit: str) -> tuple[float, ...]:
@@ -45,7 +45,10 @@ class Duty:
     """What the rig must serve: every (load, frequency) pair of ``loads`` (kg) ×
     ``frequencies`` (Hz), with a_mix ≥ ``a_target`` (m/s²) at a robust pressure
     (``band``, Pa) at most ``supply`` (Pa gauge), end-stop impacts no faster than
-    ``impact_limit`` (m/s; None: no limit), and a periodic run there."""
+    ``impact_limit`` (m/s; None: no limit), and (``require_periodic``) a repeatable
+    motion there: periodic or period-2 once settled (:data:`.settling.SETTLED` says
+    why period-2 counts; the settling check continues unsettled runs up to
+    :attr:`Search.max_cycles`)."""
 
     loads: Sequence[float]
     frequencies: Sequence[float]
@@ -154,7 +157,14 @@ DEFAULT_UNCERTAINTY = Uncertainty.from_ranges(cf=(0.68, 0.92), lv=(0.25, 1.0),
 
 @dataclass(frozen=True)
 class Search:
-    """The pressure search (the operating map's, MODEL.md §9) and the run settings."""
+    """The pressure search (the operating map's, MODEL.md §9) and the run settings.
+
+    Every run simulates ``n_cycles`` (MODEL.md's 12) and measures the last
+    ``n_measure`` (5); runs still "unsettled" there are continued from their final
+    state ``settle_step`` (+ 1) cycles at a time until they settle or their equivalent
+    length would pass ``max_cycles`` (default 51: three rounds, 25, 38, 51 cycles;
+    ``max_cycles = n_cycles`` turns the check off), :func:`.settling.settled_grid`.
+    """
 
     p_low: float = psig(5)
     over_supply: float = psig(10)
@@ -166,6 +176,33 @@ class Search:
     n_cycles: int = 12
     n_measure: int = 5
     fps: float = 1000.0
+    settle_step: int = 12
+    max_cycles: int = 51
+
+    def __post_init__(self) -> None:
+        for name in ("n_cycles", "n_measure", "settle_step", "max_cycles"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, np.integer)) and v >= 1):
+                raise ValueError(f"{name}={v!r}: must be a whole number of cycles >= 1")
+        if self.n_measure > self.n_cycles:
+            raise ValueError(f"n_measure={self.n_measure!r}: must be at most n_cycles="
+                             f"{self.n_cycles}")
+        if self.settle_step < self.n_measure:
+            raise ValueError(f"settle_step={self.settle_step!r}: must be at least n_measure="
+                             f"{self.n_measure} (each continuation measures its own cycles)")
+        if self.max_cycles < self.n_cycles:
+            raise ValueError(f"max_cycles={self.max_cycles!r}: must be at least n_cycles="
+                             f"{self.n_cycles} (equal: no settling check)")
+
+    @property
+    def rounds(self) -> int:
+        """Continuation rounds at most: equivalent lengths n_cycles + r (settle_step + 1)."""
+        return (self.max_cycles - self.n_cycles) // (self.settle_step + 1)
+
+    def run_settings(self, **run: Any) -> dict[str, Any]:
+        """Keywords of :func:`.settling.settled_grid` (plus ``run``'s)."""
+        return dict(dt=self.dt, n_cycles=self.n_cycles, n_measure=self.n_measure,
+                    fps=self.fps, step=self.settle_step, max_cycles=self.max_cycles, **run)
 
     def p_range(self, duty: Duty) -> tuple[float, float]:
         hi = min(duty.supply + max(self.over_supply, duty.band), RATED_PRESSURE)
@@ -186,8 +223,9 @@ class Search:
 @dataclass(frozen=True)
 class PointResults:
     """Per (rig, duty point) of a search: the robust pressure (Pa gauge; NaN: none in
-    range) and the metrics of the run there, the best a_mix on the grid at or below
-    the supply, and the scan."""
+    range) and the metrics of the run there (settled: ``cycles`` is the equivalent
+    run length they come from), the best a_mix on the grid at or below the supply, the
+    scan, and what the settling check did."""
 
     p_robust: np.ndarray
     air_nlpm: np.ndarray
@@ -196,7 +234,9 @@ class PointResults:
     a_mix: np.ndarray
     best_a_mix: np.ndarray
     a_mix_scan: np.ndarray
+    cycles: np.ndarray
     n_simulations: int
+    settling: SettleStats
 
 
 def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float, band: float,
@@ -205,15 +245,24 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
     """``p_feed_robust`` of every rig (each with its frequency and m_load set) by the
     rule of :func:`jbr.operating_map`: every rig at every grid pressure in one batched
     call, the least grid pressure from which a_mix ≥ ``a_target`` holds over ``band``,
-    refined by bisection below it to ``tol`` (all open brackets per batched call)."""
+    refined by bisection below it to ``tol`` (all open brackets per batched call).
+
+    The figures decisions rest on are settled ones (:class:`.settling.Settler` with
+    ``run``, the keywords of :meth:`Search.run_settings`): every bisection run, and
+    the scan's runs up to the top of each row's robust band (every one on a row
+    without a band); above a band that holds, a run's class decides nothing, and it is
+    left as it is."""
     n, n_grid = len(rigs), len(scan_p)
     spacing = float(scan_p[1] - scan_p[0]) if n_grid > 1 else 1.0
     n_band = math.floor(band / spacing + 1e-9)
-    scan = run_grid([r.replace(p_feed=float(p)) for r in rigs for p in scan_p],
-                    desc=f"{desc}: scan", **run)
-    n_sims = n * n_grid
+    settler = Settler([r.replace(p_feed=float(p)) for r in rigs for p in scan_p],
+                      desc=f"{desc}: scan", **run)
+    settle_scan(settler, (n, n_grid), a_target, n_band)
+    scan, stats = settler.out, settler.stats()
+    n_sims = n * n_grid + stats.continuation_runs
     grid = {k: np.asarray(scan[k]).reshape(n, n_grid)
-            for k in ("a_mix", "air_nlpm", "impact_speed_bottom", "impact_speed_top", "steady")}
+            for k in ("a_mix", "air_nlpm", "impact_speed_bottom", "impact_speed_top", "steady",
+                      "cycles")}
     good = grid["a_mix"] >= a_target
     j = robust_index(good, n_band)
     has = j >= 0
@@ -221,7 +270,7 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
     rows = np.arange(n)
     hi = np.where(has, scan_p[jj], np.nan)
     lo = np.where(has, scan_p[np.maximum(j - 1, 0)], np.nan)
-    best = {k: np.where(has, v[rows, jj], np.nan if k != "steady" else -1)
+    best = {k: np.where(has, v[rows, jj], np.nan if k not in ("steady", "cycles") else -1)
             for k, v in grid.items()}
     step = 0
     while bisect:
@@ -230,9 +279,10 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
             break
         step += 1
         mids = 0.5 * (lo[todo] + hi[todo])
-        res = run_grid([rigs[i].replace(p_feed=float(m)) for i, m in zip(todo, mids)],
-                       desc=f"{desc}: bisection {step}", **run)
-        n_sims += todo.size
+        res, st = settled_grid([rigs[i].replace(p_feed=float(m)) for i, m in zip(todo, mids)],
+                               desc=f"{desc}: bisection {step}", **run)
+        n_sims += todo.size + st.continuation_runs
+        stats = stats + st
         up = np.asarray(res["a_mix"]) >= a_target
         for r, i in enumerate(todo):
             if up[r]:
@@ -247,8 +297,26 @@ def robust_search(rigs: Sequence[Params], scan_p: np.ndarray, *, a_target: float
                      np.nan_to_num(best["impact_speed_top"], nan=0.0))
     return PointResults(p_robust=hi, air_nlpm=best["air_nlpm"],
                         impact_speed=np.where(has, impact, np.nan),
-                        steady=best["steady"].astype(np.int64), a_mix=best["a_mix"], best_a_mix=a_under.max(axis=1),
-                        a_mix_scan=grid["a_mix"], n_simulations=n_sims)
+                        steady=best["steady"].astype(np.int64), a_mix=best["a_mix"],
+                        best_a_mix=a_under.max(axis=1), a_mix_scan=grid["a_mix"],
+                        cycles=best["cycles"].astype(np.int64), n_simulations=n_sims,
+                        settling=stats)
+
+
+def settle_scan(settler: Settler, shape: tuple[int, int], a_target: float,
+                n_band: int) -> None:
+    """Continue a scan's unsettled runs (rows: rigs, columns: grid pressures) that the
+    robust answer depends on, a round at a time until none is left: on a row with a
+    robust band, the pressures up to the band's top (a lower band may appear once
+    they settle; the band itself must hold), on a row without one, all of them."""
+    cols = np.arange(shape[1])
+    while True:
+        j = robust_index(settler.out["a_mix"].reshape(shape) >= a_target, n_band)
+        need = np.where((j >= 0)[:, None], cols[None, :] <= (j + n_band)[:, None], True)
+        todo = np.flatnonzero(need.ravel() & settler.open())
+        if not todo.size:
+            return
+        settler.round(todo)
 
 
 @dataclass(frozen=True)
@@ -266,7 +334,8 @@ class Judgement:
 
 def judge(duty: Duty, pts: PointResults, rows: np.ndarray, p_hi: float) -> Judgement:
     """Feasibility of one design from its duty points' rows of a search: p_feed_robust
-    ≤ supply everywhere, the impact limit held, periodic; what it misses and by how much."""
+    ≤ supply everywhere, the impact limit held, a repeatable (period-1 or period-2)
+    motion once settled; what it misses and by how much."""
     pts_fm = duty.points
     p = pts.p_robust[rows]
     imp = pts.impact_speed[rows]
@@ -292,20 +361,21 @@ def judge(duty: Duty, pts: PointResults, rows: np.ndarray, p_hi: float) -> Judge
             f, m = pts_fm[k]
             reasons.append(f"impact {imp[k]:.3g} m/s > limit {duty.impact_limit:g} m/s at "
                            f"{f:g} Hz {m:g} kg ({int(fast.sum())} point(s))")
-    notper = ~none & (steady != _PERIODIC) & duty.require_periodic
+    notper = ~none & ~np.isin(steady, SETTLED) & duty.require_periodic
     if notper.any():
         k = int(np.flatnonzero(notper)[0])
         f, m = pts_fm[k]
         lab = STEADY_CLASSES[steady[k]] if steady[k] >= 0 else "failed"
-        reasons.append(f"not periodic at {int(notper.sum())} point(s), e.g. {f:g} Hz {m:g} kg "
-                       f"({lab})")
+        reasons.append(f"no repeatable motion at {int(notper.sum())} point(s), e.g. {f:g} Hz "
+                       f"{m:g} kg ({lab} after {int(pts.cycles[rows][k])} cycles)")
     miss = np.inf if none.any() else max(0.0, float(np.max(p) - duty.supply) / PSI)
     return Judgement(feasible=not reasons, p_required=float(np.max(p)) if not none.any() else np.nan,
                      air_mean=float(np.mean(pts.air_nlpm[rows])) if not none.any() else np.nan,
                      impact_max=float(np.nanmax(imp)) if (~none).any() else np.nan,
                      why="; ".join(reasons), miss_psig=miss,
                      per_point={"p_robust": p, "air_nlpm": pts.air_nlpm[rows],
-                                "impact_speed": imp, "steady": steady})
+                                "impact_speed": imp, "steady": steady,
+                                "cycles": pts.cycles[rows]})
 
 
 def check_catalogue(catalogue: Catalogue | None) -> list[Design]:
@@ -319,11 +389,19 @@ def check_catalogue(catalogue: Catalogue | None) -> list[Design]:
     return designs
 
 
+#: Extra simulated cycles of the settling check, as a fraction of the first runs'
+#: cycles, measured on the benchmark (bench/RESULTS.md "Rig design", code 9cd580c: the
+#: built-in catalogue against 5 loads x 5 frequencies, max_cycles 51, simulated 733,122
+#: cycles against 506,818 without the check: x1.45).
+SETTLE_ALLOWANCE = 0.45
+
+
 def estimate(designs: Sequence[Design], duty: Duty, search: Search, n_samples: int,
              top: int, threads: int | None) -> float:
     """Seconds on this machine, from the kernel's measured throughput: the screen at
     the duty's corners, nominal maps for every design (an upper bound) and the
-    uncertainty stage for ``top`` designs."""
+    uncertainty stage for ``top`` designs, with :data:`SETTLE_ALLOWANCE` for the
+    settling check's continuations when it is on."""
     probe = [d.params.replace(frequency=f, m_load=m) for d in designs[:1] for f, m in duty.points]
     per_point = estimate_seconds(probe, search.n_cycles + 1, search.dt, threads) / max(len(probe), 1)
     n_grid = len(search.grid(duty))
@@ -331,7 +409,29 @@ def estimate(designs: Sequence[Design], duty: Duty, search: Search, n_samples: i
     n_screen = len(search.grid(duty, search.screen_resolution)) * 4
     per_map = len(duty.points) * (n_grid + n_bis)
     runs = len(designs) * (n_screen + per_map) + min(top, len(designs)) * n_samples * per_map
-    return per_point * runs
+    return per_point * runs * (1.0 + (SETTLE_ALLOWANCE if search.rounds > 0 else 0.0))
+
+
+def design_estimate(catalogue: Catalogue | None = None, *, loads: Sequence[float],
+                    frequencies: Sequence[float], supply: float = psig(100),
+                    n_samples: int = 8, top: int = 3, search: Search | None = None,
+                    threads: int | None = None) -> float:
+    """The wall time :func:`design` expects for these arguments on this machine, s
+    (what it compares with ``max_seconds`` before it starts).
+
+    Parameters
+    ----------
+    catalogue, loads, frequencies, supply, n_samples, top, search, threads
+        As in :func:`design`.
+
+    Returns
+    -------
+    float
+        Seconds.
+    """
+    duty = Duty(loads=loads, frequencies=frequencies, supply=supply)
+    return estimate(check_catalogue(catalogue), duty, Search() if search is None else search,
+                    int(n_samples), top, threads)
 
 
 def objective_value(row: dict[str, Any], objective: str, duty: Duty) -> float:

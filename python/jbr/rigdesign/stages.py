@@ -28,6 +28,7 @@ from .evaluation import (
     robust_search,
 )
 from .results import DesignResult
+from .settling import SettleStats
 
 __all__ = ["design"]
 
@@ -74,7 +75,11 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
     2. **nominal**: the operating map's robust pressure (:func:`jbr.operating_map`'s
        rule, grid ``search.resolution`` over ``search.p_low`` to supply +
        ``search.over_supply``, bisection to ``search.tol``) at every duty point;
-       feasible: p_feed_robust ≤ supply everywhere, the impact limit held, periodic;
+       feasible: p_feed_robust ≤ supply everywhere, the impact limit held, a
+       repeatable motion (period-1 or period-2) at every robust pressure; runs still
+       "unsettled" at ``search.n_cycles`` are continued from their final state in
+       batched rounds up to ``search.max_cycles`` first (the settling check,
+       :mod:`.settling`; the result's ``settling`` says how many and how far);
     3. **uncertainty**: the ``top`` feasible designs by the objective, at
        ``n_samples`` Sobol samples of ``uncertainty`` (cf, lv, fric_beta, fric_alpha):
        the probability of meeting the duty and the pressure that meets it with
@@ -98,8 +103,10 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
         The stroke the motion needs, m: shorter cylinders are not simulated (and a
         catalogue with none longer is an error).
     require_periodic : bool
-        The run at every robust pressure must be periodic (default; False accepts
-        period-2 and unsettled runs).
+        The settled run at every robust pressure must be periodic or period-2 (default;
+        a stable period-2 motion repeats every two cycles, see
+        :data:`.settling.SETTLED`); False accepts runs still unsettled at
+        ``search.max_cycles`` too.
     objective : {"air", "pressure", "margin"}
         Ranks the feasible designs: least mean air consumption (NL/min) over the duty,
         least highest pressure needed, or largest margin below the supply.
@@ -145,10 +152,10 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                          f"points) would take about {est / 3600:.1f} h on this machine "
                          f"({est / 60:.0f} min); pass yes=True (--yes) to run it anyway, or "
                          "use a smaller catalogue/duty or an executor (Dask cluster)")
-    run = dict(dt=search.dt, n_cycles=search.n_cycles, n_measure=search.n_measure,
-               fps=search.fps, threads=threads, executor=executor, progress=progress)
+    run = search.run_settings(threads=threads, executor=executor, progress=progress)
     t0 = time.perf_counter()
     n_sims = {"screen": 0, "nominal": 0, "uncertainty": 0}
+    settling: dict[str, SettleStats] = {}
     rows: dict[int, dict[str, Any]] = {i: {"stage": "not simulated", "why": ""}
                                        for i in range(len(designs))}
 
@@ -175,6 +182,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                         band=duty.band, tol=search.tol, supply=duty.supply, run=run,
                         desc="jbr design: screen", bisect=False)
     n_sims["screen"] = scr.n_simulations
+    settling["screen"] = scr.settling
     survivors = []
     for k, i in enumerate(live):
         best = scr.best_a_mix[k * len(corners):(k + 1) * len(corners)]
@@ -199,6 +207,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                             tol=search.tol, supply=duty.supply, run=run,
                             desc="jbr design: nominal")
         n_sims["nominal"] = nom.n_simulations
+        settling["nominal"] = nom.settling
         for k, i in enumerate(survivors):
             jd = judge(duty, nom, np.arange(k * npt, (k + 1) * npt), p_hi)
             nominal[i] = jd
@@ -220,6 +229,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                             tol=search.tol, supply=duty.supply, run=run,
                             desc="jbr design: uncertainty")
         n_sims["uncertainty"] = unc.n_simulations
+        settling["uncertainty"] = unc.settling
         for c, i in enumerate(chosen):
             js = [judge(duty, unc, np.arange((c * n_samples + s) * npt,
                                              (c * n_samples + s + 1) * npt), p_hi)
@@ -238,5 +248,7 @@ def design(catalogue: Catalogue | None = None, *, loads: Sequence[float],
                               objective=objective, confidence=confidence, rows=rows,
                               nominal=nominal, per_sample=per_sample, samples=samples,
                               uncertainty=uncertainty if chosen else None,
-                              n_simulations=dict(n_sims), elapsed_s=elapsed,
+                              n_simulations=dict(n_sims), settling=settling, elapsed_s=elapsed,
                               estimate_s=est, p_range=(p_lo, p_hi))
+
+
