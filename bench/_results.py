@@ -16,12 +16,14 @@ RESULTS = Path(__file__).with_name("RESULTS.md")
 
 
 def _revision() -> str:
-    """The checked-out commit (and whether tracked files differ from it)."""
+    """The checked-out commit (and whether tracked files other than this file's output,
+    RESULTS.md, which earlier benchmarks of the same run may have written, differ)."""
     here = Path(__file__).parent
     try:
         rev = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], capture_output=True,
                              text=True, check=False, cwd=here).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ":(top)", ":(top,exclude)bench/RESULTS.md"],
                                capture_output=True, text=True, check=False,
                                cwd=here).stdout.strip()
     except OSError:

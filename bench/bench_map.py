@@ -126,12 +126,9 @@ class Probe:
 
 
 def revision() -> str:
-    r = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], capture_output=True,
-                       text=True, check=False, cwd=Path(__file__).parent)
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                           capture_output=True, text=True, check=False,
-                           cwd=Path(__file__).parent).stdout.strip()
-    return r.stdout.strip() + (" (with uncommitted changes)" if dirty else "")
+    from _results import REVISION
+
+    return REVISION
 
 
 REVISION = revision()  # at the start: the code the figures come from
