@@ -513,13 +513,18 @@ class _Workflow:
         return replace(fitted, cv=self.cross_validate(fitted.spec))
 
     def rival_of(self, spec: ModelSpec) -> _Fitted | None:
-        """The model ``spec`` with the model's constants refitted and cross-validated,
-        the rival of every effect (cached for the current model's effects; None when
-        the refit cannot run)."""
+        """The model ``spec`` with the model's constants refitted, cross-validated and
+        localised: the rival of every effect, and the model candidates are also nested
+        in (cached for the current model's effects). None when the refit cannot run,
+        or when ``spec`` already fits the constants (it is its own rival)."""
+        if all(n in spec.free for n in CALIBRATION):
+            return None
         if self._rival is None or self._rival.spec.effects != spec.effects:
             self.log("refitting the model's constants (the rival of every effect)")
             try:
-                self._rival = self.recalibrated(spec)
+                riv = self.recalibrated(spec)
+                loc = localise(riv.prob, riv.spec.theta, n_boot=self.n_boot, seed=self.seed)
+                self._rival = replace(riv, loc=loc)
             except FloatingPointError:
                 self._rival = None
         return self._rival
@@ -532,21 +537,33 @@ class _Workflow:
     def beyond_calibration(self, t: _Trial, rival: _Fitted) -> tuple[bool, str]:
         """Does candidate ``t`` still gain the margin held out when the model's
         constants are refitted with it? ``rival``: the current model with them refitted
-        (its spec and held-out errors). Nested, like every other test: the effect added
-        to the recalibrated model, against the recalibrated model."""
+        (its spec, cost and held-out errors). Nested, like every other test: the effect
+        added to the recalibrated model, against the recalibrated model. As in
+        :meth:`trial`, a gain held out needs a gain in-sample: one whose in-sample cost
+        falls by less than half the margin is not cross-validated (on a null case of 3
+        points x 3 cycles, the recalibrated model with a rod leak added gained 28 % held
+        out, from 2.13 to 1.53 noise units, with the fold fits of 8 parameters on 2
+        points each as the only difference)."""
         rspec, rcv = rival.spec, rival.cv
         self.log(f"against the recalibrated model: {t.cid}")
+        ks = ", ".join(f"{n} {float(rspec.theta[rspec.free.index(n)]):.4f}" for n in CALIBRATION)
         try:
-            bcv = self.recalibrated(t.spec, start=rspec).cv
+            both = self.recalibrated(t.spec, start=rspec, cross_validate=False)
+            gain = (rival.cost - both.cost) / rival.cost if rival.cost > 0 else 0.0
+            if gain < 0.5 * self.margin:
+                return False, (f"with the model's constants refitted ({ks}) adding {t.cid} "
+                               f"lowers the in-sample cost {gain:+.1%} (< half the "
+                               f"{self.margin:.0%} margin)")
+            bcv = self.cross_validate(both.spec)
         except FloatingPointError as exc:
             return False, f"refit with the model's constants failed: {exc}"
         improve = (rcv.error - bcv.error) / rcv.error
         folds_better = int(np.sum(bcv.fold_error < rcv.fold_error))
         ok = improve >= self.margin and folds_better > len(self.folds) / 2
-        ks = ", ".join(f"{n} {float(rspec.theta[rspec.free.index(n)]):.4f}" for n in CALIBRATION)
         why = (f"with the model's constants refitted ({ks}) the held-out error is "
                f"{rcv.error:.3f}; adding {t.cid} takes it to {bcv.error:.3f} ({improve:+.1%}, "
-               f"better in {folds_better}/{len(self.folds)} folds)")
+               f"better in {folds_better}/{len(self.folds)} folds; in-sample cost "
+               f"{gain:+.1%})")
         return ok, why
 
     def trial(self, cur: _Fitted, cid: str, step: float) -> _Trial:
@@ -703,6 +720,11 @@ class _Trial:
     ident: Identifiability | None = None
     size: float = 0.0
     notes: tuple[str, ...] = ()
+    #: nested in the model with its constants refitted (the rival), not in the
+    #: current model: it is beyond the constants by construction
+    calibrated: bool = False
+    #: what ``beyond_calibration`` decided (None: not tested against the rival)
+    beyond: bool | None = None
 
     @property
     def spec(self) -> ModelSpec:
@@ -783,13 +805,23 @@ def diagnose(measurements: Any, *, base: Params | None = None,
        signature against the residuals; every one whose score-test chi-square reaches
        ``screen`` (or the ``top`` best of them) is refitted (nested) — all of them when
        the misfit is well above the noise (:data:`MISFIT_RATIO`), since an effect the
-       baseline absorbed can leave no score. A refit that a fold or a profile point
-       shows unconverged (a lower cost) is continued from there and judged again.
+       baseline absorbed can leave no score. Each nested refit also starts from the
+       current model's optimum with the effect off, and one that still ends above the
+       current model's cost (which a nested model cannot do at its optimum) is
+       continued; a refit that a fold or a profile point shows unconverged (a lower
+       cost) is continued from there and judged again. A candidate that fails nested
+       in the current model is refitted nested in the model with its literature
+       constants (:data:`CALIBRATION`) refitted, and judged against that model: an
+       error of the constants can hide an effect (a Coulomb force taken up by the
+       power-law friction) as well as fake one.
     5. Decide: accept only if the leave-one-operating-point-out error (normalised per
        channel) improves by ``margin`` overall and in most folds, the structure of the
        localised residuals (all features) weakens, the new parameters are
        identifiable, and the effect's contribution to the fitted records reaches
-       :data:`SIZE_FLOOR` noise units; a parameter-free effect must beat the
+       :data:`SIZE_FLOOR` noise units; it must also gain the margin held out (and
+       half of it in-sample) beyond the model with its constants refitted, or have
+       been found nested in that model (then the repaired model keeps the refitted
+       constants); a parameter-free effect must beat the
        parametrised members of its family; the delay pair is reported as a family
        when both pass alike. AIC/BIC (cycles as N) are reported as supporting evidence.
     6. Adopt and repeat up to ``max_effects``; a final model with two effects is
@@ -954,6 +986,7 @@ def _one_round(wf: _Workflow, cur: _Fitted, misfit: Misfit, pool: list[str],
     trials, reasons = _screened_trials(wf, cur, ranking, screen, top, refit_all)
     _family_trials(wf, cur, ranking, pool, trials, reasons)
     _against_calibration(wf, cur, trials, reasons)
+    _calibrated_trials(wf, cur, ranking, trials, reasons)
     passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
     accepted, fam = _decide([(t.cid, t.error) for t in passing], cur.cv.error, wf.margin,
                             {t.cid: t.error for t in trials.values()})
@@ -1022,7 +1055,8 @@ def _against_calibration(wf: _Workflow, cur: _Fitted, trials: dict[str, _Trial],
     """The rival of every effect: the model's literature constants refitted; a
     candidate that passed stays passed only if it still gains the margin beyond them
     (``trials`` and ``reasons`` updated)."""
-    passing = sorted([t for t in trials.values() if t.ok], key=lambda t: -t.improve)
+    passing = sorted([t for t in trials.values() if t.ok and not t.calibrated],
+                     key=lambda t: -t.improve)
     riv = wf.rival_of(cur.spec) if passing else None
     if riv is None:
         return
@@ -1030,8 +1064,32 @@ def _against_calibration(wf: _Workflow, cur: _Fitted, trials: dict[str, _Trial],
         ok, why = wf.beyond_calibration(t, riv)
         reasons[t.cid] += ("; beyond the model's constants: " if ok else
                            "; NOT beyond the model's constants: ") + why
-        if not ok:
-            trials[t.cid] = replace(t, ok=False)
+        trials[t.cid] = replace(t, ok=t.ok and ok, beyond=ok)
+
+
+def _calibrated_trials(wf: _Workflow, cur: _Fitted, ranking: Any,
+                       trials: dict[str, _Trial], reasons: dict[str, str]) -> None:
+    """Every refitted candidate that failed nested in the current model is refitted
+    nested in the model with its constants refitted (the rival), and judged against
+    the rival by the same tests (``trials`` and ``reasons`` updated).
+
+    An error in the model's literature constants can hide an effect as well as fake
+    one: with the polytropic exponents 2 % off, the power-law friction of the current
+    model takes up a Coulomb force (fric_alpha 1.15 -> 0.75) and adding the force to it
+    gains nothing, while with the exponents refitted the force is recovered (7.2 of
+    7.3 N) and the cost falls by a tenth. Candidates that passed nested in the current
+    model are not refitted again: ``beyond_calibration`` already nested them in the
+    rival."""
+    failed = [cid for cid, t in trials.items()
+              if not t.ok and t.beyond is None and t.fit.prob is not None]
+    riv = wf.rival_of(cur.spec) if failed else None
+    if riv is None:
+        return
+    for cid in failed:
+        t = wf.trial(riv, cid, float(_ranked(ranking, cid)["step"]))
+        reasons[cid] += "; nested in the model with its constants refitted: " + t.reason
+        if t.ok:
+            trials[cid] = replace(t, calibrated=True)
 
 
 def _check_two_effects(wf: _Workflow, bl: _Baseline, rounds: _Rounds) -> _Rounds:
