@@ -1,6 +1,10 @@
 // Classical fixed-step RK4 over one block of W runs (MODEL.md §7, last paragraph).
 // The spool position is a closed-form function of time (valve.hpp); the valve is
 // evaluated at t + dt/2 and t + dt once per step and cached while the spool rests.
+// The step plan: grid steps of dt, cut where the RHS has a kink or jump at an instant
+// known in advance (RunKinks: valve kinks, graded toward port openings, and the tube
+// delay's instants), where the piston enters a stop (split_contacts), and where a
+// switch of the RHS changes sign across a plain step (split_switches).
 #pragma once
 #include <algorithm>
 #include <array>
@@ -599,7 +603,7 @@ class BlockIntegrator {
     std::array<bool, W> cached_{};
     std::array<ValveState, W> last_state_{};
     FlowHistory<W> hl_, hu_;
-    std::array<RunKinks, W> kinks_{};  // valve kink instants per lane, s
+    std::array<RunKinks, W> kinks_{};  // instants known in advance per lane, s
     std::array<int, W> leader_{};      // first lane with the same valve law
 };
 
