@@ -7,8 +7,9 @@ every ``tests/test_independent.py`` case (target max |Δz| ≤ 1 µm, |Δp| ≤ 
 the same run: (1) the CPU cost of a standard run (default rig, 12+1 cycles) in a batch of
 512 against the numba ``@njit`` loop at dt = 2e-5 (target ≤ 1.5 ms, ≥ 20×); (2) a single
 ``jbr.simulate(jbr.Params())`` (target ≤ 5 ms wall) and batches of 1..8 against the numba
-``prange`` loop (never slower); (3) grid steps per second per core at the fixed dt = 2e-5
-(target ≥ 1.2×10^7).
+``prange`` loop (never slower); (3) steps per second per core at the fixed dt = 2e-5 with
+no step changes (``step_plan="grid"``; target ≥ 1.2×10^7), and the §7 step plan at the
+same dt for comparison.
 
 Issue 2 (after): for the default rig simulated for 12 cycles at dt = 2e-5 s, the
 single-run time, the batch throughput for batch sizes 1, 8, 64, 512 and 1 and 2 threads,
@@ -364,19 +365,24 @@ def issue11_timings(quick: bool) -> dict:
         m = timeit(lambda: B.simulate_numba_batch(ps, n_cycles=N_CYCLES_STD + 1),
                    2 if quick else 3)
         R["small"][n] = (j, m)
-    # (3) steps per second per core at the fixed dt = 2e-5, large batch, 1 and 2 threads
+    # (3) steps per second per core at the fixed dt = 2e-5, large batch, 1 and 2 threads:
+    # the plain grid (step_plan="grid": no step changes, the target's definition) and,
+    # for comparison, the §7 step plan at the same dt (its sub-steps come on top)
     every = round(SAMPLE_DT / DT_OLD)
     R["fixed"] = {}
-    for th in (1, 2):
-        t = timeit(lambda: jbr.simulate_batch(ps_big, dt=DT_OLD, threads=th, **kw),
-                   2 if quick else 3)
-        res = jbr.simulate_batch(ps_big[:1], dt=DT_OLD, **kw)
-        steps = res[0].n_steps
-        assert steps == (len(res[0].t) - 1) * every
-        R["fixed"][th] = dict(best=t[0], median=t[1], cpu=t[2], steps=steps,
-                              per_core=big * steps / (t[0] * th),
-                              per_core_med=big * steps / (t[1] * th),
-                              per_cpu=big * steps / t[2])
+    for plan in ("grid", "kinks"):
+        for th in (1, 2):
+            t = timeit(lambda: jbr.simulate_batch(ps_big, dt=DT_OLD, threads=th,
+                                                  step_plan=plan, **kw),
+                       2 if quick else 3)
+            res = jbr.simulate_batch(ps_big[:1], dt=DT_OLD, step_plan=plan, **kw)
+            steps = res[0].n_steps
+            assert steps == (len(res[0].t) - 1) * every
+            R["fixed"][plan, th] = dict(best=t[0], median=t[1], cpu=t[2], steps=steps,
+                                        per_core=big * steps / (t[0] * th),
+                                        per_core_med=big * steps / (t[1] * th),
+                                        per_cpu=big * steps / t[2],
+                                        plan=dict(res[0].step_plan))
     return R
 
 
@@ -446,14 +452,23 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
     add(f"\nNever slower than numba at 1..8 runs (medians): "
         f"**{'met' if never_slower else 'missed'}**.\n")
     # (3)
-    f1, f2 = R["fixed"][1], R["fixed"][2]
+    f1, f2 = R["fixed"]["grid", 1], R["fixed"]["grid", 2]
     best = max(f1["per_core"], f2["per_core"])
-    add(f"**(3) Fixed dt = {DT_OLD:g}** (grid steps counted; the sub-steps at kinks come on "
-        f"top), batch of {s['n']}: 1 thread {fmt_e(f1['per_core'])} steps/s "
+    add(f"**(3) Fixed dt = {DT_OLD:g}, no step changes** (`step_plan=\"grid\"`: the plain "
+        f"grid, split only at the {f1['plan']['contact_splits']} stop entries), batch of "
+        f"{s['n']}: 1 thread {fmt_e(f1['per_core'])} steps/s "
         f"[median {fmt_e(f1['per_core_med'])}, {fmt_e(f1['per_cpu'])} per CPU-s]; 2 threads "
         f"{fmt_e(f2['per_core'])} per core [median {fmt_e(f2['per_core_med'])}, "
         f"{fmt_e(f2['per_cpu'])} per CPU-s]. Target ≥ {fmt_e(T11_STEPS)}: "
         f"**{'met' if best >= T11_STEPS else 'missed'}** ({best / T11_STEPS:.2f}×).\n")
+    k1, k2 = R["fixed"]["kinks", 1], R["fixed"]["kinks", 2]
+    add(f"With the §7 step plan at the same dt (grid steps counted; its "
+        f"{k1['plan']['kink_substeps']:,} sub-steps at kinks and "
+        f"{k1['plan']['switch_splits']} switch cuts per run come on top, and the switches "
+        f"are evaluated at every step): 1 thread {fmt_e(k1['per_core'])} grid steps/s "
+        f"[{fmt_e(k1['per_cpu'])} per CPU-s]; 2 threads {fmt_e(k2['per_core'])} per core "
+        f"[{fmt_e(k2['per_cpu'])} per CPU-s]; the plan costs "
+        f"{f1['per_cpu'] / k1['per_cpu'] - 1:+.0%} of CPU per grid step.\n")
     return "\n".join(L)
 
 

@@ -149,8 +149,9 @@ def test_trajectory_reports_dt_and_step_plan():
     tr = jbr.simulate(jbr.Params(), n_cycles=2)
     assert tr.dt == DEFAULT_DT and tr.status == 0
     plan = tr.step_plan
-    assert set(plan) == {"dt", "grid_steps", "kink_substeps", "contact_splits",
+    assert set(plan) == {"plan", "dt", "grid_steps", "kink_substeps", "contact_splits",
                          "switch_splits"}
+    assert plan["plan"] == "kinks"
     assert plan["dt"] == DEFAULT_DT
     assert plan["grid_steps"] == tr.n_steps == (len(tr.t) - 1) * round(tr.sample_dt / DEFAULT_DT)
     # the valve law's kinks: two spool motions per cycle, each with its start, stop and
@@ -166,3 +167,20 @@ def test_trajectory_reports_dt_and_step_plan():
     assert plan["switch_splits"] > 10
     ds = tr.to_xarray()
     assert ds.attrs["step_plan_dt"] == DEFAULT_DT
+
+
+def test_step_plan_is_checked_and_the_grid_plan_is_deterministic():
+    with pytest.raises(ValueError, match=r"step_plan='adaptive': allowed: 'kinks', 'grid'"):
+        jbr.simulate(jbr.Params(), n_cycles=1, step_plan="adaptive")
+    ps = [jbr.Params(p_feed=p) for p in (1.4e5, 2.1e5, 2.8e5)]
+    one = jbr.simulate_batch(ps, n_cycles=2, threads=1, step_plan="grid")
+    two = jbr.simulate_batch(ps, n_cycles=2, threads=2, step_plan="grid")
+    for a, b in zip(one, two):
+        assert a.step_plan["plan"] == "grid" and a.step_plan["kink_substeps"] == 0
+        assert np.array_equal(a.z, b.z) and np.array_equal(a.p_lower, b.p_lower)
+    # the plan changes the answer (it is not ignored), but not by more than RK4's error
+    kinks = jbr.simulate_batch(ps, n_cycles=2, threads=1)
+    d = max(np.abs(a.z - k.z).max() for a, k in zip(one, kinks))
+    assert 0 < d < 1e-5
+    assert jbr.simulate(ps[0], n_cycles=2, step_plan="grid").to_xarray().attrs[
+        "step_plan_plan"] == "grid"

@@ -319,6 +319,34 @@ def test_step_plan_matches_the_reference(name):
     assert got["kink_substeps"] == want["kink_substeps"]
 
 
+#: max |Δz| (m) against the tight reference over the 3 cycles, step_plan="grid" at
+#: dt/4 and the default plan at dt (measured on 39c3568+: default 3.84e-8 and 1.78e-8,
+#: all effects 3.74e-7 and 1.33e-7; the grid at dt itself: 5.7e-7 and 1.5e-5)
+GRID_MEASURED = {"default": (3.84e-8, 1.78e-8), "all_effects": (3.74e-7, 1.33e-7)}
+
+
+@pytest.mark.parametrize("name", list(GRID_MEASURED))
+def test_the_plain_grid_converges_and_the_step_plan_is_what_buys_the_accuracy(name):
+    """step_plan="grid" is the textbook RK4 (no cut but the stop entries): it converges
+    to the reference as dt shrinks, and at the default dt it is far further from it
+    than the §7 step plan (measured 32x for the default rig, 113x with all effects),
+    because its steps straddle the valve law's kinks."""
+    p, ref = _params(name), _reference(name)
+    err = {}
+    for plan, dt in (("grid", DT), ("grid", DT / 2), ("grid", DT / 4), ("kinks", DT)):
+        k = jbr.simulate(p, t_end=_t_end(p), dt=dt, sample_dt=SAMPLE_DT, step_plan=plan)
+        assert k.step_plan["plan"] == plan
+        if plan == "grid":
+            assert k.step_plan["kink_substeps"] == k.step_plan["switch_splits"] == 0
+            assert k.step_plan["contact_splits"] >= 1  # stop entries are still split
+        err[plan, dt] = np.abs(k.z - ref["z"]).max()
+    assert err["grid", DT] > err["grid", DT / 2] > err["grid", DT / 4]
+    grid_quarter, kinks = GRID_MEASURED[name]
+    assert err["grid", DT / 4] <= TOL_FACTOR * grid_quarter, err
+    assert err["kinks", DT] <= TOL_FACTOR * kinks, err
+    assert err["grid", DT] > 10 * err["kinks", DT], err
+
+
 @pytest.mark.parametrize("name", EFFECT_CASES)
 def test_effect_is_visible(name):
     # the case would test nothing if its effect were within the tolerance

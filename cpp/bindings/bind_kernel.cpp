@@ -21,7 +21,7 @@ void check_params(const Params2D& params) {
 }
 
 py::dict run_batch(const Params2D& params, double dt, long sample_every, const Longs& n_samples,
-                   int threads, std::optional<Params2D> y0) {
+                   int threads, std::optional<Params2D> y0, bool land_kinks) {
     check_params(params);
     if (y0 && (y0->ndim() != 2 || y0->shape(0) != params.shape(0) || y0->shape(1) != 4))
         throw std::invalid_argument("y0 must have shape (n_runs, 4): z, v, p_lower, p_upper");
@@ -35,6 +35,7 @@ py::dict run_batch(const Params2D& params, double dt, long sample_every, const L
     spec.n_samples = n_samples.data();
     spec.threads = threads;
     spec.y0 = y0 ? y0->data() : nullptr;
+    spec.land_kinks = land_kinks;
     jbr::BatchResult res = jbr::prepare_batch(spec);
     {
         py::gil_scoped_release release;  // the whole integration runs without the GIL
@@ -102,8 +103,11 @@ void bind_kernel(py::module_& m) {
     m.attr("N_SMALL_LANES") = jbr::kSmallLanes;
     m.def("run_batch", &run_batch, py::arg("params"), py::arg("dt"), py::arg("sample_every"),
           py::arg("n_samples"), py::arg("threads") = 0, py::arg("y0") = py::none(),
+          py::arg("land_kinks") = true,
           "Integrate every parameter row with fixed-step RK4; flat channels + offsets. "
-          "y0: optional (n_runs, 4) initial states (z, v, p_lower, p_upper).");
+          "y0: optional (n_runs, 4) initial states (z, v, p_lower, p_upper). "
+          "land_kinks: the MODEL.md §7 step plan (default); False: the plain grid of dt, "
+          "split only at stop entries.");
     m.def("rhs", &rhs, py::arg("params"), py::arg("y"), py::arg("x"),
           py::arg("gv_lower_delayed") = 0.0, py::arg("gv_upper_delayed") = 0.0,
           "Model RHS at state y=(z, v, p_L, p_U, p_s) and spool position x (m): "

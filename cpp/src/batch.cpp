@@ -140,7 +140,9 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
                 out[l] = nullptr;
             }
         }
-        BlockIntegrator<W>(runs, out, spec.dt, spec.sample_every, chan.data(), flat.data()).run();
+        BlockIntegrator<W>(runs, out, spec.dt, spec.sample_every, chan.data(), flat.data(),
+                           spec.land_kinks)
+            .run();
     };
     std::atomic<long> next{0};
     auto worker = [&]() {

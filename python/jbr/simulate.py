@@ -41,6 +41,10 @@ __all__ = [
 #: reversal, the r_lin tail, choking, the stop's release) or the piston enters a stop.
 DEFAULT_DT = 5e-5
 
+#: Where the kernel cuts steps (``step_plan`` of :func:`simulate_batch`): MODEL.md §7's
+#: plan, or the plain grid of dt (split only at stop entries).
+STEP_PLANS = ("kinks", "grid")
+
 class SimulationError(RuntimeError):
     """A run blew up numerically: its state became non-finite or a pressure
     non-positive. The message names the run, the time and the state."""
@@ -141,7 +145,8 @@ class Trajectory:
     message: str = ""
     dt: float = float("nan")
     #: RK4 steps of the fixed grid (t = 0 .. last sample), and what the kernel integrated:
-    #: ``step_plan`` = {"dt", "grid_steps", "kink_substeps" (sub-steps of the steps cut
+    #: ``step_plan`` = {"plan" ("kinks" or "grid", see :func:`simulate_batch`), "dt",
+    #: "grid_steps", "kink_substeps" (sub-steps of the steps cut
     #: at the valve law's known kinks, MODEL.md §7), "contact_splits" (steps split at a
     #: stop entry), "switch_splits" (steps cut where a switch of the RHS changes sign)};
     #: ``status`` 0 ok, 1 numerical blow-up (simulated runs only).
@@ -350,6 +355,7 @@ def simulate_batch(
     throw: bool = False,
     check_stability: bool = True,
     y0: Any = None,
+    step_plan: str = "kinks",
 ) -> BatchResult:
     """Integrate many parameter sets in one kernel call (all cores, GIL released).
 
@@ -382,6 +388,13 @@ def simulate_batch(
         Initial state (z m, v m/s, p_lower Pa abs, p_upper Pa abs), for analysis (a
         piston dropped from a height, a restart); default MODEL.md §7's: at rest on the
         bottom stop, both chambers atmospheric.
+    step_plan : {"kinks", "grid"}
+        ``"kinks"`` (default): MODEL.md §7's plan, steps cut at the instants known in
+        advance (valve kinks, graded toward port openings; the tube delay's instants)
+        and where a switch of the RHS changes sign. ``"grid"``: the plain grid of
+        ``dt``, split only at stop entries; RK4 then straddles every kink, so it needs a
+        smaller ``dt`` for the same accuracy (for convergence studies and comparisons
+        with a textbook RK4). ``Trajectory.step_plan`` records what was integrated.
 
     Returns
     -------
@@ -390,6 +403,8 @@ def simulate_batch(
     """
     plist = list(params)
     every = _check_common(dt, sample_dt, n_cycles)
+    if step_plan not in STEP_PLANS:
+        raise ValueError(f"step_plan={step_plan!r}: allowed: {', '.join(map(repr, STEP_PLANS))}")
     if threads is not None and (int(threads) != threads or threads < 1):
         raise ValueError(f"threads={threads!r}: must be a positive integer or None")
     if t_end is None:
@@ -411,8 +426,8 @@ def simulate_batch(
         return BatchResult((), np.zeros(0, dtype=bool), ())
     y0_arr = None if y0 is None else _check_y0(y0, plist)
     raw = _core.run_batch(pack_params(plist), dt, every, n_samples, int(threads or 0),
-                          y0_arr)
-    return _unpack(raw, plist, dt, every * dt, throw)
+                          y0_arr, step_plan == "kinks")
+    return _unpack(raw, plist, dt, every * dt, throw, step_plan)
 
 
 #: How far beyond an end of the stroke an initial z may lie, as a fraction of the stroke:
@@ -446,8 +461,8 @@ def _check_y0(y0: Any, plist: list[Params]) -> np.ndarray:
     return arr
 
 
-def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: bool
-            ) -> BatchResult:
+def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: bool,
+            step_plan: str) -> BatchResult:
     off = raw["offset"]
     status = raw["status"]
     ev_off = np.append(raw["event_offset"], len(raw["event_t"]))
@@ -470,7 +485,7 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
             ev_t, ev_v, ev_k = ev_t[keep], ev_v[keep], ev_k[keep]
         order = np.argsort(ev_t, kind="stable")
         n_grid = (n - 1) * round(sample_dt / dt)
-        plan = {"dt": dt, "grid_steps": n_grid,
+        plan = {"plan": step_plan, "dt": dt, "grid_steps": n_grid,
                 "kink_substeps": int(raw["n_substeps"][i]),
                 "contact_splits": int(raw["n_contact_splits"][i]),
                 "switch_splits": int(raw["n_switch_splits"][i])}
@@ -496,6 +511,7 @@ def simulate(
     *,
     throw: bool = True,
     y0: Any = None,
+    step_plan: str = "kinks",
 ) -> Trajectory:
     """Simulate one parameter set with fixed-step RK4.
 
@@ -520,11 +536,13 @@ def simulate(
     y0 : (z, v, p_lower, p_upper), optional
         Initial state in SI (default MODEL.md §7's rest state); see
         :func:`simulate_batch`.
+    step_plan : {"kinks", "grid"}
+        Where steps are cut (default MODEL.md §7's plan); see :func:`simulate_batch`.
     """
     p = Params() if params is None else params
     res = simulate_batch([p], t_end=None if t_end is None else [t_end], dt=dt,
                          sample_dt=sample_dt, n_cycles=n_cycles, threads=1, throw=throw,
-                         y0=y0)
+                         y0=y0, step_plan=step_plan)
     return res.runs[0]
 
 

@@ -22,6 +22,10 @@ struct BatchSpec {
     int threads = 0;                  // 0 = all hardware threads
     // n_runs × 4 initial states (z m, v m/s, p_L, p_U Pa abs); null: MODEL.md §7's
     const double* y0 = nullptr;
+    // true: MODEL.md §7's step plan (steps cut at the instants known in advance and where
+    // a switch of the RHS changes sign); false: the plain grid of dt, cut only at stop
+    // entries (for convergence studies and comparisons with a textbook RK4)
+    bool land_kinks = true;
 };
 
 struct BatchResult {

@@ -52,8 +52,13 @@ class BlockIntegrator {
  public:
     BlockIntegrator(const std::array<const RunConst*, W>& runs,
                     const std::array<RunSink*, W>& sinks, double dt, long sample_every,
-                    double* const* chan, const double* tables)
-        : runs_(runs), sinks_(sinks), dt_(dt), every_(sample_every), chan_(chan) {
+                    double* const* chan, const double* tables, bool land_kinks = true)
+        : runs_(runs),
+          sinks_(sinks),
+          dt_(dt),
+          every_(sample_every),
+          chan_(chan),
+          land_kinks_(land_kinks) {
         c_.tab.data = tables;
         for (int l = 0; l < W; ++l) {
             c_.set(l, *runs[l]);
@@ -71,7 +76,8 @@ class BlockIntegrator {
                 }
         }
         // §7: the instants the valve law has kinks, known in advance; steps land on them
-        for (int l = 0; l < W; ++l) {
+        // (on the plain grid the streams stay empty: their next instant is +inf)
+        for (int l = 0; l < W && land_kinks_; ++l) {
             const RunConst& r = *runs[l];
             kinks_[l] = RunKinks(spool_[l], valve_kink_positions(r.valve, r.travel), dt_,
                                  r.delay != 0.0 ? r.tau : 0.0);
@@ -113,7 +119,8 @@ class BlockIntegrator {
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
         const Vec<W> auto_mode = Vec<W>::Zero();
         delayed_lanes(Vec<W>::Zero(), gdl, gdu);
-        rhs<W>(c_, y, *v0p, gdl, gdu, auto_mode, *k1p, sw0p);
+        // the switches are evaluated only for the step plan that cuts at them
+        rhs<W>(c_, y, *v0p, gdl, gdu, auto_mode, *k1p, land_kinks_ ? sw0p : nullptr);
         for (long n = 0;; ++n) {
             const ValveLanes<W>& v0 = *v0p;
             ValveLanes<W>& vn = *vnp;
@@ -154,9 +161,9 @@ class BlockIntegrator {
             // the RHS at the step's end is the next step's first stage; where one of its
             // switches changed sign across a plain step, the step is redone, cut there
             delayed_lanes(Vec<W>::Constant(tn), gdl, gdu);
-            rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, &sw1);
+            rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, land_kinks_ ? &sw1 : nullptr);
             std::array<bool, W> crossed{};
-            if (crossings(plain, entered, sw0, sw1, crossed)) {
+            if (land_kinks_ && crossings(plain, entered, sw0, sw1, crossed)) {
                 split_switches(t, tn, y, yt, spool_at_t, crossed, sw0, sw1);
                 rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, &sw1);
             }
@@ -604,7 +611,8 @@ class BlockIntegrator {
     std::array<ValveState, W> last_state_{};
     FlowHistory<W> hl_, hu_;
     std::array<RunKinks, W> kinks_{};  // instants known in advance per lane, s
-    std::array<int, W> leader_{};      // first lane with the same valve law
+    bool land_kinks_;  // the §7 step plan; false: the plain grid (stop entries still split)
+    std::array<int, W> leader_{};  // first lane with the same valve law
 };
 
 }  // namespace jbr
