@@ -159,6 +159,28 @@ def test_two_effects_are_named_and_checked_against_each_alone():
     assert d.gap_ratio <= 0.5 and not d.unexplained_misfit, repr(d)
 
 
+@pytest.mark.slow  # five points, two rounds and the check: ~6 min of one core
+def test_two_effects_on_five_points_are_named_and_checked_against_each_alone():
+    """The same two hidden effects as the xfail above, with five operating points
+    instead of three (leave-one-point-out then refits on four). Measured on be1cf5f:
+    round 1 names rod_leakage (held-out 1138 -> 397, better in 5/5 folds; the dead time
+    fails nested in the baseline, its optimum 0, as on three points), round 2
+    valve_dead_time (397 -> 4.6), and the check keeps both (+98.8 % over rod_leakage
+    alone); final misfit z 1.9x, p 1.4-1.7x the noise; lag 1.74 ms for a true
+    2.15 ms."""
+    runs, base, truth = rc.make_case(dict(leak_rod_area=1.5e-6, valve_dead_time=8e-3),
+                                     seed=6, points=rc.POINTS[:5], n_cycles=N_CYCLES)
+    d = jbr.diagnose(runs, base=base, candidates=["rod_leakage", "valve_dead_time",
+                                                  "cross_leakage"],
+                     **{**SETTINGS, "max_effects": 2})
+    assert set(d.effects) == {"rod_leakage", "valve_dead_time"}, repr(d)
+    assert any("alone" in c and "both kept" in c for c in d.checks), repr(d)
+    assert d.gap_ratio <= 0.5 and not d.unexplained_misfit, repr(d)
+    got = (d.params.valve_dead_time, d.params.leak_rod_area)
+    print("fitted valve_dead_time, leak_rod_area:", got)
+    assert got == pytest.approx((8e-3, 1.5e-6), rel=0.25), repr(d)
+
+
 def test_a_nested_refit_never_ends_above_the_model_it_extends():
     """A nested model at its optimum cannot cost more than the model it extends. On the
     two-effect case the valve-dead-time refit from the typical magnitude ended 7 %
