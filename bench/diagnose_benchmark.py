@@ -282,11 +282,15 @@ def append_row(row: dict) -> None:
     tmp.replace(CSV_PATH)
 
 
-def run_all(cases: list[Case], jobs: int, log: Any) -> None:
+def run_all(cases: list[Case], jobs: int, log: Any, current_code: bool = False) -> None:
+    """Run the cases not yet in the CSV (or with another definition, or an error);
+    with ``current_code`` also those that ran on another code revision."""
     done = read_rows()
     todo = [c for c in cases if c.case_id not in done or done[c.case_id]["spec"] != c.spec
-            or done[c.case_id]["named"] == "error"]
-    log(f"{len(cases) - len(todo)} of {len(cases)} cases already in {CSV_PATH.name}; "
+            or done[c.case_id]["named"] == "error"
+            or (current_code and done[c.case_id]["workflow"] != CODE_VERSION)]
+    log(f"{len(cases) - len(todo)} of {len(cases)} cases already in {CSV_PATH.name}"
+        f"{f' from code {CODE_VERSION}' if current_code else ''}; "
         f"running {len(todo)} with {jobs} process(es)")
     if not todo:
         return
@@ -542,6 +546,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timing-effect", default="cross_leakage",
                     help="hidden effect of the timing case ('none' for a null)")
     ap.add_argument("--report-only", action="store_true", help="summarise the CSV only")
+    ap.add_argument("--current-code", action="store_true",
+                    help="also re-run the cases that ran on another code revision")
     ap.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
     ap.add_argument("--csv", type=Path, default=CSV_PATH, help="per-case results file")
     args = ap.parse_args(argv)
@@ -564,7 +570,7 @@ def main(argv: list[str] | None = None) -> int:
             row = run_case(timing_case(eff), None)
             append_row(row)
             log(_line(row, 1, 1, t_timing))
-        run_all(cases, args.jobs, log)
+        run_all(cases, args.jobs, log, args.current_code)
     load_run = (load0, os.getloadavg()[0]) if not args.report_only else ()
     text = summary(cases, args, load_run)
     print(text)

@@ -167,9 +167,9 @@ def test_two_effects_on_five_points_are_named_and_checked_against_each_alone():
     fails nested in the baseline, its optimum 0, as on three points), round 2
     valve_dead_time (397 -> 4.6), and the check keeps both (+98.8 % over rod_leakage
     alone); final misfit z 1.9x, p 1.4-1.7x the noise; lag 1.74 ms for a true
-    2.15 ms."""
-    runs, base, truth = rc.make_case(dict(leak_rod_area=1.5e-6, valve_dead_time=8e-3),
-                                     seed=6, points=rc.POINTS[:5], n_cycles=N_CYCLES)
+    2.15 ms; fitted dead time 8.42 ms (truth 8), rod leak 1.43e-6 m² (truth 1.5e-6)."""
+    runs, base, _ = rc.make_case(dict(leak_rod_area=1.5e-6, valve_dead_time=8e-3),
+                                 seed=6, points=rc.POINTS[:5], n_cycles=N_CYCLES)
     d = jbr.diagnose(runs, base=base, candidates=["rod_leakage", "valve_dead_time",
                                                   "cross_leakage"],
                      **{**SETTINGS, "max_effects": 2})

@@ -167,9 +167,14 @@ def test_a_parameter_free_effect_must_beat_its_parametrised_rival():
                   {"tube_delay": 2.0, "valve_dead_time": 1.0}) == (None, None)
     # never compared with its rival: not adopted either
     assert decide([("tube_delay", 2.0)], 10.0, 0.05, {"tube_delay": 2.0}) == (None, None)
-    # the rival within the margin of what tube_delay explains: tube_delay is adopted
+    # the rival explains more, by less than the margin of what tube_delay explains:
+    # tube_delay has not beaten it, so the family is reported, not tube_delay alone
+    fam = ("valve_dead_time", "tube_delay")
     assert decide([("tube_delay", 2.0)], 10.0, 0.05,
-                  {"tube_delay": 2.0, "valve_dead_time": 1.7}) == ("tube_delay", None)
+                  {"tube_delay": 2.0, "valve_dead_time": 1.7}) == ("tube_delay", fam)
+    # tube_delay beats its rival (which failed a test): adopted alone
+    assert decide([("tube_delay", 2.0)], 10.0, 0.05,
+                  {"tube_delay": 2.0, "valve_dead_time": 2.1}) == ("tube_delay", None)
     # a parametrised effect needs no such comparison
     assert decide([("valve_dead_time", 2.0)], 10.0, 0.05, {"valve_dead_time": 2.0}) \
         == ("valve_dead_time", None)
@@ -197,3 +202,83 @@ def test_a_profile_point_below_the_fit_is_returned_to_continue_from():
     assert idf.better_theta.shape == theta.shape
     assert 0.5 * float(np.sum(prob.residuals(idf.better_theta) ** 2)) \
         == pytest.approx(idf.better_cost, rel=1e-9)
+
+
+class _StubWorkflow:
+    """What workflow._check_two_effects uses of a _Workflow: refits return a model whose
+    held-out error is set per fitted-name tuple (``errors``), and record their starts."""
+
+    margin, max_nfev, n_boot, seed = 0.05, 10, 10, 0
+
+    def __init__(self, errors):
+        self.base = jbr.Params()
+        self.errors, self.refits = errors, []
+
+    def log(self, msg):
+        pass
+
+    def refit(self, spec, max_nfev=None, extra_starts=()):
+        self.refits.append((spec, list(extra_starts)))
+        return workflow._Fitted(spec, None, 1.0, loc="localised")
+
+    def cross_validate(self, spec):
+        e = self.errors[spec.free]
+        return workflow.CVResult(np.array([e, e, e]), {}, np.zeros(0), {})
+
+
+def _fitted(spec, error):
+    return workflow._Fitted(spec, None, 1.0,
+                            workflow.CVResult(np.array([error] * 3), {}, np.zeros(0), {}),
+                            loc="localised")  # a trial's fit is localised when judged
+
+
+def _two_effect_rounds(wf, first_ok, second_trial_ok, err_pair, err_first):
+    """Rounds that named tube_delay, then valve_dead_time (the issue 12 user case)."""
+    base = ("cf", "lv", "lag")
+    rig = jbr.Params(tube_delay=True, valve_dead_time=5e-3)
+    final = _fitted(workflow.ModelSpec(rig, (*base, "valve_dead_time"),
+                                       np.array([0.9, 0.4, 2e-3, 8e-3]),
+                                       ("tube_delay", "valve_dead_time")), err_pair)
+    first = workflow._Trial("tube_delay", first_ok, 0.5, _fitted(workflow.ModelSpec(
+        jbr.Params(tube_delay=True), base, np.array([0.9, 0.4, 2e-3]), ("tube_delay",)),
+        err_first), "")
+    second = workflow._Trial("valve_dead_time", second_trial_ok, 0.1, _fitted(
+        workflow.ModelSpec(jbr.Params(valve_dead_time=5e-3), (*base, "valve_dead_time"),
+                           np.array([0.9, 0.4, 2e-3, 1e-4]), ("valve_dead_time",)), 9.0), "")
+    return workflow._Rounds(final, ("tube_delay", "valve_dead_time"), None, (), None,
+                            {"tube_delay": first, "valve_dead_time": second})
+
+
+@pytest.mark.parametrize("second_trial_ok", [False, True])
+def test_two_effects_are_checked_against_the_second_refitted_alone(second_trial_ok):
+    """Issue 12: round 1 adopted tube_delay, round 2 valve_dead_time, whose round-1
+    refit had failed (stopped short). The check refits valve_dead_time alone from the
+    final model without tube_delay, not only from its round-1 verdict: here that
+    explains all but 2 % of what the pair does, so it alone is kept."""
+    base = ("cf", "lv", "lag")
+    wf = _StubWorkflow({(*base, "valve_dead_time"): 1.02})
+    rounds = _two_effect_rounds(wf, True, second_trial_ok, err_pair=1.0, err_first=3.0)
+    out = workflow._check_two_effects(wf, None, rounds)
+    assert out.named == ("valve_dead_time",), out.checks
+    assert "valve_dead_time alone is kept" in out.checks[0]
+    spec, starts = wf.refits[0]
+    # refitted from the final model's values with tube_delay taken out of the rig, and
+    # also from the round-1 refit
+    assert spec.free == (*base, "valve_dead_time") and not spec.rig.tube_delay
+    assert spec.effects == ("valve_dead_time",)
+    np.testing.assert_array_equal(spec.theta, [0.9, 0.4, 2e-3, 8e-3])
+    np.testing.assert_array_equal(starts[0], [0.9, 0.4, 2e-3, 1e-4])
+    assert out.current.spec.free == spec.free and out.current.loc == "localised"
+
+
+def test_two_effects_are_both_kept_when_each_alone_explains_clearly_less():
+    base = ("cf", "lv", "lag")
+    wf = _StubWorkflow({(*base, "valve_dead_time"): 1.2})
+    rounds = _two_effect_rounds(wf, True, False, err_pair=1.0, err_first=3.0)
+    out = workflow._check_two_effects(wf, None, rounds)
+    assert out.named == ("tube_delay", "valve_dead_time")
+    assert "against valve_dead_time alone" in out.checks[0] and "both kept" in out.checks[0]
+    # the first alone is the better single: it is the one compared
+    wf = _StubWorkflow({(*base, "valve_dead_time"): 5.0})
+    out = workflow._check_two_effects(wf, None, _two_effect_rounds(wf, True, True, 1.0, 1.03))
+    assert out.named == ("tube_delay",) and "tube_delay alone is kept" in out.checks[0]

@@ -747,10 +747,11 @@ def _decide(passing: Sequence[tuple[str, float]], error0: float, margin: float,
     without them; ``refitted`` the held-out errors of every candidate refitted (passed
     or not).
 
-    * A parameter-free candidate (its size is the known geometry) is adopted only if
-      it beats the parametrised members of its family: if one of them, refitted,
-      explains more than ``margin`` of the gap beyond it (even one that failed another
-      test), nothing is named this round.
+    * A parameter-free candidate (its size is the known geometry) is adopted alone
+      only if it beats the parametrised members of its family. If one of them,
+      refitted, explains more than ``margin`` of the gap beyond it (even one that failed
+      another test), nothing is named this round; if one explains more, but by less
+      than that, the family is reported (these data cannot tell them apart).
     * A family is reported when another member of the best one's family passed too
       and explains all but ``margin`` of the gap the best one explains: these data
       cannot tell them apart."""
@@ -766,6 +767,8 @@ def _decide(passing: Sequence[tuple[str, float]], error0: float, margin: float,
             return None, None  # not compared with its parametrised rival: not adopted
         if rivals and min(rivals) < e_best - margin * (error0 - e_best):
             return None, None
+        if rivals and min(rivals) < e_best:  # not beaten by much, but not beaten
+            return best, fam
     if fam is not None:
         others = [e for cid, e in passing if cid in fam and cid != best]
         if others and others[0] - e_best <= margin * (error0 - e_best):
@@ -1094,26 +1097,55 @@ def _calibrated_trials(wf: _Workflow, cur: _Fitted, ranking: Any,
 
 def _check_two_effects(wf: _Workflow, bl: _Baseline, rounds: _Rounds) -> _Rounds:
     """A final model with two effects (not a family) against each effect alone: the
-    second alone may explain all of it, and then it alone is kept."""
+    second alone may explain all of it, and then it alone is kept.
+
+    The first effect alone is its round-1 refit. The second alone is refitted from the
+    final model with the first taken out (and from its round-1 refit, if it had one):
+    its round-1 verdict is not enough, since a refit that failed there (stopped short
+    of its optimum, or mimicked while the first effect was missing) may explain
+    everything once fitted well."""
     named = rounds.named
     if len(named) != 2 or rounds.family is not None:
         return rounds
     first = rounds.first_trials.get(named[0])
-    second = rounds.first_trials.get(named[1])
-    if second is None:
-        second = wf.trial(bl.fit, named[1], float(_ranked(rounds.ranking, named[1])["step"]))
-    singles = [t for t in (first, second) if t is not None and t.ok]
+    second = _second_alone(wf, rounds.current, named, rounds.first_trials.get(named[1]))
+    singles = [(named[0], first.fit)] if first is not None and first.ok else []
+    if second is not None and second.cv is not None:
+        singles.append((named[1], second))
     if not singles:
-        return replace(rounds, checks=("neither effect passed alone: both kept",))
-    alone = min(singles, key=lambda t: t.error)
+        return replace(rounds, checks=("neither effect could be fitted alone: both kept",))
+    cid, alone = min(singles, key=lambda t: t[1].cv.error)
     cv, margin = rounds.current.cv, wf.margin
-    gain = (alone.error - cv.error) / alone.error
-    head = (f"{' + '.join(named)} (held-out error {cv.error:.3f}) against {alone.cid} "
-            f"alone ({alone.error:.3f}): {gain:+.1%}")
+    gain = (alone.cv.error - cv.error) / alone.cv.error
+    head = (f"{' + '.join(named)} (held-out error {cv.error:.3f}) against {cid} "
+            f"alone ({alone.cv.error:.3f}): {gain:+.1%}")
     if gain < margin:
-        return replace(rounds, current=alone.fit, named=(alone.cid,),
-                       checks=(f"{head} < {margin:.0%}, so {alone.cid} alone is kept",))
+        if alone.loc is None:
+            alone = replace(alone, loc=localise(alone.prob, alone.spec.theta,
+                                                n_boot=wf.n_boot, seed=wf.seed))
+        return replace(rounds, current=alone, named=(cid,),
+                       checks=(f"{head} < {margin:.0%}, so {cid} alone is kept",))
     return replace(rounds, checks=(f"{head} ≥ {margin:.0%}, both kept",))
+
+
+def _second_alone(wf: _Workflow, final: _Fitted, named: tuple[str, ...],
+                  trial: _Trial | None) -> _Fitted | None:
+    """The model with ``named[1]`` and without ``named[0]``, refitted (from the final
+    model's values, and from the round-1 refit of ``named[1]`` if there was one) and
+    cross-validated; None if the refit fails."""
+    gone = CANDIDATES[named[0]]
+    keep = [j for j, n in enumerate(final.spec.free) if n not in gone.free]
+    free = tuple(final.spec.free[j] for j in keep)
+    rig = final.spec.rig.replace(**{n: getattr(wf.base, n) for n in gone.switch})
+    effects = tuple(e for e in final.spec.effects if e != named[0])
+    spec = ModelSpec(rig, free, final.spec.theta[keep], effects)
+    starts = ([trial.spec.theta] if trial is not None and trial.spec.free == free else [])
+    wf.log(f"refitting {named[1]} alone (the final model without {named[0]})")
+    try:
+        fit = wf.refit(spec, max_nfev=2 * wf.max_nfev, extra_starts=starts)
+        return replace(fit, cv=wf.cross_validate(fit.spec))
+    except FloatingPointError:
+        return None
 
 
 @dataclass(frozen=True)
