@@ -39,7 +39,8 @@ MISFIT_RATIO = 2.0
 #: by less than their noise, whatever a test statistic over many samples says
 SIZE_FLOOR = 1.0
 #: times a refit is continued from a lower-cost point that a profile or a fold found
-MAX_CONTINUE = 2
+#: (a candidate still unconverged after that is rejected, and its reason says so)
+MAX_CONTINUE = 4
 #: the model's own constants that are literature values, not properties measured on
 #: this rig (MODEL.md §2: the polytropic exponents of Richer & Hurmuzlu), refitted
 #: within jbr.fit's physical bounds as the rival explanation of every discrepancy: an
@@ -500,14 +501,21 @@ class _Workflow:
                      cross_validate: bool = True) -> _Fitted:
         """``spec`` with the model's literature constants (:data:`CALIBRATION`) refitted
         too, from their values in ``start`` (default: ``spec``'s rig), and its
-        leave-one-operating-point-out errors."""
+        leave-one-operating-point-out errors.
+
+        From the model's values (no ``start``) the refit goes by horizon continuation,
+        as jbr.fit does: fitted on all cycles at once, exponents far from the model's
+        (1.2/1.2/1.4 for its 1.4/1.0/1.2) stopped in a phase-slip minimum at 28x the
+        noise (k_in 1.39, k_out 1.00, k_vol 1.24), where continuation reaches the
+        noise (1.19/1.19/1.40). From a ``start`` that already fitted them, it does not
+        need to."""
         add = tuple(n for n in CALIBRATION if n not in spec.free)
         src = start if start is not None else spec
         vals = [float(src.theta[src.free.index(n)]) if n in src.free
                 else float(getattr(spec.rig, n)) for n in add]
         rspec = ModelSpec(spec.rig, spec.free + add, np.concatenate([spec.theta, vals]),
                           spec.effects)
-        fitted = self.refit(rspec, max_nfev=2 * self.max_nfev)
+        fitted = self.refit(rspec, max_nfev=2 * self.max_nfev, continuation=start is None)
         if not cross_validate:
             return fitted
         return replace(fitted, cv=self.cross_validate(fitted.spec))
