@@ -9,6 +9,7 @@ offsets within ±1 kPa, polytropic exponents perturbed within ±2 % (an unmodell
 and a drawn tube length (1–4 m, known to the user). Diagnoses are cached per module."""
 
 import functools
+import itertools
 
 import numpy as np
 import pytest
@@ -48,9 +49,14 @@ def case(name):
     if name == "null":
         return rc.make_case(None, seed=NULL_SEED, points=POINTS, n_cycles=N_CYCLES)
     if name == "out_of_library":
-        # polytropic exponents far from the model's 1.4/1.0/1.2 (not a §8 effect)
-        # (two cycles: its misfit is far above the noise and not removed by refitting
-        # the constants from the model's values, so every candidate is refitted)
+        # the valve's flow follows ISO 6358 with a critical pressure ratio of 0.2, and
+        # the user's model the nozzle law (MODEL.md §3): neither a §8 effect nor one of
+        # the constants the workflow refits (two cycles: the misfit, 5x the noise, is
+        # not removed by refitting the constants, so every candidate is refitted)
+        rig = rc.RIG.replace(flow_law="iso6358", iso_b=0.2)
+        return rc.make_case(None, seed=OOL_SEED, rig=rig, points=POINTS, n_cycles=2)
+    if name == "exponents":
+        # polytropic exponents far from the model's 1.4/1.0/1.2: a calibration error
         rig = rc.RIG.replace(k_in=1.2, k_out=1.2, k_vol=1.4)
         return rc.make_case(None, seed=OOL_SEED, rig=rig, k_error=0.0, points=POINTS,
                             n_cycles=2)
@@ -72,7 +78,7 @@ def diagnosis(name, **kw):
 
 
 def test_the_cases_do_not_tell_the_workflow_the_truth():
-    for name in [*list(HIDDEN), "null", "out_of_library"]:
+    for name in [*list(HIDDEN), "null", "out_of_library", "exponents"]:
         _, base, truth = case(name)
         assert abs(truth.lag - 2.5e-3) > 4e-4 and abs(truth.lag - 2e-3) > 4e-4, name
         assert base.tube_l == truth.rig["tube_l"] != jbr.Params().tube_l
@@ -98,12 +104,37 @@ def test_the_lag_is_estimated_not_assumed():
     _, _, truth = case("valve_dead_time")
     assert d.lag_estimated
     assert d.observation.lag == pytest.approx(truth.lag, abs=5e-4), repr(d)
-    # the transducer offsets are estimated, but they also take up the mean-pressure
-    # error of the unmodelled exponents: measured 726 Pa off on this case (truth
-    # -247 Pa, estimate 479 Pa), so only their range is checked
-    for c in ("p_lower", "p_upper"):
-        assert abs(d.p_offsets[c]) <= 5e3 and abs(d.p_offsets[c] - truth.p_offsets[c]) < 1.5e3
+    # the transducer offsets are estimated, but here they also take up the mean-pressure
+    # error of the unmodelled exponents (measured 726 Pa off: truth -247 Pa, estimate
+    # 479 Pa), so they are not compared with the truth on this case (a bound that a
+    # zero estimate also meets would test nothing); the next test does, without it
     assert np.all(np.abs(d.time_offsets - np.array(truth.time_offsets)) < 6e-4)
+
+
+#: seed -> measured errors on 8993b87 (p offsets Pa, lag s, camera offsets s): truth
+#: offsets -134/-42 Pa and 0.34 ms lag (seed 3), -539/+341 Pa and 1.00 ms (seed 12)
+NUISANCE_SEEDS = {3: (24.0, 7.6e-6, 1.4e-5), 12: (13.1, 8.3e-6, 5.8e-5)}
+
+
+@pytest.mark.parametrize("seed", list(NUISANCE_SEEDS))
+def test_instrument_nuisances_are_recovered_where_the_model_is_right(seed):
+    """On reference data without the unmodelled exponent error (k_error=0), the
+    baseline fit of the workflow recovers what it was not told: each transducer's
+    offset, the transducer lag (started at 2.5 ms) and each run's camera offset, within
+    3x the errors measured (an estimate of 0 misses the offsets by 42-539 Pa)."""
+    runs, base, truth = rc.make_case(None, seed=seed, k_error=0.0, points=POINTS,
+                                     n_cycles=N_CYCLES)
+    assert abs(truth.lag - workflow.LAG_START) > 1e-3
+    free = (*jbr.fitting.DEFAULT_FREE, "lag")
+    wf = workflow._Workflow(runs, base, jbr.Observation(lag=workflow.LAG_START), free,
+                            workflow.DEFAULT_DT, None, 30, 50, 0, False)
+    bl = workflow._baseline(wf, 3, 0)
+    dp, dlag, dt = NUISANCE_SEEDS[seed]
+    for c in ("p_lower", "p_upper"):
+        assert abs(bl.p_offsets[c] - truth.p_offsets[c]) <= 3 * dp, (c, bl.p_offsets, truth)
+    assert abs(wf.lag_of(bl.fit.spec) - truth.lag) <= 3 * dlag
+    err = np.abs(np.asarray(bl.time_offsets) - np.asarray(truth.time_offsets))
+    assert err.max() <= 3 * dt, err
 
 
 def test_null_case_with_a_lag_mismatch_names_nothing():
@@ -260,14 +291,31 @@ def test_misfit_verdicts():
 
 
 def test_out_of_library_effect_is_not_claimed_with_false_confidence(record_property):
-    """Polytropic exponents of the rig differ from the model's (not a §8 effect): a
-    library effect named here is wrong, and the discrepancy must be reported."""
-    # one round: what matters is whether the first claim is made
-    d = diagnosis("out_of_library", max_effects=1)
+    """The valve's flow law differs from the model's (ISO 6358, b = 0.2): a library
+    effect named here is wrong, and the discrepancy must be reported as one that
+    neither an effect nor the model's constants explain. Measured on 10a4794: nothing
+    named; misfit z 5.2x, p 3.9/4.6x the noise, with the constants refitted 4.8x and
+    3.8x; supply_droop came closest and was rejected (its parameters unstable across
+    operating points and collinear)."""
+    d = diagnosis("out_of_library", max_effects=1)  # one round: the first claim
     record_property("diagnosis", repr(d))
-    print(repr(d))
+    assert d.effect is None and d.effects == (), repr(d)
+    assert d.unexplained_misfit and not d.calibration_error, repr(d)
+    assert d.unexplained and "misfit well above the noise" in d.unexplained[0], repr(d)
+
+
+def test_wrong_exponents_are_reported_as_a_calibration_error():
+    """Polytropic exponents 1.2/1.2/1.4 in the rig, the model's 1.4/1.0/1.2: the
+    constants refitted (by horizon continuation) remove the misfit, so it is reported
+    as a calibration error with their values, not as an effect or an unexplained
+    discrepancy. Before 10a4794 the refit from the model's values stopped in a
+    phase-slip minimum (28x the noise) and the case was reported as unexplained.
+    Measured: k_in 1.190, k_out 1.190, k_vol 1.400; misfit then 0.9-1.1x the noise."""
+    d = diagnosis("exponents", max_effects=1)
     assert d.effect is None, repr(d)
-    assert d.unexplained, repr(d)
+    assert d.misfit.large and d.calibration_error and not d.unexplained_misfit, repr(d)
+    got = [d.calibration[k] for k in ("k_in", "k_out", "k_vol")]
+    assert got == pytest.approx([1.2, 1.2, 1.4], abs=0.03), repr(d)
 
 
 def test_diagnosis_api_and_report(tmp_path):
@@ -382,3 +430,24 @@ def test_the_package_is_not_hidden_by_its_function():
     assert jbr.discrepancy.__name__ == "jbr.discrepancy"
     assert callable(jbr.diagnose) and jbr.diagnose is jbr.discrepancy.diagnose
     assert workflow.diagnose is jbr.diagnose
+
+
+def test_an_effect_is_sized_by_what_it_changes_in_the_records():
+    """workflow.SIZE_FLOOR's measure (_Workflow.contribution): the RMS change of the
+    observed channels, in noise units, when the effect is switched off with everything
+    else kept. Zero for an effect at zero size, growing with its size, and for the
+    typical rod leak far above the floor (a leak of that size moves z by millimetres)."""
+    runs, base, _ = rc.make_case(None, seed=3, points=POINTS, n_cycles=N_CYCLES)
+    free = (*jbr.fitting.DEFAULT_FREE, "lag")
+    wf = workflow._Workflow(runs, base, jbr.Observation(lag=workflow.LAG_START), free,
+                            workflow.DEFAULT_DT, None, 30, 50, 0, False)
+    spec0 = workflow.ModelSpec(base, free, wf.theta0)
+    sizes = []
+    for area in (0.0, 1e-8, 1e-7, 1.5e-6):
+        spec = wf.candidate_spec(spec0, "rod_leakage")
+        theta = spec.theta.copy()
+        theta[spec.free.index("leak_rod_area")] = area
+        sizes.append(wf.contribution(spec.with_theta(theta), "rod_leakage"))
+    assert sizes[0] == 0.0
+    assert sizes[1] < workflow.SIZE_FLOOR < sizes[3], sizes
+    assert all(a < b for a, b in itertools.pairwise(sizes)), sizes

@@ -389,27 +389,54 @@ def _stop_events(ev: list) -> Any:
 
 
 #: §9 metrics over 12 measured-from cycles (13 simulated), kernel at DEFAULT_DT vs the
-#: reference at rtol 1e-11: 3x the worst difference over all CASES (measured, same
-#: commit as MEASURED): a_up 5.2e-4 m/s² (tube_delay), a_down and a_mix 6.6e-5
-#: (duty0.65), amplitude 7.8e-8 m (tube_delay), z_mean 3.3e-8 m (coulomb_friction),
-#: impact counts equal everywhere, impact speeds 6.8e-6 m/s (tube_delay), air mass
-#: 8.4e-7 relative (tube_delay), spread 5.9e-6 (all_effects); the steady class agrees in
-#: all. (At 2.5e-5 s before the new step plan the worst were 3-20x larger: a_up 1.9e-3,
-#: amplitude 6.6e-7 m, air mass 4.0e-6.)
-METRIC_TOL = dict(a_up=1.6e-3, a_down=2e-4, a_mix=2e-4, amplitude=2.4e-7, z_mean=1e-7,
-                  impact_speed_bottom=2.1e-5, impact_speed_top=2.1e-5, spread=1.8e-5)
-METRIC_TOL_AIR_REL = 2.5e-6
+#: reference at rtol 1e-11, |kernel - reference| per case, measured on 8993b87 (kernel
+#: as 9b24000): a_up, a_down, a_mix (m/s²), amplitude, z_mean (m), impact speeds
+#: bottom and top (m/s), spread (m/s², the a_mix spread), air mass (relative). Impact
+#: counts and the steady class agree in every case. The tolerance is 3x each, with a
+#: floor far below every other case's figure (METRIC_FLOOR) where a case measured 0 or
+#: next to it (no top impacts; the 10 psig case's tiny motion).
+METRIC_FIELDS = ("a_up", "a_down", "a_mix", "amplitude", "z_mean", "impact_speed_bottom",
+                 "impact_speed_top", "spread")
+METRIC_MEASURED = {
+    "default": (1.1e-05, 1.8e-06, 1.8e-06, 2e-09, 2.6e-09, 3.7e-08, 0, 2e-07, 9.5e-09),
+    "8Hz-2kg": (2.9e-05, 5.7e-06, 5.7e-06, 4.6e-09, 4.2e-09, 2.3e-07, 0, 9.3e-08, 1.3e-08),
+    "10psig-8kg": (4.1e-08, 2.1e-08, 2.1e-08, 2.6e-13, 5.6e-14, 0, 0, 1.3e-08, 1.1e-08),
+    "iso6358-b0.3": (6.5e-06, 9.4e-07, 9.4e-07, 6.5e-10, 9.2e-10, 2.5e-08, 0, 1.7e-08, 6.6e-09),
+    "cross_leakage": (3.6e-05, 6.5e-05, 6.5e-05, 1.5e-08, 8.3e-09, 5.7e-08, 0, 6.5e-07, 1.5e-07),
+    "rod_leakage": (9.6e-05, 2.1e-06, 2.1e-06, 2.3e-10, 8.9e-10, 2.7e-06, 0, 3.2e-07, 1.5e-07),
+    "valve_dead_time": (3e-06, 1.9e-06, 1.9e-06, 2.3e-09, 2.8e-09, 2.3e-07, 0, 5.2e-08, 4.8e-08),
+    "coulomb_friction": (0.00024, 5.3e-05, 5.3e-05, 3.3e-08, 3.3e-08, 6.6e-07, 0, 2e-06, 1.8e-07),
+    "supply_droop": (6.4e-06, 1.1e-06, 1.1e-06, 3.8e-09, 3.1e-09, 6.1e-08, 0, 1.2e-07, 1.2e-08),
+    "tube_delay": (0.00052, 3.2e-05, 3.2e-05, 7.8e-08, 3.1e-08, 6.8e-06, 0, 5.9e-07, 8.4e-07),
+    "all_effects": (6.9e-05, 4e-05, 4e-05, 3.7e-08, 1.8e-08, 6.1e-07, 0, 5.9e-06, 2.9e-07),
+    "duty0.65": (4.5e-06, 6.6e-05, 6.6e-05, 1.1e-08, 5.2e-09, 0, 9.6e-10, 1.1e-06, 7.9e-08),
+    "18Hz-restart": (1.9e-05, 2.5e-06, 1.9e-05, 5.3e-09, 2.5e-09, 3.4e-06, 0, 3e-06, 7.1e-08),
+    "fric_alpha0.7": (3.7e-05, 2.6e-07, 2.6e-07, 3.6e-09, 1.9e-09, 3.1e-07, 0, 3.2e-08, 4.1e-08),
+    "r_lin1": (5.7e-06, 3.4e-06, 3.4e-06, 9.3e-09, 8.2e-09, 8.1e-07, 0, 8.5e-08, 7.9e-08),
+    "iso6358-leaks": (2.7e-05, 7.1e-07, 7.1e-07, 2e-09, 1.4e-09, 1.1e-06, 0, 2.8e-06, 3e-08),
+    "geometry": (6.8e-06, 1.6e-06, 1.6e-06, 7e-10, 1e-09, 6.3e-07, 0, 1.1e-06, 4.9e-08),
+    "polytropic": (3.6e-05, 2.5e-06, 2.5e-06, 1.4e-09, 2.4e-09, 2.1e-07, 0, 1.6e-08, 1.3e-08),
+}
+METRIC_FLOOR = dict(a_up=1e-7, a_down=1e-7, a_mix=1e-7, amplitude=1e-12, z_mean=1e-12,
+                    impact_speed_bottom=1e-9, impact_speed_top=1e-9, spread=1e-9,
+                    air_rel=1e-9)
+
+
+def metric_tol(name: str) -> dict[str, float]:
+    measured = dict(zip((*METRIC_FIELDS, "air_rel"), METRIC_MEASURED[name]))
+    return {f: max(TOL_FACTOR * v, METRIC_FLOOR[f]) for f, v in measured.items()}
 
 
 @cases
 def test_metrics_over_13_cycles(name):
     k, r = _metrics_pair(name)
+    tol_ = metric_tol(name)
     bad = [f"{f}: kernel {getattr(k, f):.6g}, reference {getattr(r, f):.6g}"
-           for f, t_ in METRIC_TOL.items() if not abs(getattr(k, f) - getattr(r, f)) <= t_]
+           for f in METRIC_FIELDS if not abs(getattr(k, f) - getattr(r, f)) <= tol_[f]]
     for f in ("impacts_bottom", "impacts_top", "steady"):
         if getattr(k, f) != getattr(r, f):
             bad.append(f"{f}: kernel {getattr(k, f)}, reference {getattr(r, f)}")
-    if not abs(k.air_mass - r.air_mass) <= METRIC_TOL_AIR_REL * abs(r.air_mass):
+    if not abs(k.air_mass - r.air_mass) <= tol_["air_rel"] * abs(r.air_mass):
         bad.append(f"air_mass: kernel {k.air_mass:.6g}, reference {r.air_mass:.6g}")
     assert not bad, f"{name}: " + "; ".join(bad)
 
