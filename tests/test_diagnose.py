@@ -302,6 +302,12 @@ def test_out_of_library_effect_is_not_claimed_with_false_confidence(record_prope
     assert d.effect is None and d.effects == (), repr(d)
     assert d.unexplained_misfit and not d.calibration_error, repr(d)
     assert d.unexplained and "misfit well above the noise" in d.unexplained[0], repr(d)
+    # a misfit that large is not screened away: every candidate is refitted, those the
+    # score test passes (5 of 6 here) and the rest despite it
+    reasons = d.steps[0].reasons
+    assert len(reasons) == len(jbr.discrepancy.CANDIDATES), reasons
+    assert not any(r.startswith("signature does not match") for r in reasons.values())
+    assert any("refitted despite the screen" in r for r in reasons.values()), reasons
 
 
 def test_wrong_exponents_are_reported_as_a_calibration_error():
