@@ -340,6 +340,8 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
     spec_ok = {c.case_id: c for c in cases}
     got = [rows[c.case_id] for c in cases if c.case_id in rows
            and rows[c.case_id]["spec"] == spec_ok[c.case_id].spec]
+    if getattr(args, "current_code", False):  # only what ran on the code imported now
+        got = [r for r in got if r["workflow"] == CODE_VERSION]
     full = args.per_effect >= 10 and args.nulls >= 20
     n_eff = {e: sum(r["true"] == e for r in got) for e in [*EFFECTS, "null"]}
     out = ["## diagnose: `jbr.diagnose` on hidden-effect data (issues 5, 12)", ""]
@@ -417,8 +419,14 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
                    f"{sum(int(r.get('misfit') or 0) for r in eff_rows if not int(r['correct']))}"
                    f"/{len(eff_rows) - ok}.")
         targets = (ok / max(len(eff_rows), 1) >= 0.9, fp / max(len(nulls), 1) <= 0.1)
+        verdict = (f"{'met' if targets[0] else 'missed'} / {'met' if targets[1] else 'missed'}")
+        if len(got) < len(cases):
+            verdict = (f"**not judged**: {len(got)} of the {len(cases)} cases have run on this "
+                       f"code (so far {verdict}; `python bench/diagnose_benchmark.py --jobs 2"
+                       f"{' --current-code' if getattr(args, 'current_code', False) else ''}` "
+                       "completes it, skipping the rows already there)")
         out.append(f"Targets (≥ 90 % named correctly, ≤ 10 % false positives on nulls): "
-                   f"{'met' if targets[0] else 'missed'} / {'met' if targets[1] else 'missed'}.")
+                   f"{verdict}.")
         out.append("")
         out += ["**Gap reduction** (held-out excess error, `1 − gap_ratio`; ≥ 50 % is the "
                 "issue's bar) and effect size per effect:", "",
