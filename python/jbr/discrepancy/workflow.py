@@ -498,7 +498,8 @@ class _Workflow:
         return size
 
     def recalibrated(self, spec: ModelSpec, start: ModelSpec | None = None,
-                     cross_validate: bool = True) -> _Fitted:
+                     cross_validate: bool = True,
+                     extra_starts: Sequence[np.ndarray] = ()) -> _Fitted:
         """``spec`` with the model's literature constants (:data:`CALIBRATION`) refitted
         too, from their values in ``start`` (default: ``spec``'s rig), and its
         leave-one-operating-point-out errors.
@@ -515,7 +516,11 @@ class _Workflow:
                 else float(getattr(spec.rig, n)) for n in add]
         rspec = ModelSpec(spec.rig, spec.free + add, np.concatenate([spec.theta, vals]),
                           spec.effects)
-        fitted = self.refit(rspec, max_nfev=2 * self.max_nfev, continuation=start is None)
+        if start is None:
+            fitted = self.refit(rspec, max_nfev=2 * self.max_nfev, continuation=True,
+                                extra_starts=extra_starts)
+        else:
+            fitted = self.refit(rspec, max_nfev=2 * self.max_nfev, direct_starts=extra_starts)
         if not cross_validate:
             return fitted
         return replace(fitted, cv=self.cross_validate(fitted.spec))
@@ -555,8 +560,17 @@ class _Workflow:
         rspec, rcv = rival.spec, rival.cv
         self.log(f"against the recalibrated model: {t.cid}")
         ks = ", ".join(f"{n} {float(rspec.theta[rspec.free.index(n)]):.4f}" for n in CALIBRATION)
+        # also from the rival's optimum with the effect off: a nested model at its
+        # optimum cannot cost more than the rival (from the rival's constants and the
+        # candidate's values alone the refit ended 40 % above it on a cross-leak case
+        # once the rival itself was fitted by continuation)
+        cand = CANDIDATES[t.cid]
+        off = np.array([float(rspec.theta[rspec.free.index(n)]) if n in rspec.free
+                        else float(cand.neutral[n]) for n in (*t.spec.free, *(
+                            n for n in CALIBRATION if n not in t.spec.free))])
         try:
-            both = self.recalibrated(t.spec, start=rspec, cross_validate=False)
+            both = self.recalibrated(t.spec, start=rspec, cross_validate=False,
+                                     extra_starts=[off])
             gain = (rival.cost - both.cost) / rival.cost if rival.cost > 0 else 0.0
             if gain < 0.5 * self.margin:
                 return False, (f"with the model's constants refitted ({ks}) adding {t.cid} "
