@@ -229,6 +229,37 @@ def test_a_nested_refit_never_ends_above_the_model_it_extends():
         assert fit.cost <= bl.fit.cost * (1 + 1e-9), (cid, fit.cost, bl.fit.cost, notes)
 
 
+@pytest.mark.slow  # a tier case of 4 points x 4 cycles: ~3 min of one core
+def test_an_effect_nested_in_the_recalibrated_model_never_costs_more_than_it():
+    """The same rule against the model's constants refitted (the rival). On the tier's
+    cross_leakage-02 (bench/diagnose_benchmark.py) the refit of the leak nested in the
+    rival, from the rival's constants and the candidate's values alone, ended 40 %
+    above the rival once the rival was fitted by continuation, and the leak was judged
+    not beyond the constants (a miss); 8b42a82 adds the start from the rival with the
+    effect off. The in-sample gain beyond_calibration reports must not be negative (to
+    its 0.1 % rounding)."""
+    import re
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import diagnose_benchmark as db
+
+    case_ = next(c for c in db.tier(10, 20, 4, 4) if c.case_id == "cross_leakage-02")
+    runs, base, _ = case_.data()
+    free = (*jbr.fitting.DEFAULT_FREE, "lag")
+    wf = workflow._Workflow(runs, base, jbr.Observation(lag=workflow.LAG_START), free,
+                            workflow.DEFAULT_DT, None, 30, 50, 0, False)
+    bl = workflow._baseline(wf, 3, 0)
+    riv = wf.rival_of(bl.fit.spec)
+    cid = "cross_leakage"
+    notes: list[str] = []
+    fit = wf.nested_refit(bl.fit, wf.candidate_spec(bl.fit.spec, cid, 1.0), notes)
+    _, why = wf.beyond_calibration(workflow._Trial(cid, True, 0.0, fit, ""), riv)
+    gains = [float(g) for g in re.findall(r"in-sample cost ([+-]?[0-9.]+)%", why)]
+    assert gains and min(gains) >= -0.05, why
+
+
 #: Coulomb cases (force N, seed): the seed draws the lag, the tube, the camera and
 #: transducer offsets and the ±2 % error of the polytropic exponents
 COULOMB = {"coulomb-a": (7.5, 21), "coulomb-b": (10.0, 24)}
