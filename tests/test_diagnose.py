@@ -77,6 +77,14 @@ def diagnosis(name, **kw):
     return jbr.diagnose(runs, base=base, candidates=cands, **{**SETTINGS, **kw})
 
 
+def _workflow(runs, base):
+    """The workflow's state on ``runs`` as jbr.diagnose sets it up by default (the lag
+    estimated from workflow.LAG_START, 30 evaluations, 50 bootstrap draws, seed 0)."""
+    free = (*jbr.fitting.DEFAULT_FREE, "lag")
+    return workflow._Workflow(runs, base, jbr.Observation(lag=workflow.LAG_START), free,
+                              workflow.DEFAULT_DT, None, 30, 50, 0, False)
+
+
 def test_the_cases_do_not_tell_the_workflow_the_truth():
     for name in [*list(HIDDEN), "null", "out_of_library", "exponents"]:
         _, base, truth = case(name)
@@ -125,9 +133,7 @@ def test_instrument_nuisances_are_recovered_where_the_model_is_right(seed):
     runs, base, truth = rc.make_case(None, seed=seed, k_error=0.0, points=POINTS,
                                      n_cycles=N_CYCLES)
     assert abs(truth.lag - workflow.LAG_START) > 1e-3
-    free = (*jbr.fitting.DEFAULT_FREE, "lag")
-    wf = workflow._Workflow(runs, base, jbr.Observation(lag=workflow.LAG_START), free,
-                            workflow.DEFAULT_DT, None, 30, 50, 0, False)
+    wf = _workflow(runs, base)
     bl = workflow._baseline(wf, 3, 0)
     dp, dlag, dt = NUISANCE_SEEDS[seed]
     for c in ("p_lower", "p_upper"):
@@ -219,9 +225,7 @@ def test_a_nested_refit_never_ends_above_the_model_it_extends():
     and continued when it ends above it, no candidate's refit does."""
     runs, base, _ = rc.make_case(dict(leak_rod_area=1.5e-6, valve_dead_time=8e-3), seed=6,
                                  points=POINTS, n_cycles=N_CYCLES)
-    free = (*jbr.fitting.DEFAULT_FREE, "lag")
-    wf = workflow._Workflow(runs, base, jbr.Observation(lag=2.5e-3), free,
-                            workflow.DEFAULT_DT, None, 30, 50, 0, False)
+    wf = _workflow(runs, base)
     bl = workflow._baseline(wf, 3, 0)
     for cid in ("valve_dead_time", "cross_leakage", "coulomb_friction"):
         notes = []
@@ -247,9 +251,7 @@ def test_an_effect_nested_in_the_recalibrated_model_never_costs_more_than_it():
 
     case_ = next(c for c in db.tier(10, 20, 4, 4) if c.case_id == "cross_leakage-02")
     runs, base, _ = case_.data()
-    free = (*jbr.fitting.DEFAULT_FREE, "lag")
-    wf = workflow._Workflow(runs, base, jbr.Observation(lag=workflow.LAG_START), free,
-                            workflow.DEFAULT_DT, None, 30, 50, 0, False)
+    wf = _workflow(runs, base)
     bl = workflow._baseline(wf, 3, 0)
     riv = wf.rival_of(bl.fit.spec)
     cid = "cross_leakage"
@@ -475,10 +477,8 @@ def test_an_effect_is_sized_by_what_it_changes_in_the_records():
     else kept. Zero for an effect at zero size, growing with its size, and for the
     typical rod leak far above the floor (a leak of that size moves z by millimetres)."""
     runs, base, _ = rc.make_case(None, seed=3, points=POINTS, n_cycles=N_CYCLES)
-    free = (*jbr.fitting.DEFAULT_FREE, "lag")
-    wf = workflow._Workflow(runs, base, jbr.Observation(lag=workflow.LAG_START), free,
-                            workflow.DEFAULT_DT, None, 30, 50, 0, False)
-    spec0 = workflow.ModelSpec(base, free, wf.theta0)
+    wf = _workflow(runs, base)
+    spec0 = workflow.ModelSpec(base, wf.free0, wf.theta0)
     sizes = []
     for area in (0.0, 1e-8, 1e-7, 1.5e-6):
         spec = wf.candidate_spec(spec0, "rod_leakage")
