@@ -257,7 +257,7 @@ def test_an_effect_nested_in_the_recalibrated_model_never_costs_more_than_it():
     cid = "cross_leakage"
     notes: list[str] = []
     fit = wf.nested_refit(bl.fit, wf.candidate_spec(bl.fit.spec, cid, 1.0), notes)
-    _, why = wf.beyond_calibration(workflow._Trial(cid, True, 0.0, fit, ""), riv)
+    _, why, _ = wf.beyond_calibration(workflow._Trial(cid, True, 0.0, fit, ""), riv)
     gains = [float(g) for g in re.findall(r"in-sample cost ([+-]?[0-9.]+)%", why)]
     assert gains and min(gains) >= -0.05, why
 

@@ -4,6 +4,8 @@ a collinear one, one with a flat profile and one that differs between operating 
 are each caught for the right reason. The parameters have the real scales (a leak area
 in m² beside a discharge coefficient), which the covariance must survive."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -282,3 +284,55 @@ def test_two_effects_are_both_kept_when_each_alone_explains_clearly_less():
     wf = _StubWorkflow({(*base, "valve_dead_time"): 5.0})
     out = workflow._check_two_effects(wf, None, _two_effect_rounds(wf, True, True, 1.0, 1.03))
     assert out.named == ("tube_delay",) and "tube_delay alone is kept" in out.checks[0]
+
+
+class _RivalStub:
+    """What workflow._against_calibration uses of a _Workflow: the rival, and a
+    beyond_calibration verdict with the effect nested in it at a set held-out error."""
+
+    n_boot, seed = 10, 0
+
+    def __init__(self, ok, both_error):
+        self.ok, self.both_error = ok, both_error
+
+    def rival_of(self, spec):
+        return _fitted(spec, 1.6)
+
+    def beyond_calibration(self, t, rival):
+        free = (*t.spec.free, "k_in", "k_out", "k_vol")
+        both = _fitted(workflow.ModelSpec(t.spec.rig, free, np.r_[t.spec.theta, 1.4, 1.0, 1.2],
+                                          t.spec.effects), self.both_error)
+        return self.ok, "verdict", replace(both, loc=None)
+
+    def localised(self, fit):
+        return replace(fit, loc="localised")
+
+
+@pytest.mark.parametrize("ok, both_error, adopted", [
+    (True, 0.8, "calibrated"),  # passes both ways, predicts better nested in the rival
+    (True, 1.3, "nested"),  # passes both ways, predicts better nested in the current
+    (False, 0.8, None),  # not beyond the constants: rejected whatever its error
+])
+def test_an_effect_passing_both_ways_is_adopted_in_the_form_that_predicts_better(
+        ok, both_error, adopted):
+    """Issue 12's tier, coulomb_friction-08: the force passed nested in the current
+    model and beyond the constants, but was adopted in the current model, where it took
+    up part of a 2 % exponent error (21 N fitted for 12.5 N) and the gap fell only to
+    0.56. Nested in the rival it predicts better, and that fit is the one adopted."""
+    base = ("cf", "lv", "lag")
+    cur = _fitted(workflow.ModelSpec(jbr.Params(), base, np.array([0.9, 0.4, 2e-3]), ()), 2.0)
+    cspec = workflow.ModelSpec(jbr.Params(coulomb_force=10.0), (*base, "coulomb_force"),
+                               np.array([0.9, 0.4, 2e-3, 20.0]), ("coulomb_friction",))
+    t = workflow._Trial("coulomb_friction", True, 0.4, _fitted(cspec, 1.2), "PASS")
+    trials, reasons = {t.cid: t}, {t.cid: "PASS"}
+    workflow._against_calibration(_RivalStub(ok, both_error), cur, trials, reasons)
+    out = trials[t.cid]
+    assert out.ok == (adopted is not None) and out.beyond == ok
+    if adopted == "calibrated":
+        assert out.calibrated and out.spec.free[-3:] == ("k_in", "k_out", "k_vol")
+        assert out.error == pytest.approx(0.8) and out.fit.loc == "localised"
+        assert out.improve == pytest.approx((2.0 - 0.8) / 2.0)
+        assert "adopted with the model's constants refitted" in reasons[t.cid]
+    else:
+        assert not out.calibrated and out.spec is cspec and out.error == pytest.approx(1.2)
+        assert "adopted with" not in reasons[t.cid]

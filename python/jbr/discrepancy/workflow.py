@@ -542,12 +542,18 @@ class _Workflow:
                 self._rival = None
         return self._rival
 
+    def localised(self, fit: _Fitted) -> _Fitted:
+        """``fit`` with the localisation of its residuals."""
+        return replace(fit, loc=localise(fit.prob, fit.spec.theta, n_boot=self.n_boot,
+                                         seed=self.seed))
+
     def cached_rival(self, spec: ModelSpec) -> _Fitted | None:
         """The rival already fitted for ``spec``'s effects, if any."""
         riv = self._rival
         return riv if riv is not None and riv.spec.effects == spec.effects else None
 
-    def beyond_calibration(self, t: _Trial, rival: _Fitted) -> tuple[bool, str]:
+    def beyond_calibration(self, t: _Trial, rival: _Fitted
+                           ) -> tuple[bool, str, _Fitted | None]:
         """Does candidate ``t`` still gain the margin held out when the model's
         constants are refitted with it? ``rival``: the current model with them refitted
         (its spec, cost and held-out errors). Nested, like every other test: the effect
@@ -556,7 +562,10 @@ class _Workflow:
         falls by less than half the margin is not cross-validated (on a null case of 3
         points x 3 cycles, the recalibrated model with a rod leak added gained 28 % held
         out, from 2.13 to 1.53 noise units, with the fold fits of 8 parameters on 2
-        points each as the only difference)."""
+        points each as the only difference).
+
+        Returns the verdict, its reason and the effect nested in the rival (with its
+        held-out errors; None where it was not cross-validated)."""
         rspec, rcv = rival.spec, rival.cv
         self.log(f"against the recalibrated model: {t.cid}")
         ks = ", ".join(f"{n} {float(rspec.theta[rspec.free.index(n)]):.4f}" for n in CALIBRATION)
@@ -575,10 +584,10 @@ class _Workflow:
             if gain < 0.5 * self.margin:
                 return False, (f"with the model's constants refitted ({ks}) adding {t.cid} "
                                f"lowers the in-sample cost {gain:+.1%} (< half the "
-                               f"{self.margin:.0%} margin)")
+                               f"{self.margin:.0%} margin)"), None
             bcv = self.cross_validate(both.spec)
         except FloatingPointError as exc:
-            return False, f"refit with the model's constants failed: {exc}"
+            return False, f"refit with the model's constants failed: {exc}", None
         improve = (rcv.error - bcv.error) / rcv.error
         folds_better = int(np.sum(bcv.fold_error < rcv.fold_error))
         ok = improve >= self.margin and folds_better > len(self.folds) / 2
@@ -586,7 +595,7 @@ class _Workflow:
                f"{rcv.error:.3f}; adding {t.cid} takes it to {bcv.error:.3f} ({improve:+.1%}, "
                f"better in {folds_better}/{len(self.folds)} folds; in-sample cost "
                f"{gain:+.1%})")
-        return ok, why
+        return ok, why, replace(both, cv=bcv)
 
     def trial(self, cur: _Fitted, cid: str, step: float) -> _Trial:
         """Add ``cid`` to the current model ``cur``, refit (continuing from any
@@ -1079,17 +1088,33 @@ def _against_calibration(wf: _Workflow, cur: _Fitted, trials: dict[str, _Trial],
                          reasons: dict[str, str]) -> None:
     """The rival of every effect: the model's literature constants refitted; a
     candidate that passed stays passed only if it still gains the margin beyond them
-    (``trials`` and ``reasons`` updated)."""
+    (``trials`` and ``reasons`` updated).
+
+    A candidate that passes both ways is adopted in the form that predicts better held
+    out: nested in the rival (the effect with the constants refitted) where that beats
+    it nested in the current model. An error in the constants that the effect's
+    parameters took up otherwise stays in the model: on the tier's coulomb_friction-08
+    (polytropic exponents 2 % off) the force nested in the current model was fitted at
+    21.2 N for a true 12.5 N and the held-out gap fell only to 0.56 of the baseline's,
+    while the misfit with the constants refitted was at the noise."""
     passing = sorted([t for t in trials.values() if t.ok and not t.calibrated],
                      key=lambda t: -t.improve)
     riv = wf.rival_of(cur.spec) if passing else None
     if riv is None:
         return
     for t in passing:
-        ok, why = wf.beyond_calibration(t, riv)
+        ok, why, both = wf.beyond_calibration(t, riv)
         reasons[t.cid] += ("; beyond the model's constants: " if ok else
                            "; NOT beyond the model's constants: ") + why
-        trials[t.cid] = replace(t, ok=t.ok and ok, beyond=ok)
+        if ok and both is not None and both.cv.error < t.error:
+            reasons[t.cid] += (f"; adopted with the model's constants refitted (held-out "
+                               f"error {both.cv.error:.3f} < {t.error:.3f} nested in the "
+                               f"current model)")
+            trials[t.cid] = replace(t, fit=wf.localised(both), calibrated=True,
+                                    beyond=True,
+                                    improve=(cur.cv.error - both.cv.error) / cur.cv.error)
+        else:
+            trials[t.cid] = replace(t, ok=t.ok and ok, beyond=ok)
 
 
 def _calibrated_trials(wf: _Workflow, cur: _Fitted, ranking: Any,
@@ -1186,6 +1211,9 @@ def _final_misfit(wf: _Workflow, final: _Fitted) -> _MisfitVerdict:
     misfit = wf.misfit(final.prob, final.spec.theta)
     if not misfit.large:
         return _MisfitVerdict(misfit)
+    if all(n in final.spec.free for n in CALIBRATION):  # it refitted them: no rival
+        return _MisfitVerdict(misfit, misfit, {n: float(final.spec.theta[
+            final.spec.free.index(n)]) for n in CALIBRATION})
     try:
         riv = wf.cached_rival(final.spec)
         if riv is None:
