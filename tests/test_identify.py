@@ -336,3 +336,28 @@ def test_an_effect_passing_both_ways_is_adopted_in_the_form_that_predicts_better
     else:
         assert not out.calibrated and out.spec is cspec and out.error == pytest.approx(1.2)
         assert "adopted with" not in reasons[t.cid]
+
+
+@pytest.mark.parametrize("eps, ok", [(0.025, True), (0.001, False)])
+def test_a_collinear_parameter_is_judged_by_what_the_data_leave(eps, ok):
+    """The leak's column x₃ = x₁ + eps·noise: multiple correlation 0.9997 (eps 0.025)
+    or 0.9999995 (eps 0.001), both beyond MAX_MULTIPLE_CORR. At 0.9997 the 1000
+    low-noise samples still pin the leak down (standard error a tenth of its value, a
+    quadratic profile, the same value at every point): identifiable, as the tier's
+    cross_leakage-05 and coulomb_friction-05 were, which the bound alone rejected. At
+    0.9999995 the standard error exceeds half the value: not identifiable, and the
+    reason names the collinearity."""
+    ms = make_data()
+    rng = np.random.default_rng(7)
+    for m in ms:
+        m["x"][2] = m["x"][0] + eps * rng.normal(size=m["x"].shape[1])
+        m["y"] = (TRUE["cf"] * m["x"][0] + TRUE["lv"] * m["x"][1]
+                  + TRUE["leak_cross_area"] * 1e6 * m["x"][2] + 0.05 * rng.normal(size=200))
+    idf, theta = check(ms)
+    assert idf.multiple_corr["leak_cross_area"] > identify.MAX_MULTIPLE_CORR
+    assert idf.ok == ok, idf.reason
+    if ok:
+        assert theta[2] == pytest.approx(1.5e-6, rel=0.3)
+        assert "collinear" in idf.summary and "pinned down" in idf.summary
+    else:
+        assert "collinear" in idf.reason and "not distinguishable" in idf.reason

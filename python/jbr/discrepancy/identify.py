@@ -4,7 +4,10 @@ given (issue 5, step 5), each on the nested refit:
 * **conditioning / collinearity** of the Jacobian: the multiple correlation of each new
   parameter with all the others (from the inverse of the estimates' correlation
   matrix, so combinations of baseline parameters count too, not only pairs) and the
-  condition number of the column-scaled Jacobian;
+  condition number of the column-scaled Jacobian; a parameter beyond
+  ``MAX_MULTIPLE_CORR`` fails when its standard error is not finite or does not
+  separate it from 0, or when a later check fails (the reason then names the
+  collinearity), and passes when the data pin it down all the same;
 * **profile** of each new parameter: fixed at θ̂ ± 2 se (HAC), the other parameters
   refitted; the cost must rise on both sides (bounded sides excepted) by at least a
   quarter of what the Jacobian's local quadratic predicts. A flat or one-sided profile
@@ -270,14 +273,28 @@ def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequ
         est = {free[i]: float(theta[i]) for i in idx}
         return Identifiability(ok, reason, summary, est, se, se0, mcorr, condition, **kw), n_sims
 
-    for n, rho in mcorr.items():
-        if not rho < MAX_MULTIPLE_CORR:
-            return verdict(False, f"{n} is collinear with the other parameters (multiple "
-                                  f"correlation {rho:.4f} ≥ {MAX_MULTIPLE_CORR})")
+    # A multiple correlation above MAX_MULTIPLE_CORR alone does not reject: it says the
+    # others can mimic most of the parameter's effect, and what is left decides. Long,
+    # low-noise records pin down a parameter at 0.9997 (the tier's cross_leakage-05 and
+    # coulomb_friction-05: the true effect passed every other test and was rejected at
+    # 0.9996-0.9997). Collinear parameters fail when the rest shows it: a standard error
+    # that cannot be computed or does not separate the value from 0, a flat profile or
+    # values that differ between operating points; the verdict then names the
+    # collinearity as the cause.
+    collinear = {n: rho for n, rho in mcorr.items() if not rho < MAX_MULTIPLE_CORR}
+    why_col = "; ".join(f"{n} is collinear with the other parameters (multiple correlation "
+                        f"{rho:.4f} ≥ {MAX_MULTIPLE_CORR})" for n, rho in collinear.items())
+
+    def failed(reason: str, **kw: Any) -> tuple[Identifiability, int]:
+        return verdict(False, f"{why_col}, and {reason}" if why_col else reason, **kw)
+
     for i in idx:
+        if not (np.isfinite(se_all[i]) and np.isfinite(cov[i, i])) or (
+                free[i] in collinear and not se_all[i] > 0):
+            return failed(f"{free[i]} has no finite standard error")
         if se_all[i] > 0 and abs(theta[i]) < 2 * se_all[i]:
-            return verdict(False, f"{free[i]} = {theta[i]:.3g} is not distinguishable from "
-                                  f"0 (se {se_all[i]:.2g})")
+            return failed(f"{free[i]} = {theta[i]:.3g} is not distinguishable from 0 "
+                          f"(se {se_all[i]:.2g})")
 
     # ---------------------------------------------------------------- 2. profiles
     profile: dict[str, list[tuple[float, float, float]]] = {}
@@ -292,9 +309,9 @@ def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequ
         if fault is not None:
             reason, lower = fault
             if lower is not None:
-                return verdict(False, reason, profile=profile, better_theta=lower.theta,
-                               better_cost=float(cost + lower.dcost))
-            return verdict(False, reason, profile=profile)
+                return failed(reason, profile=profile, better_theta=lower.theta,
+                              better_cost=float(cost + lower.dcost))
+            return failed(reason, profile=profile)
         if sides:
             rises.append(f"{free[i]} profile "
                          f"{'/'.join(f'{sd.dcost / sd.pred:.0%}' for sd in sides if sd.pred > 0)}")
@@ -310,7 +327,9 @@ def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequ
     kw = dict(profile=profile, per_point=per_point, q_pvalue=q_p, spread=spread, extra=extra)
     for n in spread:
         if q_p[n] < alpha and spread[n] > MAX_SPREAD:
-            return verdict(False, f"{n} unstable across operating points: per-point values "
-                                  f"spread {spread[n]:.0%} (heterogeneity Q p = {q_p[n]:.2g})",
-                           **kw)
+            return failed(f"{n} unstable across operating points: per-point values "
+                          f"spread {spread[n]:.0%} (heterogeneity Q p = {q_p[n]:.2g})", **kw)
+    if collinear:  # beyond the collinearity bound, and pinned down all the same
+        cols = ", ".join(f"{n} {rho:.4f}" for n, rho in collinear.items())
+        kw["extra"] = "; ".join(x for x in (extra, f"collinear ({cols}) but pinned down") if x)
     return verdict(True, "identifiable", **kw)
