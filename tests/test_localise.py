@@ -77,3 +77,21 @@ def test_a_discrepancy_in_one_phase_bin_is_seen_by_the_phase_feature(fake_proble
     # term, a third of it over the three channels
     assert by["phase"] == pytest.approx(1 / (2 * loc_mod.N_PHASE) / 3, rel=0.15), by
     assert by["phase"] == max(by.values()), by
+
+
+def test_a_discrepancy_whose_sign_differs_between_runs_does_not_cancel(fake_problem):
+    """Issue 12's tier, supply_droop-05 and -07: the droop's residual had opposite signs
+    at low and high feed pressure. Pooled over runs the bin means cancel; the structure
+    is measured per (run, bin) cell, so it sees the discrepancy as if each run had it
+    alone."""
+    rng = np.random.default_rng(6)
+    tab = _table(rng, dwell_offset=0.5)
+    sign = np.where(tab["run"].to_numpy() < 2, 1.0, -1.0)
+    dwell = tab["dwell"].to_numpy()
+    tab["r_z"] = tab["r_z"] - 0.5 * dwell + 0.5 * sign * dwell
+    d = fake_problem(tab)
+    by = d.structure_by_feature
+    assert by["dwell"] == pytest.approx(0.025, rel=0.15), by
+    # the pooled bin means are noise: nothing in the table is significant on average
+    pooled = d.table[(d.table["feature"] == "dwell") & (d.table["channel"] == "z")]
+    assert pooled["mean"].abs().max() < 0.05, pooled

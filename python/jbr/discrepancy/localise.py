@@ -81,8 +81,9 @@ def _label(feat: str, k: int, tab: Any, b: np.ndarray) -> str:
 @dataclass(frozen=True, repr=False)
 class Localisation:
     """Binned residuals: ``table`` (feature, bin, channel, mean residual in noise units,
-    bootstrap standard error, z-score, significant), ``structure`` (per feature the
-    sample-weighted squared bin means beyond their sampling error, in noise units²,
+    bootstrap standard error, z-score, significant; pooled over runs), ``structure``
+    (per feature the sample-weighted squared means of the (run, bin) cells beyond
+    their sampling error, in noise units²,
     summed over the features: 0 when only noise is left;
     ``structure_by_feature`` its terms), ``lags`` (s, per channel, at the
     command edges) and the per-sample table ``samples``."""
@@ -160,7 +161,9 @@ def localise(prob: NuisanceProblem, theta: np.ndarray, *, n_boot: int = 200, see
     n_blk = blk.max() + 1
     rng = np.random.default_rng(seed)
     w = rng.poisson(1.0, size=(n_boot, n_blk)).astype(float)  # Poisson bootstrap
-    rows = []
+    blk_run = np.zeros(n_blk, int)
+    blk_run[blk] = tab["run"].to_numpy()
+    rows, cells = [], []
     for c in RES_CHANNELS:
         r = tab[f"r_{c}"].to_numpy()
         ok = np.isfinite(r)
@@ -176,6 +179,7 @@ def localise(prob: NuisanceProblem, theta: np.ndarray, *, n_boot: int = 200, see
                 mean = s.sum(axis=0) / tot_n
                 boot = (w @ s) / (w @ n)
             se = np.nanstd(boot, axis=0)
+            cells += _run_cells(feat, s, n, w, blk_run)
             for k in range(nb):
                 if tot_n[k] < 20 or not np.isfinite(se[k]) or se[k] <= 0:
                     continue
@@ -193,23 +197,47 @@ def localise(prob: NuisanceProblem, theta: np.ndarray, *, n_boot: int = 200, see
         is_z = table["channel"] == "z"
         table.loc[is_z, "significant"] &= table.loc[is_z, "mean"].abs() * sig_z > q / 2
     # the structure statistic: the size of the systematic residual, not its
-    # significance. Per feature, the mean over samples of the squared bin means beyond
-    # their sampling error, Σ n (mean² − se²) / Σ n (noise units², 0 when only noise is
-    # left), summed over every feature (a discrepancy seen only by the dwell or the
-    # position bins, a leak at rest, counts as much as one seen by the phase bins).
+    # significance. Per feature, the mean over samples of the squared (run, bin) means
+    # beyond their sampling error, Σ n (mean² − se²) / Σ n (noise units², 0 when only
+    # noise is left), summed over every feature (a discrepancy seen only by the dwell or
+    # the position bins, a leak at rest, counts as much as one seen by the phase bins).
+    # Per run, not pooled over runs: a residual whose sign differs between operating
+    # points cancels in the pooled bin means (on the tier's supply_droop-05 and -07 the
+    # droop's residual had opposite signs at low and high feed pressure, and the pooled
+    # statistic rose when the droop was added).
     # A z² sum would not do: a residual that repeats every cycle has a large z however
     # small it is, so a small unmodelled error left after a repair (a per-cent error of
     # the polytropic exponents) kept the z² sum as high as the 40× larger misfit before
     # it (measured: held-out error 1706 -> 1.6 with a rod leak, z² sum 927 -> 1111)
     by_feature = {}
-    for f, g in table.groupby("feature"):
-        n = g["n"].to_numpy(float)
-        by_feature[str(f)] = float(np.sum(n * (g["mean"].to_numpy() ** 2 - g["se"].to_numpy() ** 2))
-                                   / np.sum(n)) if n.sum() > 0 else 0.0
+    for f in bins:
+        cf = [cl for cl in cells if cl[0] == f]
+        n = np.array([cl[1] for cl in cf], float)
+        by_feature[f] = (float(sum(cl[1] * (cl[2] ** 2 - cl[3] ** 2) for cl in cf) / n.sum())
+                         if n.sum() > 0 else 0.0)
     structure = float(sum(by_feature.values()))
     return Localisation(table=table, structure=structure, structure_by_feature=by_feature,
                         n_significant=int(table["significant"].sum()),
                         lags=edge_lags(prob, theta, tab), samples=tab, z_crit=z_crit)
+
+
+def _run_cells(feat: str, s: np.ndarray, n: np.ndarray, w: np.ndarray, blk_run: np.ndarray
+               ) -> list[tuple[str, float, float, float]]:
+    """Per (run, bin) cell of one feature and channel: (feature, samples, mean, Poisson
+    bootstrap standard error over the run's cycles). ``s``/``n``: residual sums and
+    counts per (block, bin); ``w``: bootstrap weights per block; ``blk_run``: each
+    block's run. Cells with fewer than 20 samples or no spread are left out."""
+    out = []
+    for r in np.unique(blk_run):
+        sel = blk_run == r
+        sr, nr = s[sel], n[sel]
+        tot = nr.sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = sr.sum(axis=0) / tot
+            se = np.nanstd((w[:, sel] @ sr) / (w[:, sel] @ nr), axis=0)
+        for k in np.flatnonzero((tot >= 20) & np.isfinite(se) & (se > 0)):
+            out.append((feat, float(tot[k]), float(mean[k]), float(se[k])))
+    return out
 
 
 def edge_lags(prob: NuisanceProblem, theta: np.ndarray, tab: Any,
