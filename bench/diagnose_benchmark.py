@@ -61,6 +61,7 @@ import statistics
 import sys
 import time
 import traceback
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -282,13 +283,21 @@ def append_row(row: dict) -> None:
     tmp.replace(CSV_PATH)
 
 
-def run_all(cases: list[Case], jobs: int, log: Any, current_code: bool = False) -> None:
+def run_all(cases: list[Case], jobs: int, log: Any, current_code: bool = False,
+            first: Sequence[str] = ()) -> None:
     """Run the cases not yet in the CSV (or with another definition, or an error);
-    with ``current_code`` also those that ran on another code revision."""
+    with ``current_code`` also those that ran on another code revision. The cases
+    named in ``first`` (e.g. the last tier's misses) run before the others."""
     done = read_rows()
     todo = [c for c in cases if c.case_id not in done or done[c.case_id]["spec"] != c.spec
             or done[c.case_id]["named"] == "error"
             or (current_code and done[c.case_id]["workflow"] != CODE_VERSION)]
+    unknown = set(first) - {c.case_id for c in cases}
+    if unknown:
+        raise SystemExit(f"diagnose_benchmark: --first names cases not in the tier: "
+                         f"{', '.join(sorted(unknown))}")
+    rank = {cid: k for k, cid in enumerate(first)}
+    todo.sort(key=lambda c: rank.get(c.case_id, len(rank)))  # stable: tier order after
     log(f"{len(cases) - len(todo)} of {len(cases)} cases already in {CSV_PATH.name}"
         f"{f' from code {CODE_VERSION}' if current_code else ''}; "
         f"running {len(todo)} with {jobs} process(es)")
@@ -556,6 +565,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report-only", action="store_true", help="summarise the CSV only")
     ap.add_argument("--current-code", action="store_true",
                     help="also re-run the cases that ran on another code revision")
+    ap.add_argument("--first", default="",
+                    help="comma-separated case ids to run before the others")
     ap.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
     ap.add_argument("--csv", type=Path, default=CSV_PATH, help="per-case results file")
     args = ap.parse_args(argv)
@@ -578,7 +589,8 @@ def main(argv: list[str] | None = None) -> int:
             row = run_case(timing_case(eff), None)
             append_row(row)
             log(_line(row, 1, 1, t_timing))
-        run_all(cases, args.jobs, log, args.current_code)
+        run_all(cases, args.jobs, log, args.current_code,
+                [c for c in args.first.split(",") if c])
     load_run = (load0, os.getloadavg()[0]) if not args.report_only else ()
     text = summary(cases, args, load_run)
     print(text)

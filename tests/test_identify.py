@@ -158,6 +158,10 @@ def test_delay_pair_is_a_family_only_when_the_data_cannot_tell_them_apart():
     # only one member passed
     assert workflow._decide([("valve_dead_time", 1.0), ("coulomb_friction", 1.01)], 10.0,
                             0.05) == ("valve_dead_time", None)
+    # the CI valve_dead_time case: both explain 99 % of a gap of 3384, but the other
+    # member predicts 28x worse held out: told apart
+    assert workflow._decide([("valve_dead_time", 2.894), ("tube_delay", 81.281)], 3384.186,
+                            0.05) == ("valve_dead_time", None)
 
 
 def test_a_parameter_free_effect_must_beat_its_parametrised_rival():
@@ -361,3 +365,29 @@ def test_a_collinear_parameter_is_judged_by_what_the_data_leave(eps, ok):
         assert "collinear" in idf.summary and "pinned down" in idf.summary
     else:
         assert "collinear" in idf.reason and "not distinguishable" in idf.reason
+
+
+@pytest.mark.parametrize("eps", [0.025, None])
+def test_a_collinear_parameter_must_pass_the_heterogeneity_test_itself(eps):
+    """The leak area differs by ±33 % between the five points: significant
+    heterogeneity, a weighted spread under MAX_SPREAD. A well-posed leak (x₃
+    independent, eps None) passes within the spread tolerance; a collinear one (eps
+    0.025, multiple correlation 0.9997) does not, because what sets it is the sliver
+    the others cannot mimic, where a point-to-point model error goes (the
+    out-of-library case: a collinear supply area with a 2 % spread and Q p 1.5e-11)."""
+    areas = [1.0e-6, 1.25e-6, 1.5e-6, 1.75e-6, 2.0e-6]
+    ms = make_data()
+    rng = np.random.default_rng(8)
+    for m, a in zip(ms, areas):
+        if eps is not None:
+            m["x"][2] = m["x"][0] + eps * rng.normal(size=m["x"].shape[1])
+        m["y"] = (TRUE["cf"] * m["x"][0] + TRUE["lv"] * m["x"][1] + a * 1e6 * m["x"][2]
+                  + 0.05 * rng.normal(size=200))
+    idf, _ = check(ms)
+    n = "leak_cross_area"
+    assert idf.q_pvalue[n] < 0.01 and idf.spread[n] < identify.MAX_SPREAD, idf.summary
+    if eps is None:
+        assert idf.ok, idf.reason
+    else:
+        assert idf.multiple_corr[n] > identify.MAX_MULTIPLE_CORR
+        assert not idf.ok and "collinear" in idf.reason and "unstable" in idf.reason

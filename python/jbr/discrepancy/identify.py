@@ -7,7 +7,8 @@ given (issue 5, step 5), each on the nested refit:
   condition number of the column-scaled Jacobian; a parameter beyond
   ``MAX_MULTIPLE_CORR`` fails when its standard error is not finite or does not
   separate it from 0, or when a later check fails (the reason then names the
-  collinearity), and passes when the data pin it down all the same;
+  collinearity; its per-point values must pass the heterogeneity test itself, not
+  only the spread tolerance), and passes when the data pin it down all the same;
 * **profile** of each new parameter: fixed at θ̂ ± 2 se (HAC), the other parameters
   refitted; the cost must rise on both sides (bounded sides excepted) by at least a
   quarter of what the Jacobian's local quadratic predicts. A flat or one-sided profile
@@ -325,8 +326,13 @@ def identifiability(prob: Any, theta: np.ndarray, free: Sequence[str], new: Sequ
     extra = ", ".join(rises + [f"{n} per-point spread {spread[n]:.0%} (Q p={q_p[n]:.2g})"
                                for n in spread])
     kw = dict(profile=profile, per_point=per_point, q_pvalue=q_p, spread=spread, extra=extra)
+    # a collinear parameter must be stable by the test alone, not within the spread
+    # tolerance: its value is set by the sliver of its effect the others cannot mimic,
+    # which is where a point-to-point model error goes (out-of-library data, ISO 6358
+    # flow: a supply area at 0.9996 fitted with a 2 % spread and Q p = 1.5e-11 stood in
+    # for the flow law)
     for n in spread:
-        if q_p[n] < alpha and spread[n] > MAX_SPREAD:
+        if q_p[n] < alpha and (spread[n] > MAX_SPREAD or n in collinear):
             return failed(f"{n} unstable across operating points: per-point values "
                           f"spread {spread[n]:.0%} (heterogeneity Q p = {q_p[n]:.2g})", **kw)
     if collinear:  # beyond the collinearity bound, and pinned down all the same

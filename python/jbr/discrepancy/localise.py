@@ -230,13 +230,21 @@ def _run_cells(feat: str, s: np.ndarray, n: np.ndarray, w: np.ndarray, blk_run: 
     out = []
     for r in np.unique(blk_run):
         sel = blk_run == r
-        sr, nr = s[sel], n[sel]
-        tot = nr.sum(axis=0)
+        tot = n[sel].sum(axis=0)
+        keep = np.flatnonzero(tot >= 20)
+        if keep.size == 0:
+            continue
+        sr, nr = s[sel][:, keep], n[sel][:, keep]
+        wn = w[:, sel] @ nr
         with np.errstate(invalid="ignore", divide="ignore"):
-            mean = sr.sum(axis=0) / tot
-            se = np.nanstd((w[:, sel] @ sr) / (w[:, sel] @ nr), axis=0)
-        for k in np.flatnonzero((tot >= 20) & np.isfinite(se) & (se > 0)):
-            out.append((feat, float(tot[k]), float(mean[k]), float(se[k])))
+            boot = np.where(wn > 0, (w[:, sel] @ sr) / wn, np.nan)
+        mean = sr.sum(axis=0) / tot[keep]
+        n_ok = np.isfinite(boot).sum(axis=0)
+        se = np.full(keep.size, np.nan)
+        has = n_ok >= 2  # a bootstrap spread needs two finite replicates
+        se[has] = np.nanstd(boot[:, has], axis=0)
+        for j in np.flatnonzero(np.isfinite(se) & (se > 0)):
+            out.append((feat, float(tot[keep[j]]), float(mean[j]), float(se[j])))
     return out
 
 

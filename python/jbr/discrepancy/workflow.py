@@ -41,6 +41,11 @@ SIZE_FLOOR = 1.0
 #: times a refit is continued from a lower-cost point that a profile or a fold found
 #: (a candidate still unconverged after that is rejected, and its reason says so)
 MAX_CONTINUE = 4
+#: two members of a family are told apart when one's held-out error is this many
+#: times the other's, whatever share of the baseline's gap each explains (the CI
+#: valve_dead_time case: 2.9 against tube_delay's 81 noise units, both "99 % of a gap
+#: of 3384")
+FAMILY_RATIO = 1.5
 #: the model's own constants that are literature values, not properties measured on
 #: this rig (MODEL.md §2: the polytropic exponents of Richer & Hurmuzlu), refitted
 #: within jbr.fit's physical bounds as the rival explanation of every discrepancy: an
@@ -783,9 +788,10 @@ def _decide(passing: Sequence[tuple[str, float]], error0: float, margin: float,
       refitted, explains more than ``margin`` of the gap beyond it (even one that failed
       another test), nothing is named this round; if one explains more, but by less
       than that, the family is reported (these data cannot tell them apart).
-    * A family is reported when another member of the best one's family passed too
-      and explains all but ``margin`` of the gap the best one explains: these data
-      cannot tell them apart."""
+    * A family is reported when another member of the best one's family passed too,
+      explains all but ``margin`` of the gap the best one explains, and predicts the
+      held-out data within :data:`FAMILY_RATIO` of it: these data cannot tell them
+      apart."""
     if not passing:
         return None, None
     best, e_best = passing[0]
@@ -802,7 +808,8 @@ def _decide(passing: Sequence[tuple[str, float]], error0: float, margin: float,
             return best, fam
     if fam is not None:
         others = [e for cid, e in passing if cid in fam and cid != best]
-        if others and others[0] - e_best <= margin * (error0 - e_best):
+        if (others and others[0] - e_best <= margin * (error0 - e_best)
+                and others[0] <= FAMILY_RATIO * e_best):
             return best, fam
     return best, None
 
