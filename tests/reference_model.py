@@ -65,7 +65,10 @@ PSI = 6894.757293168361  # Pa per psi
 RE_CRIT = 2300.0  # laminar/turbulent switch of the tube resistance (§5)
 #: The state-dependent switches of the RHS, in the order ``_Model.switches`` returns.
 SWITCHES = ("re_lower", "re_upper", "inflow_lower", "inflow_upper", "lin_lower",
-            "lin_upper", "choke_lower", "choke_upper", "stop_release")
+            "lin_upper", "choke_lower", "choke_upper", "stop_release", "velocity")
+#: Sub-step ends of a step cut at the friction's reversal (the "velocity" switch), as
+#: fractions: up to 1 of the way to the root, 1 + f of the way from it to the step's end
+VEL_CUTS = (0.5, 0.75, 0.875, 1.0, 1.125, 1.25, 1.5, 2.0)
 
 
 def default_params() -> dict[str, Any]:
@@ -509,9 +512,11 @@ class _Model:
         tube's Re − 2300 of the flow entering it (§5; the delayed one with §8
         tube_delay), the net inflow (§6 G⁺/G⁻, where k_in ≠ k_out), the valve pressure
         ratio r − r_lin (the linear tail, where the passage is open and r_lin < 1) and
-        r − b (choking, b = Ω or ``iso_b``, where open); and the end stop's release
-        (§7): −k z − c v below 0, k (z − stroke) + c v above stroke, −1 off the stops.
-        A switch that cannot change sign is +1.
+        r − b (choking, b = Ω or ``iso_b``, where open); the end stop's release
+        (§7): −k z − c v below 0, k (z − stroke) + c v above stroke, −1 off the stops;
+        and v, where the friction reverses, with a Coulomb force or fric_alpha ≠ 1
+        (tanh(v/v_eps) turns inside |v| ~ v_eps). A switch that cannot change sign is
+        +1.
         """
         z, v, p_l, p_u = y[0], y[1], y[2], y[3]
         p_s = y[4] if self.droop else self.p_sup
@@ -534,6 +539,7 @@ class _Model:
             sw.append(self.stop_k * (z - self.stroke) + self.stop_c * v)
         else:
             sw.append(-1.0)
+        sw.append(v if self.fc > 0.0 or self.alpha != 1.0 else 1.0)
         return tuple(sw)
 
     def f(self, t: float, y: Sequence[float],
@@ -796,9 +802,10 @@ def solve(p: Mapping[str, Any], t_end: float, sample_dt: float = 1e-3,
 def _step_history(hl: list[float], hu: list[float], dt: float
                   ) -> Callable[..., tuple[float, float]]:
     """G_v(s) of the lower and upper path from values stored at step starts (lists the
-    caller appends to), linear between steps, 0 before t = 0 (the kernel's convention
-    for the tube delay). G_v(s) jumps at s = 0 (from 0 to the flow of t = 0): there
-    ``left=True`` gives the limit from before, 0."""
+    caller appends to), 0 before t = 0 (the kernel's convention for the tube delay):
+    between steps the cubic through the stored steps i − 1 … i + 2, linear next to
+    s = 0 and where i + 2 is not stored yet. G_v(s) jumps at s = 0 (from 0 to the flow
+    of t = 0): there ``left=True`` gives the limit from before, 0."""
 
     def delayed(s: float, left: bool = False) -> tuple[float, float]:
         if s < 0.0 or (left and s == 0.0):
@@ -806,9 +813,16 @@ def _step_history(hl: list[float], hu: list[float], dt: float
         u = s / dt
         i = min(int(u), len(hl) - 1)
         w = u - i
-        if i + 1 < len(hl):
-            return hl[i] + w * (hl[i + 1] - hl[i]), hu[i] + w * (hu[i + 1] - hu[i])
-        return hl[i], hu[i]
+        if w == 0.0:
+            return hl[i], hu[i]
+        if i == 0 or i + 2 >= len(hl):
+            if i + 1 < len(hl):
+                return hl[i] * (1.0 - w) + hl[i + 1] * w, hu[i] * (1.0 - w) + hu[i + 1] * w
+            return hl[i], hu[i]
+        wm, wp, w2 = w - 1.0, w + 1.0, w - 2.0
+        c = (-w * wm * w2 / 6.0, wp * wm * w2 / 2.0, -wp * w * w2 / 2.0, wp * w * wm / 6.0)
+        return (sum(ci * hl[i - 1 + k] for k, ci in enumerate(c)),
+                sum(ci * hu[i - 1 + k] for k, ci in enumerate(c)))
 
     return delayed
 
@@ -903,20 +917,24 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
       and tube-cap crossing and, around each crossing, the graded instants
       ±dt·2^-j, j = 1..4, inside the same motion; with the tube delay also τ and all
       of those instants τ later (where G_v(t - τ) has them). A grid step holding any
-      (more than 1e-6·dt from its ends) is taken as RK4 sub-steps landing on each.
+      (more than 1e-6·dt from its ends) is taken as RK4 sub-steps landing on each,
+      each sub-step split or cut as a grid step is (below).
     * Stop entry: a (sub-)step in which z enters an end stop is redone as two
       sub-steps, free before and in contact after the instant where the cubic Hermite
       interpolant of z crosses the stop. The interpolant is taken on a free-flight
       step over the whole (sub-)step (the step that found the entry felt the stop
       force in its later stages), or on that step if the free one does not cross.
-    * Switches: a grid step without landing instants or stop entry across which one of
+    * Switches: a grid step or sub-step without stop entry across which one of
       the switches of the RHS (``_Model.switches``: Re − 2300, net inflow, r − r_lin,
       r − b per chamber, the stop's release) changes sign between the step's start
       and end is redone as two sub-steps cut at the smallest linear root
       θ = s0/(s0 - s1) over the switches that changed, clamped to [1e-6, 1 - 1e-6].
       When that switch is a Re one (φ jumps there), θ is refined by 3 Illinois
-      (regula falsi) iterations on the switch at the end of a sub-step of length θ·h.
-    * Tube delay: G_v stored at grid step starts, linearly interpolated. At t = τ
+      (regula falsi) iterations on the switch at the end of a sub-step of length θ·h;
+      when it is the friction's reversal, the step is cut into eight sub-steps graded
+      by halves toward θ from both sides (``VEL_CUTS``).
+    * Tube delay: G_v stored at grid step starts, interpolated by the cubic through
+      the four nearest (linear next to t = 0 and at the newest step). At t = τ
       exactly (where the delayed flow jumps from 0) the last stage of a step and the
       Illinois evaluation take it from the left (0), every other stage from the right.
 
@@ -989,8 +1007,16 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
         if SWITCHES[which].startswith("re_"):
             th = _illinois(th, s0[which], s1[which], lambda u: switches(
                 t0 + u * h, step(t0, u * h, y0, t0 + u * h), left=True)[which])
-        y_mid = step(t0, th * h, y0, t0 + th * h)
-        return step(t0 + th * h, h - th * h, y_mid, t1)
+        if SWITCHES[which] == "velocity":  # graded by halves toward the reversal
+            ends = [th * c if c <= 1.0 else th + (1.0 - th) * (c - 1.0) for c in VEL_CUTS]
+        else:
+            ends = [th, 1.0]
+        ta, yy = t0, y0
+        for k, e in enumerate(ends):
+            tb = t1 if k + 1 == len(ends) else t0 + e * h
+            yy = step(ta, tb - ta, yy, tb)
+            ta = tb
+        return yy
 
     j = 0
     eps = 1e-6 * dt
@@ -1007,14 +1033,17 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
         k = j
         while k < len(kinks) and kinks[k] < tn - eps:
             k += 1
-        if k > j:  # sub-steps landing on each instant
+        if k > j:  # sub-steps landing on each instant, each cut at a switch as a step is
             t0 = t
             for tc in [*kinks[j:k], tn]:
-                y, _ = split(t0, tc, y)
-                t0 = tc
+                y_new, entered = split(t0, tc, y)
+                s_end = switches(tc, y_new)
+                if not entered and any((a > 0.0) != (b > 0.0) for a, b in zip(s_start, s_end)):
+                    y_new = cut(t0, tc, y, s_start, s_end)
+                    s_end = switches(tc, y_new)
+                y, s_start, t0 = y_new, s_end, tc
             plan["kink_substeps"] += k - j + 1
             j = k
-            s_start = switches(tn, y)
         else:
             y_new, entered = split(t, tn, y)
             s_end = switches(tn, y_new)

@@ -35,28 +35,19 @@ def _default_fine() -> jbr.Trajectory:
     return jbr.simulate(jbr.Params(), dt=1e-4 / 128)
 
 
-def test_default_dt_within_0p33_um_of_dt_over_8_over_13_cycles():
-    # measured 1.1e-7 m at DEFAULT_DT = 5e-5 s in the step plan of commit 121abcb (was
-    # 4.7e-7 m at the previous 2.5e-5 s with steps only on the valve kinks); 3x allowed
+def test_default_dt_within_0p48_um_of_dt_over_8_over_13_cycles():
+    """The step plan keeps the default step accurate: at DEFAULT_DT = 1e-4 the default
+    rig is 1.59e-7 m from the run at DEFAULT_DT/8 and 1.61e-7 m from the fine one over
+    13 cycles (measured on the kernel that cuts steps at the friction's reversal and
+    sub-steps at the RHS switches; 3x allowed). Before steps were cut at the RHS
+    switches, graded toward port openings and stop entries located on a free-flight
+    step, dt = 1e-4 was 12 µm off."""
     p = jbr.Params()
     tr = jbr.simulate(p)
-    assert tr.dt == DEFAULT_DT
+    assert tr.dt == DEFAULT_DT == 1e-4
     ref = jbr.simulate(p, dt=DEFAULT_DT / 8)
     assert tr.t.shape == ref.t.shape
-    assert np.max(np.abs(tr.z - ref.z)) < 3.3e-7
-
-
-def test_dt_1e4_within_0p5_um_over_13_cycles():
-    """The step plan keeps a coarse step accurate: at dt = 1e-4 the default rig is
-    1.6e-7 m from the fine solution over 13 cycles (measured, commit 121abcb; its
-    message gives 12 µm before steps were cut at the RHS switches, graded toward port
-    openings and stop entries located on a free-flight step). 3x allowed.
-
-    Not asserted: that the error falls ~8x from 1e-4 to 5e-5. It does not, measured:
-    the max over 13 cycles goes 1.6e-7 -> 1.1e-7 m (the RMS 5.3e-8 -> 2.0e-8); over the
-    3 cycles of test_independent against the rtol-1e-12 reference it falls 9.9x on the
-    default rig but only 0.7-6.2x in 13 of its 18 cases."""
-    tr = jbr.simulate(jbr.Params(), dt=1e-4)
+    assert np.max(np.abs(tr.z - ref.z)) < 4.8e-7
     assert np.max(np.abs(tr.z - _default_fine().z)) < 4.8e-7
 
 
@@ -65,13 +56,14 @@ def test_error_falls_faster_than_second_order_on_the_full_model():
     cut removes (the Re = 2300 jump of the tube law is cut at its root, but the stage
     at the cut lies on one side of it for both sub-steps; β|v|·tanh(v/v_eps), whose
     second derivative jumps at v = 0), so fixed-step RK4 is not fourth order there.
-    Measured (commit 121abcb): the RMS error of z over 13 cycles falls by a
-    least-squares order of 2.57 (2e-4 .. 1.25e-5 s), by 1581x over the range (1.96
-    and 191x with the previous step plan)."""
+    Measured: the RMS error of z over 13 cycles against dt = 1e-4/128 falls by a
+    least-squares order of 2.35 from 2e-4 to 6.25e-6 s, by 5501x over the range (on
+    the kernel before the reversal and sub-step cuts: 2.57 and 1581x over 2e-4 ..
+    1.25e-5; the cuts lower the coarse steps' error most, so the slope is flatter)."""
     ref = _default_fine()
-    dts = np.array([2e-4, 1e-4, 5e-5, 2.5e-5, 1.25e-5])
+    dts = np.array([2e-4, 1e-4, 5e-5, 2.5e-5, 1.25e-5, 6.25e-6])
     errs = np.array([np.sqrt(np.mean((jbr.simulate(jbr.Params(), dt=dt).z - ref.z) ** 2))
                      for dt in dts])
     order = np.polyfit(np.log(dts), np.log(errs), 1)[0]
-    assert order >= 2.35, f"observed order {order:.2f}; RMS errors {errs}"
-    assert errs[0] / errs[-1] > 800, errs
+    assert order >= 2.15, f"observed order {order:.2f}; RMS errors {errs}"
+    assert errs[0] / errs[-1] > 2000, errs

@@ -5,39 +5,33 @@ function, ``solve_ivp`` (DOP853, rtol 1e-10) split at every kink of the valve la
 end-stop contacts located by events, the tube delay by the method of steps. Its own
 error is up to about 1e-7 m and 1 Pa (test_reference_model.py), so what these tests
 see is the kernel's error (physics mismatches plus the discretisation error of
-fixed-step RK4 at DEFAULT_DT = 5e-5 s in the kernel's step plan, MODEL.md §7) or,
+fixed-step RK4 at DEFAULT_DT = 1e-4 s in the kernel's step plan, MODEL.md §7) or,
 where that is smaller, the reference's own.
 
-Tolerances are per case, 3x the error measured at this dt (``MEASURED``; issue 12).
-Measured on commit 121abcb (DEFAULT_DT 5e-5, steps cut at the RHS switches, graded
-toward port openings): the worst are "coulomb_friction" (2.4e-7 m, 1.4 Pa; the
-tanh(v/v_eps) turnover at a reversal, which falls 23x from 5e-5 to 2.5e-5 s),
-"tube_delay" (2.0e-7 m, 0.93 Pa; the delayed flow read from a history stored at grid
-steps and interpolated linearly, O(dt²)), "r_lin1" (1.8e-7 m, 1.2 Pa; ψ ~ √(1 - r)
-at equal pressures, a kink no switch covers) and "all_effects" (1.3e-7 m, 0.5 Pa).
-In "default", "10psig-8kg", "cross_leakage" and "duty0.65" (1.8e-8 .. 9.2e-8 m) the
-figure is the reference's own error at rtol 1e-10: against a solve at rtol 1e-12 the
-kernel is 1.0e-8, 3.3e-9, 1.4e-8 and 4.6e-9 m off there. At 2.5e-5 s (the previous
-default) the worst was 1.7e-6 m (all_effects); the earlier tolerances of 0.1 mm,
-500 Pa, 50 m/s² in contact dated from before stop entries were split.
+Tolerances are per case, 3x the error measured at this dt (``MEASURED``; issue 12),
+printed by tests/measure_tolerances.py. Measured at DEFAULT_DT = 1e-4 on the kernel
+that also cuts steps at the friction's reversal (graded toward it) and cuts the
+sub-steps between valve kinks at the RHS switches, with the cubic tube-delay history:
+the worst are "coulomb_friction" (5.2e-7 m, 3.8 Pa; the tanh(v/v_eps) turnover at a
+reversal), "tube_delay" (4.5e-7 m, 2.4 Pa; the delayed flow read from a history
+stored at grid steps) and "8Hz-2kg", "r_lin1", "cross_leakage", "valve_dead_time"
+(1.3e-7 .. 1.6e-7 m). At the previous 5e-5 s the worst was 2.4e-7 m (Coulomb
+friction, with steps uncut at the reversal); the earlier tolerances of 0.1 mm, 500 Pa,
+50 m/s² in contact dated from before stop entries were split.
 
 ``test_same_scheme`` is a second, much sharper check: the kernel against the same
 RK4 step plan applied to the reference RHS (reference_model.rk4_kink_solve, written
 from the plan's description: sub-steps on the valve kinks graded toward each port
 opening and on the tube delay's instants, stop entries split on the Hermite
-interpolant of a free-flight step, steps cut where a switch of the RHS changes sign,
-Re switches refined by Illinois, the delayed flow's left limit in a step's last
-stage). The only allowed difference is then the flow table of MODEL.md §4.3
-(|Δψ| ≤ 1e-6·C1): measured ≤ 2.2e-9 m, 0.0031 Pa, 2e-4 m/s² (``MEASURED_SAME``), and
-the step plans agree step for step (``test_step_plan_matches_the_reference``). Except
-with the tube delay ("tube_delay" 1.5e-8 m, 0.07 Pa; "all_effects" 4.8e-9 m, 0.014
-Pa): there the Re switch is the delayed flow, linear in time between history points,
-so Illinois lands on its root to round-off, and which side of the root the cut falls
-decides whether φ's jump (laminar → Blasius) enters the first sub-step's last stage
-or the second's first, 0.005-0.016 Pa each time. Kernel and reference fall on
-opposite sides at some of these cuts (tube_delay at t = 29.85 ms: nudging the
-reference's cut 1e-9 of a step earlier brings it from 0.016 Pa to 1.4e-6 Pa of the
-kernel), so those two cases are measured, not held to the table.
+interpolant of a free-flight step, steps and sub-steps cut where a switch of the RHS
+changes sign, Re switches refined by Illinois, the friction's reversal graded, the
+delayed flow's cubic history and its left limit in a step's last stage). The only
+allowed difference is then the flow table of MODEL.md §4.3 (|Δψ| ≤ 1e-6·C1): measured
+≤ 2.2e-9 m, 0.0039 Pa, 5.4e-4 m/s² (``MEASURED_SAME``; the tube-delay cases among
+them, which with the linear history were 12x further apart, where Illinois landed on
+the root of a delayed flow linear in time to round-off and kernel and reference fell
+on opposite sides of φ's jump), and the step plans agree step for step
+(``test_step_plan_matches_the_reference``).
 
 ``test_metrics_over_13_cycles`` compares the §9 metrics (12 cycles measured from, one
 more simulated) of the kernel's default run with the same metrics of the reference's
@@ -70,54 +64,54 @@ SAMPLE_DT = 1e-3  # s
 N_CYCLES = 3
 
 #: Measured max |kernel − reference| over the N_CYCLES cycles of each case, at
-#: DEFAULT_DT = 5e-5 s in the step plan of commit 121abcb (branch engine2: valve kinks
-#: graded, RHS switches cut, stop entries located on a free-flight step, tube-delay
-#: instants): z (m), v (m/s), chamber/supply p (Pa), a off the stops and a in stop
-#: contact (m/s²). The tolerances are 3x these (TOL_FACTOR), floored at TOL_FLOOR where
-#: the measured value is at rounding level.
+#: DEFAULT_DT = 1e-4 s in the step plan of the kernel that also cuts at the friction's
+#: reversal (graded) and cuts sub-steps between kinks at the RHS switches, with the
+#: cubic tube-delay history (tests/measure_tolerances.py prints these tables): z (m),
+#: v (m/s), chamber/supply p (Pa), a off the stops and a in stop contact (m/s²). The
+#: tolerances are 3x these (TOL_FACTOR), floored at TOL_FLOOR where the measured value
+#: is at rounding level.
 MEASURED = {
-    "default": (1.78e-08, 7.43e-06, 0.129, 5.76e-05, 0.0053),
-    "8Hz-2kg": (4e-08, 5.78e-07, 0.0889, 6.85e-05, 2.57e-06),
-    "10psig-8kg": (7.33e-08, 4.66e-05, 0.406, 7.37e-05, 0.0281),
-    "iso6358-b0.3": (8.05e-09, 6.3e-07, 0.0305, 1.29e-05, 0.000634),
-    "cross_leakage": (9.24e-08, 5.9e-05, 0.823, 0.000425, 0.0457),
-    "rod_leakage": (3.27e-08, 9.34e-06, 0.325, 0.000166, 0.008),
-    "valve_dead_time": (6.27e-08, 3.08e-05, 0.428, 0.000209, 0.0219),
-    "coulomb_friction": (2.44e-07, 0.000121, 1.38, 0.000703, 0.0596),
-    "supply_droop": (1.02e-08, 2.21e-06, 0.0522, 2.42e-05, 0.00184),
-    "tube_delay": (1.98e-07, 0.000127, 0.932, 0.000504, 0.088),
-    "all_effects": (1.33e-07, 8.5e-06, 0.501, 0.00168, 0.00118),
-    "duty0.65": (2.64e-08, 8.31e-07, 0.0461, 2.36e-05, 8.54e-06),
-    "18Hz-restart": (1.81e-09, 8.63e-08, 0.00712, 8.37e-06, 4.6e-06),
-    "fric_alpha0.7": (2.13e-08, 6.52e-06, 0.131, 6.54e-05, 0.00646),
-    "r_lin1": (1.81e-07, 8.06e-05, 1.21, 0.00059, 0.0575),
-    "iso6358-leaks": (2.34e-08, 3.66e-06, 0.0754, 4.26e-05, 0.00252),
-    "geometry": (5.89e-09, 2.01e-07, 0.0559, 3.92e-05, 3.67e-06),
-    "polytropic": (2.8e-08, 1.15e-05, 0.22, 0.000111, 0.00982),
+    "default": (1.04e-07, 2.06e-05, 0.675, 0.000352, 0.0128),
+    "8Hz-2kg": (1.61e-07, 3.9e-06, 0.611, 0.000492, 4.05e-05),
+    "10psig-8kg": (3.61e-08, 2.3e-05, 0.172, 4.36e-05, 0.0138),
+    "iso6358-b0.3": (1.22e-07, 1.75e-05, 0.594, 0.00027, 0.0157),
+    "cross_leakage": (1.32e-07, 2.74e-05, 0.453, 0.000204, 0.0227),
+    "rod_leakage": (4.6e-08, 7.04e-06, 0.368, 0.000169, 0.00458),
+    "valve_dead_time": (1.3e-07, 4e-06, 0.269, 0.000114, 0.00397),
+    "coulomb_friction": (5.24e-07, 0.000266, 3.82, 0.00197, 0.199),
+    "supply_droop": (6.3e-08, 1.57e-05, 0.232, 0.000105, 0.014),
+    "tube_delay": (4.47e-07, 7.45e-05, 2.35, 0.00105, 0.053),
+    "all_effects": (1.07e-07, 1.66e-05, 0.73, 0.00198, 0.0273),
+    "duty0.65": (3.37e-08, 8.22e-07, 0.0483, 2.36e-05, 1.57e-05),
+    "18Hz-restart": (7.91e-09, 4.64e-07, 0.023, 3.14e-05, 7.24e-05),
+    "fric_alpha0.7": (1.04e-07, 3.5e-05, 0.487, 0.000256, 0.0248),
+    "r_lin1": (1.4e-07, 1.31e-05, 0.876, 0.000357, 0.0104),
+    "iso6358-leaks": (4.38e-08, 1.13e-05, 0.571, 0.000257, 0.00814),
+    "geometry": (4.53e-09, 2.18e-07, 0.0205, 1.53e-05, 1.44e-05),
+    "polytropic": (8.66e-08, 7.22e-06, 0.354, 0.000141, 0.0063),
 }
 #: The same against reference_model.rk4_kink_solve (the kernel's step plan on the
-#: reference RHS), same dt and commit: z, v, p, a. What is left is the flow table of
-#: §4.3 (|Δψ| ≤ 1e-6·C1), and with the tube delay the side of the delayed-flow Re
-#: switch's root each cut falls on (module docstring).
+#: reference RHS), same dt and kernel: z, v, p, a. What is left is the flow table of
+#: §4.3 (|Δψ| ≤ 1e-6·C1).
 MEASURED_SAME = {
-    "default": (8.35e-10, 1.79e-08, 0.00116, 1.59e-05),
-    "8Hz-2kg": (6.97e-10, 1.76e-08, 0.00113, 8.78e-07),
-    "10psig-8kg": (5.22e-10, 3.35e-07, 0.0029, 0.000203),
-    "iso6358-b0.3": (6.14e-10, 1.67e-07, 0.00242, 0.000162),
-    "cross_leakage": (7.94e-10, 1.24e-07, 0.00166, 9.35e-05),
-    "rod_leakage": (9.19e-10, 7.09e-08, 0.00149, 6.05e-05),
-    "valve_dead_time": (8.36e-10, 1.73e-08, 0.00111, 1.61e-05),
-    "coulomb_friction": (7.99e-10, 1.79e-07, 0.00236, 0.000132),
-    "supply_droop": (6.76e-10, 6.59e-08, 0.00134, 6.35e-05),
-    "tube_delay": (1.48e-08, 1.23e-05, 0.0718, 0.00848),
-    "all_effects": (4.78e-09, 1e-06, 0.0136, 0.000715),
-    "duty0.65": (2.15e-09, 1.59e-08, 0.00156, 7.11e-07),
-    "18Hz-restart": (6.2e-11, 5.4e-09, 0.000402, 4.42e-07),
-    "fric_alpha0.7": (8.87e-10, 3.63e-08, 0.00122, 3.1e-05),
-    "r_lin1": (9.16e-10, 2.05e-08, 0.00129, 1.76e-05),
-    "iso6358-leaks": (7.77e-10, 1.51e-07, 0.00311, 0.000104),
-    "geometry": (1.04e-09, 1.76e-08, 0.00186, 1.16e-06),
-    "polytropic": (8.46e-10, 1.75e-07, 0.00287, 0.000148),
+    "default": (8.31e-10, 2.4e-08, 0.00116, 1.69e-05),
+    "8Hz-2kg": (6.95e-10, 1.75e-08, 0.00111, 8.65e-07),
+    "10psig-8kg": (5.2e-10, 3.33e-07, 0.00289, 0.000202),
+    "iso6358-b0.3": (6.16e-10, 1.68e-07, 0.00241, 0.000163),
+    "cross_leakage": (8.07e-10, 1.2e-07, 0.0016, 9.04e-05),
+    "rod_leakage": (9.17e-10, 8.38e-08, 0.00173, 7.2e-05),
+    "valve_dead_time": (8.25e-10, 3.29e-08, 0.00108, 2.73e-05),
+    "coulomb_friction": (8.05e-10, 1.66e-07, 0.00218, 0.000121),
+    "supply_droop": (7.36e-10, 7.03e-08, 0.00136, 5.96e-05),
+    "tube_delay": (1.22e-09, 7.79e-07, 0.00391, 0.000536),
+    "all_effects": (5.28e-10, 5.13e-08, 0.000721, 3.62e-05),
+    "duty0.65": (2.15e-09, 1.58e-08, 0.00157, 7.11e-07),
+    "18Hz-restart": (6.33e-11, 5.58e-09, 0.000413, 4.78e-07),
+    "fric_alpha0.7": (8.86e-10, 3.16e-08, 0.00123, 2.74e-05),
+    "r_lin1": (9.3e-10, 1.7e-08, 0.0013, 1.64e-05),
+    "iso6358-leaks": (7.73e-10, 1.55e-07, 0.00318, 0.000107),
+    "geometry": (1.03e-09, 1.75e-08, 0.00188, 1.17e-06),
+    "polytropic": (8.56e-10, 4.92e-08, 0.0012, 4.93e-05),
 }
 TOL_FACTOR = 3.0
 TOL_FLOOR = dict(z=1e-9, v=1e-6, p=0.01, a_free=1e-4, a_contact=1e-4)
@@ -319,18 +313,17 @@ def test_step_plan_matches_the_reference(name):
     assert got["kink_substeps"] == want["kink_substeps"]
 
 
-#: max |Δz| (m) against the tight reference over the 3 cycles, step_plan="grid" at
-#: dt/4 and the default plan at dt (measured on 39c3568+: default 3.84e-8 and 1.78e-8,
-#: all effects 3.74e-7 and 1.33e-7; the grid at dt itself: 5.7e-7 and 1.5e-5)
-GRID_MEASURED = {"default": (3.84e-8, 1.78e-8), "all_effects": (3.74e-7, 1.33e-7)}
+#: max |Δz| (m) against the reference over the 3 cycles, step_plan="grid" at dt/4 and
+#: the default plan at dt (measured at DEFAULT_DT = 1e-4 by tests/measure_tolerances.py)
+GRID_MEASURED = {"default": (2.02e-07, 1.04e-07), "all_effects": (1.72e-06, 1.07e-07)}
 
 
 @pytest.mark.parametrize("name", list(GRID_MEASURED))
 def test_the_plain_grid_converges_and_the_step_plan_is_what_buys_the_accuracy(name):
     """step_plan="grid" is the textbook RK4 (no cut but the stop entries): it converges
     to the reference as dt shrinks, and at the default dt it is far further from it
-    than the §7 step plan (measured 32x for the default rig, 113x with all effects),
-    because its steps straddle the valve law's kinks."""
+    than the §7 step plan (measured at 1e-4: 70x for the default rig, 124x with all
+    effects), because its steps straddle the valve law's kinks."""
     p, ref = _params(name), _reference(name)
     err = {}
     for plan, dt in (("grid", DT), ("grid", DT / 2), ("grid", DT / 4), ("kinks", DT)):
@@ -388,9 +381,9 @@ def _stop_events(ev: list) -> Any:
     return StopEvents([e[0] for e in ev], [e[1] for e in ev], [_STOP_KIND[e[2]] for e in ev])
 
 
-#: §9 metrics over 12 measured-from cycles (13 simulated), kernel at DEFAULT_DT vs the
-#: reference at rtol 1e-11, |kernel - reference| per case, measured on 8993b87 (kernel
-#: as 9b24000): a_up, a_down, a_mix (m/s²), amplitude, z_mean (m), impact speeds
+#: §9 metrics over 12 measured-from cycles (13 simulated), kernel at DEFAULT_DT = 1e-4
+#: vs the reference at rtol 1e-11, |kernel - reference| per case, measured by
+#: tests/measure_tolerances.py: a_up, a_down, a_mix (m/s²), amplitude, z_mean (m), impact speeds
 #: bottom and top (m/s), spread (m/s², the a_mix spread), air mass (relative). Impact
 #: counts and the steady class agree in every case. The tolerance is 3x each, with a
 #: floor far below every other case's figure (METRIC_FLOOR) where a case measured 0 or
@@ -398,24 +391,24 @@ def _stop_events(ev: list) -> Any:
 METRIC_FIELDS = ("a_up", "a_down", "a_mix", "amplitude", "z_mean", "impact_speed_bottom",
                  "impact_speed_top", "spread")
 METRIC_MEASURED = {
-    "default": (1.1e-05, 1.8e-06, 1.8e-06, 2e-09, 2.6e-09, 3.7e-08, 0, 2e-07, 9.5e-09),
-    "8Hz-2kg": (2.9e-05, 5.7e-06, 5.7e-06, 4.6e-09, 4.2e-09, 2.3e-07, 0, 9.3e-08, 1.3e-08),
-    "10psig-8kg": (4.1e-08, 2.1e-08, 2.1e-08, 2.6e-13, 5.6e-14, 0, 0, 1.3e-08, 1.1e-08),
-    "iso6358-b0.3": (6.5e-06, 9.4e-07, 9.4e-07, 6.5e-10, 9.2e-10, 2.5e-08, 0, 1.7e-08, 6.6e-09),
-    "cross_leakage": (3.6e-05, 6.5e-05, 6.5e-05, 1.5e-08, 8.3e-09, 5.7e-08, 0, 6.5e-07, 1.5e-07),
-    "rod_leakage": (9.6e-05, 2.1e-06, 2.1e-06, 2.3e-10, 8.9e-10, 2.7e-06, 0, 3.2e-07, 1.5e-07),
-    "valve_dead_time": (3e-06, 1.9e-06, 1.9e-06, 2.3e-09, 2.8e-09, 2.3e-07, 0, 5.2e-08, 4.8e-08),
-    "coulomb_friction": (0.00024, 5.3e-05, 5.3e-05, 3.3e-08, 3.3e-08, 6.6e-07, 0, 2e-06, 1.8e-07),
-    "supply_droop": (6.4e-06, 1.1e-06, 1.1e-06, 3.8e-09, 3.1e-09, 6.1e-08, 0, 1.2e-07, 1.2e-08),
-    "tube_delay": (0.00052, 3.2e-05, 3.2e-05, 7.8e-08, 3.1e-08, 6.8e-06, 0, 5.9e-07, 8.4e-07),
-    "all_effects": (6.9e-05, 4e-05, 4e-05, 3.7e-08, 1.8e-08, 6.1e-07, 0, 5.9e-06, 2.9e-07),
-    "duty0.65": (4.5e-06, 6.6e-05, 6.6e-05, 1.1e-08, 5.2e-09, 0, 9.6e-10, 1.1e-06, 7.9e-08),
-    "18Hz-restart": (1.9e-05, 2.5e-06, 1.9e-05, 5.3e-09, 2.5e-09, 3.4e-06, 0, 3e-06, 7.1e-08),
-    "fric_alpha0.7": (3.7e-05, 2.6e-07, 2.6e-07, 3.6e-09, 1.9e-09, 3.1e-07, 0, 3.2e-08, 4.1e-08),
-    "r_lin1": (5.7e-06, 3.4e-06, 3.4e-06, 9.3e-09, 8.2e-09, 8.1e-07, 0, 8.5e-08, 7.9e-08),
-    "iso6358-leaks": (2.7e-05, 7.1e-07, 7.1e-07, 2e-09, 1.4e-09, 1.1e-06, 0, 2.8e-06, 3e-08),
-    "geometry": (6.8e-06, 1.6e-06, 1.6e-06, 7e-10, 1e-09, 6.3e-07, 0, 1.1e-06, 4.9e-08),
-    "polytropic": (3.6e-05, 2.5e-06, 2.5e-06, 1.4e-09, 2.4e-09, 2.1e-07, 0, 1.6e-08, 1.3e-08),
+    "default": (1.22e-05, 1.19e-05, 1.19e-05, 1.75e-08, 2.37e-08, 1.06e-07, 0, 1.22e-06, 9.98e-08),
+    "8Hz-2kg": (0.000326, 4.19e-05, 4.19e-05, 6.07e-08, 4.18e-08, 1.34e-06, 0, 3.67e-06, 4.81e-07),
+    "10psig-8kg": (3.12e-09, 4.11e-08, 4.11e-08, 4.51e-13, 1.99e-14, 0, 0, 4.41e-07, 3.07e-09),
+    "iso6358-b0.3": (0.000167, 1.19e-05, 1.19e-05, 1.72e-08, 1.89e-08, 2.46e-06, 0, 1.36e-06, 1.56e-07),
+    "cross_leakage": (0.000432, 3.16e-05, 3.16e-05, 9.81e-08, 7.93e-08, 2.12e-06, 0, 2.45e-06, 1.27e-07),
+    "rod_leakage": (0.000198, 1.27e-05, 1.27e-05, 1.32e-08, 1.51e-08, 2.87e-06, 0, 1.69e-07, 2.27e-07),
+    "valve_dead_time": (0.000304, 1.4e-05, 1.4e-05, 1.78e-08, 2.14e-08, 1.39e-06, 0, 4.77e-07, 1.25e-07),
+    "coulomb_friction": (0.000389, 3.32e-05, 3.32e-05, 3.26e-08, 1.58e-09, 3.69e-06, 0, 8.62e-07, 4.57e-08),
+    "supply_droop": (0.000194, 8.89e-06, 8.89e-06, 1.35e-08, 1.57e-08, 8.98e-07, 0, 8.55e-07, 1.83e-07),
+    "tube_delay": (0.00115, 2.18e-05, 2.18e-05, 2.42e-07, 1.57e-07, 3.77e-06, 0, 5.73e-07, 3.29e-06),
+    "all_effects": (0.0012, 0.000169, 0.000169, 2.73e-07, 9.65e-08, 1.17e-05, 0, 2.02e-05, 1.6e-06),
+    "duty0.65": (3e-05, 0.00147, 0.00147, 2.32e-07, 1.02e-07, 0, 1.16e-06, 4.87e-05, 1.83e-06),
+    "18Hz-restart": (3.33e-05, 0.000128, 3.33e-05, 3.1e-09, 6.78e-09, 6.32e-07, 0, 6.69e-06, 4.69e-07),
+    "fric_alpha0.7": (0.000636, 2.23e-05, 2.23e-05, 4.16e-08, 3.66e-08, 2.54e-06, 0, 3.56e-06, 9.89e-08),
+    "r_lin1": (0.000223, 2.51e-05, 2.51e-05, 3.53e-08, 4.28e-08, 8.86e-07, 0, 1.16e-06, 5.34e-08),
+    "iso6358-leaks": (2.13e-05, 3.61e-06, 3.61e-06, 2.15e-08, 1.59e-08, 1.36e-06, 0, 5.23e-06, 3.32e-08),
+    "geometry": (9.31e-05, 2.8e-06, 2.8e-06, 1.48e-09, 5.5e-10, 6.86e-07, 0, 1.66e-06, 5.36e-08),
+    "polytropic": (0.000188, 1.82e-05, 1.82e-05, 1.43e-08, 2.3e-08, 6.81e-07, 0, 1.42e-06, 6.58e-08),
 }
 METRIC_FLOOR = dict(a_up=1e-7, a_down=1e-7, a_mix=1e-7, amplitude=1e-12, z_mean=1e-12,
                     impact_speed_bottom=1e-9, impact_speed_top=1e-9, spread=1e-9,

@@ -32,14 +32,17 @@ __all__ = [
 
 #: The default RK4 step, s: every function that integrates takes its ``dt`` from here.
 #: Chosen from the measured error against the independent reference (SciPy at rtol
-#: 1e-11, 13 cycles of every tests/test_independent.py case): at 5e-5 s every case is
-#: within 1 µm and 50 Pa (bench/RESULTS.md, engine); at 1e-4 s four are not (Coulomb
-#: friction, whose tanh(v/v_eps) turns over in tens of µs at a reversal, 7 µm; the
-#: tube delay and all effects 1.2-1.4 µm; ISO 6358 with leaks 1.5 µm). The step plan
-#: (MODEL.md §7) lands on the valve law's kinks, graded toward each port opening, and
-#: cuts a step where a switch of the RHS changes sign (Re = 2300, the k_in/k_out flow
-#: reversal, the r_lin tail, choking, the stop's release) or the piston enters a stop.
-DEFAULT_DT = 5e-5
+#: 1e-11, 13 cycles of every tests/test_independent.py case): at 1e-4 s every case is
+#: within 1 µm and 50 Pa (worst 0.72 µm, 4.8 Pa; bench/RESULTS.md, engine). The step
+#: plan (MODEL.md §7) lands on the valve law's kinks, graded toward each port opening,
+#: and cuts a step, or a sub-step between kinks, where a switch of the RHS changes sign
+#: (Re = 2300, the k_in/k_out flow reversal, the r_lin tail, choking, the stop's
+#: release, and the friction's reversal, graded toward it: with a Coulomb force
+#: tanh(v/v_eps) turns over in tens of µs) or where the piston enters a stop. Before
+#: the reversal and sub-step cuts, 1e-4 s missed in four cases (Coulomb friction 7 µm,
+#: tube delay and all effects 1.2-1.4 µm, ISO 6358 with leaks 1.5 µm) and the default
+#: was 5e-5.
+DEFAULT_DT = 1e-4
 
 #: Where the kernel cuts steps (``step_plan`` of :func:`simulate_batch`): MODEL.md §7's
 #: plan, or the plain grid of dt (split only at stop entries).
@@ -368,7 +371,7 @@ def simulate_batch(
         one cycle past the ``n_cycles`` whose metrics are taken, so the acceleration
         filter's edge fit never touches a measured cycle (MODEL.md §9).
     dt : float
-        RK4 step, s (default ``DEFAULT_DT`` = 5e-5; steps are cut at the valve law's
+        RK4 step, s (default ``DEFAULT_DT`` = 1e-4; steps are cut at the valve law's
         known kinks, MODEL.md §7).
     sample_dt : float
         Output interval, s; a whole multiple of ``dt`` (default 1e-3 = 1000 fps).
@@ -523,7 +526,7 @@ def simulate(
         Simulated time, s; default ``(n_cycles + 1) / params.frequency``: the cycles
         the metrics take and one more, unmeasured (MODEL.md §9).
     dt : float
-        RK4 step, s (default ``DEFAULT_DT`` = 5e-5; checked against a stability
+        RK4 step, s (default ``DEFAULT_DT`` = 1e-4; checked against a stability
         estimate).
     sample_dt : float
         Output interval, s (a whole multiple of dt; default 1e-3).

@@ -16,7 +16,7 @@ namespace jbr {
 struct BatchSpec {
     const double* params = nullptr;  // n_runs × kNumParams, row-major
     long n_runs = 0;
-    double dt = 5e-5;                 // s (python/jbr/simulate.py DEFAULT_DT)
+    double dt = 1e-4;                 // s (python/jbr/simulate.py DEFAULT_DT)
     long sample_every = 50;           // steps per output sample
     const long* n_samples = nullptr;  // per run, ≥ 1
     int threads = 0;                  // 0 = all hardware threads

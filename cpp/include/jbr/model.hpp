@@ -191,6 +191,7 @@ enum Switch : int {
     kSwChokeL,   // valve r − b, lower / upper (choked ↔ subsonic)
     kSwChokeU,   //
     kSwStop,     // the stop force's clamp at 0 while in contact (leaving the stop)
+    kSwVel,      // v, where friction reverses: tanh(v/v_eps) turns within |v| ~ v_eps
     kNumSwitches
 };
 template <int W>
@@ -230,6 +231,10 @@ inline void switches(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates
         const double bottom = -c.stop_k[l] * z[l] - c.stop_c[l] * v[l];
         const double top = c.stop_k[l] * (z[l] - c.stroke[l]) + c.stop_c[l] * v[l];
         sw[kSwStop][l] = z[l] < 0.0 ? bottom : (z[l] > c.stroke[l] ? top : -1.0);
+        // the friction's reversal: with a Coulomb force or α ≠ 1 the force turns by
+        // 2·F_c (or with |v|^α's infinite slope) inside |v| ~ v_eps, a few µs of the step
+        const bool turns = c.fc[l] > 0.0 || c.alpha_is_one[l] == 0.0;
+        sw[kSwVel][l] = turns ? v[l] : 1.0;
     }
 }
 

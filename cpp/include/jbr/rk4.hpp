@@ -104,7 +104,7 @@ class BlockIntegrator {
         }
         if (c_.any_delay) {
             const double tau_max = c_.tau.maxCoeff();
-            hl_.reset(static_cast<int>(std::ceil(tau_max / dt_)) + 3);
+            hl_.reset(static_cast<int>(std::ceil(tau_max / dt_)) + 5);  // + the cubic's reach
             hu_.reset(hl_.cap);
         }
         // the step's start and end: the valve, the RHS (the end's is the next step's first
@@ -157,14 +157,15 @@ class BlockIntegrator {
             std::array<bool, W> entered{};
             split_contacts(y, Vec<W>::Constant(t), Vec<W>::Constant(tn), yt, spool_at_t, plain,
                            &entered);
-            if (any_kink) segmented_step(t, tn, y, yt, spool_at_t, kinked);
+            if (any_kink) segmented_step(t, tn, y, yt, spool_at_t, kinked, sw0);
             // the RHS at the step's end is the next step's first stage; where one of its
             // switches changed sign across a plain step, the step is redone, cut there
             delayed_lanes(Vec<W>::Constant(tn), gdl, gdu);
             rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, land_kinks_ ? &sw1 : nullptr);
             std::array<bool, W> crossed{};
             if (land_kinks_ && crossings(plain, entered, sw0, sw1, crossed)) {
-                split_switches(t, tn, y, yt, spool_at_t, crossed, sw0, sw1);
+                split_switches(Vec<W>::Constant(t), Vec<W>::Constant(tn), y, yt, spool_at_t, crossed,
+                               sw0, sw1);
                 rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, &sw1);
             }
             record_exits(t, y, yt, alive);
@@ -309,7 +310,7 @@ class BlockIntegrator {
     // interpolation between the ends for a kink of the RHS (an error of O(h²) in the
     // instant costs O(h⁴) there), refined by Illinois regula falsi on sub-steps for the
     // tube's Re switch, where the RHS itself jumps. Other lanes keep their step.
-    void split_switches(double t, double tn, const std::array<Vec<W>, kNumStates>& y,
+    void split_switches(const Vec<W>& t0, const Vec<W>& t1, const std::array<Vec<W>, kNumStates>& y,
                         std::array<Vec<W>, kNumStates>& yt, const std::array<Spool, W>& spool_at_t,
                         const std::array<bool, W>& lanes, const SwitchValues<W>& sw0,
                         const SwitchValues<W>& sw1) {
@@ -337,7 +338,7 @@ class BlockIntegrator {
             any_refine = any_refine || refine[l];
             if (sinks_[l]) ++sinks_[l]->n_switch_splits;
         }
-        const Vec<W> t0 = Vec<W>::Constant(t), h = Vec<W>::Constant(tn - t);
+        const Vec<W> h = t1 - t0;
         const Vec<W> auto_mode = Vec<W>::Zero();
         std::array<Vec<W>, kNumStates> ya, yb;
         auto cut = [&]() {  // the first sub-step's length per lane (full for other lanes)
@@ -381,26 +382,68 @@ class BlockIntegrator {
                                        hi[l]);
             }
         }
+        // the sub-steps: two, cut at the instant; at the friction's reversal eight,
+        // graded by halves toward it from both sides (kVelCuts), since the turn of
+        // tanh(v/v_eps) is far shorter than a step and its derivatives are large there
+        std::array<std::array<double, kVelCuts.size()>, W> cuts{};
+        std::array<int, W> n_cut{};
+        int n_max = 0;
+        for (int l = 0; l < W; ++l) {
+            if (!lanes[l]) continue;
+            const double a = th[l];
+            if (which[l] == kSwVel) {
+                for (size_t k = 0; k < kVelCuts.size(); ++k)
+                    cuts[l][k] = kVelCuts[k] <= 1.0 ? a * kVelCuts[k] : a + (1.0 - a) * (kVelCuts[k] - 1.0);
+                n_cut[l] = static_cast<int>(kVelCuts.size());
+            } else {
+                cuts[l][0] = a;
+                cuts[l][1] = 1.0;
+                n_cut[l] = 2;
+            }
+            n_max = std::max(n_max, n_cut[l]);
+        }
         spool_ = spool_at_t;
-        const Vec<W> h1 = cut(), tm = t0 + h1;
-        substep(y, t0, h1, tm, auto_mode, ya);
-        substep(ya, tm, h - h1, Vec<W>::Constant(tn), auto_mode, yb);
+        ya = y;
+        for (int k = 0; k < n_max; ++k) {
+            // lanes past their last sub-step (and the others) take an empty one at t1
+            Vec<W> ta = t1, tb = t1;
+            for (int l = 0; l < W; ++l) {
+                if (k >= n_cut[l]) continue;
+                ta[l] = k == 0 ? t0[l] : t0[l] + cuts[l][k - 1] * h[l];
+                tb[l] = k + 1 == n_cut[l] ? t1[l] : t0[l] + cuts[l][k] * h[l];
+            }
+            substep(ya, ta, tb - ta, tb, auto_mode, yb);
+            for (int l = 0; l < W; ++l)
+                if (k < n_cut[l])
+                    for (int s = 0; s < kNumStates; ++s) ya[s][l] = yb[s][l];
+        }
         for (int l = 0; l < W; ++l)
             if (lanes[l])
-                for (int s = 0; s < kNumStates; ++s) yt[s][l] = yb[s][l];
+                for (int s = 0; s < kNumStates; ++s) yt[s][l] = ya[s][l];
     }
+
+    // the friction reversal's sub-step ends, as fractions: up to 1 of the way to the
+    // instant, beyond 1 of the way from it to the step's end (1 + f)
+    static constexpr std::array<double, 8> kVelCuts = {0.5, 0.75, 0.875, 1.0,
+                                                       1.125, 1.25, 1.5, 2.0};
 
     // §7: a lane whose step from t to tn contains instants where the valve law has a
     // kink (kinks_) takes it as a chain of RK4 sub-steps that land on each of them, each
-    // sub-step split again where the piston enters a stop. Other lanes keep their step.
+    // sub-step split again where the piston enters a stop, or else (with the step plan)
+    // cut where a switch of the RHS changes sign across it, as a plain step is: a stop
+    // release or a choke transition inside a kinked step is no rarer than inside a plain
+    // one (iso6358-leaks at dt = 1e-4: the bottom stop's release in the step where the
+    // spool reaches its end, 1.5 µm in z over 13 cycles uncut). sw_start: the switches
+    // at t. Other lanes keep their step.
     void segmented_step(double t, double tn, const std::array<Vec<W>, kNumStates>& y,
                         std::array<Vec<W>, kNumStates>& yt, const std::array<Spool, W>& spool_at_t,
-                        const std::array<bool, W>& lanes) {
+                        const std::array<bool, W>& lanes, const SwitchValues<W>& sw_start) {
         spool_ = spool_at_t;
         std::array<Vec<W>, kNumStates> cur = y, nxt;
         std::array<bool, W> todo = lanes;
         Vec<W> t0 = Vec<W>::Constant(t);
         const double eps = 1e-6 * dt_;
+        SwitchValues<W> swa = sw_start, swb;
         for (bool more = true; more;) {
             Vec<W> t1 = Vec<W>::Constant(tn);
             for (int l = 0; l < W; ++l) {
@@ -416,12 +459,22 @@ class BlockIntegrator {
                 if (!todo[l]) t0[l] = t;
             substep(cur, t0, t1 - t0, t1, Vec<W>::Zero(), nxt);
             // split_contacts replays the spool from spool_at_t (monotone in time per lane)
-            split_contacts(cur, t0, t1, nxt, spool_at_t, todo);
+            std::array<bool, W> entered{};
+            split_contacts(cur, t0, t1, nxt, spool_at_t, todo, &entered);
+            if (land_kinks_) {
+                switches_at(t1, nxt, swb);
+                std::array<bool, W> crossed{};
+                if (crossings(todo, entered, swa, swb, crossed)) {
+                    split_switches(t0, t1, cur, nxt, spool_at_t, crossed, swa, swb);
+                    switches_at(t1, nxt, swb);
+                }
+            }
             more = false;
             for (int l = 0; l < W; ++l) {
                 if (!todo[l]) continue;
                 if (sinks_[l]) ++sinks_[l]->n_substeps;
                 for (int s = 0; s < kNumStates; ++s) cur[s][l] = nxt[s][l];
+                for (int j = 0; j < kNumSwitches; ++j) swa[j][l] = swb[j][l];
                 if (t1[l] >= tn) {
                     todo[l] = false;
                     for (int s = 0; s < kNumStates; ++s) yt[s][l] = cur[s][l];
@@ -431,6 +484,18 @@ class BlockIntegrator {
             }
             t0 = t1;
         }
+    }
+
+    // The switches of the RHS at per-lane instants t and states y (the delayed flow
+    // from the right, as at a step's start).
+    void switches_at(const Vec<W>& t, const std::array<Vec<W>, kNumStates>& y,
+                     SwitchValues<W>& sw) {
+        ValveLanes<W> v;
+        valve_at_lanes(t, v);
+        Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
+        delayed_lanes(t, gdl, gdu);
+        Deriv<W> d;
+        rhs<W>(c_, y, v, gdl, gdu, Vec<W>::Zero(), d, &sw);
     }
 
     // Where a lane's piston leaves a stop during the step (no force jump there, so no

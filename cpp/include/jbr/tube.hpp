@@ -1,6 +1,7 @@
 // MODEL.md §5: tube attenuation (eq. 3-20 … 3-23, Richer & Hurmuzlu) and the sound-speed
 // delay history used by the tube_delay effect of §8.
 #pragma once
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -36,16 +37,25 @@ inline Vec<W> attenuate(const Vec<W>& g, const Vec<W>& inv_p, const Vec<W>& ka, 
 }
 
 // History of the valve flow G_v at step starts, per lane, in a ring buffer; read back
-// at t − τ with linear interpolation between steps, 0 before t = 0.
+// at t − τ, 0 before t = 0. Between steps it is interpolated by the cubic through the
+// four nearest stored steps (linear next to t = 0 and where the later two are not
+// stored yet): linear interpolation's O(dt²) error, fed into the chambers all run long,
+// was the largest error of the tube_delay runs at dt = 1e-4 (1.2 µm in z over 13
+// cycles against 0.33 µm at 5e-5).
 template <int W>
 struct FlowHistory {
     int cap = 0;
+    long last = -1;           // the latest step stored
     std::vector<double> buf;  // [lane][cap]
     void reset(int capacity) {
         cap = capacity;
+        last = -1;
         buf.assign(static_cast<size_t>(cap) * W, 0.0);
     }
-    void store(long n, int lane, double g) { buf[lane * cap + n % cap] = g; }
+    void store(long n, int lane, double g) {
+        buf[lane * cap + n % cap] = g;
+        last = std::max(last, n);
+    }
     // value at time t − tau, dt the step; requires tau ≥ dt (checked upstream). At
     // t = tau exactly, left = true gives the limit from before (0).
     double at(int lane, double t, double tau, double dt, bool left = false) const {
@@ -55,7 +65,14 @@ struct FlowHistory {
         const double f = q - static_cast<double>(j);
         const double* b = &buf[lane * cap];
         if (f == 0.0) return b[j % cap];
-        return b[j % cap] * (1.0 - f) + b[(j + 1) % cap] * f;
+        if (j == 0 || j + 2 > last || cap < 4)
+            return b[j % cap] * (1.0 - f) + b[(j + 1) % cap] * f;
+        // Lagrange weights on the steps j − 1 … j + 2 at j + f
+        const double fm = f - 1.0, fp = f + 1.0, f2 = f - 2.0;
+        const double w0 = -f * fm * f2 / 6.0, w1 = fp * fm * f2 / 2.0;
+        const double w2 = -fp * f * f2 / 2.0, w3 = fp * f * fm / 6.0;
+        return w0 * b[(j - 1) % cap] + w1 * b[j % cap] + w2 * b[(j + 1) % cap] +
+               w3 * b[(j + 2) % cap];
     }
 };
 
