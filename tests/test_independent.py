@@ -323,21 +323,29 @@ def test_the_plain_grid_converges_and_the_step_plan_is_what_buys_the_accuracy(na
     """step_plan="grid" is the textbook RK4 (no cut but the stop entries): it converges
     to the reference as dt shrinks, and at the default dt it is far further from it
     than the §7 step plan (measured at 1e-4: 70x for the default rig, 124x with all
-    effects), because its steps straddle the valve law's kinks."""
+    effects), because its steps straddle the valve law's kinks.
+
+    Monotone from DT/2 on, not from DT: at 1e-4 and 5e-5 the grid's error with all
+    effects is set by where the kinks fall between its steps (measured 1.32e-5 and
+    1.51e-5 m; then 1.72e-6 and 3.73e-7 at DT/4 and DT/8; the default rig 7.24e-6,
+    5.71e-7, 2.02e-7, 3.84e-8)."""
     p, ref = _params(name), _reference(name)
     err = {}
-    for plan, dt in (("grid", DT), ("grid", DT / 2), ("grid", DT / 4), ("kinks", DT)):
+    for plan, dt in (("grid", DT), ("grid", DT / 2), ("grid", DT / 4), ("grid", DT / 8),
+                     ("kinks", DT)):
         k = jbr.simulate(p, t_end=_t_end(p), dt=dt, sample_dt=SAMPLE_DT, step_plan=plan)
         assert k.step_plan["plan"] == plan
         if plan == "grid":
             assert k.step_plan["kink_substeps"] == k.step_plan["switch_splits"] == 0
             assert k.step_plan["contact_splits"] >= 1  # stop entries are still split
         err[plan, dt] = np.abs(k.z - ref["z"]).max()
-    assert err["grid", DT] > err["grid", DT / 2] > err["grid", DT / 4]
+    assert err["grid", DT / 2] > err["grid", DT / 4] > err["grid", DT / 8]
     grid_quarter, kinks = GRID_MEASURED[name]
     assert err["grid", DT / 4] <= TOL_FACTOR * grid_quarter, err
     assert err["kinks", DT] <= TOL_FACTOR * kinks, err
     assert err["grid", DT] > 10 * err["kinks", DT], err
+    # and the step plan at DT is as close as the plain grid at DT/4 or closer
+    assert err["kinks", DT] < err["grid", DT / 4], err
 
 
 @pytest.mark.parametrize("name", EFFECT_CASES)

@@ -164,8 +164,8 @@ class BlockIntegrator {
             rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, land_kinks_ ? &sw1 : nullptr);
             std::array<bool, W> crossed{};
             if (land_kinks_ && crossings(plain, entered, sw0, sw1, crossed)) {
-                split_switches(Vec<W>::Constant(t), Vec<W>::Constant(tn), y, yt, spool_at_t, crossed,
-                               sw0, sw1);
+                split_switches(Vec<W>::Constant(t), Vec<W>::Constant(tn), y, yt, spool_at_t,
+                               crossed, sw0, sw1);
                 rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, &sw1);
             }
             record_exits(t, y, yt, alive);
@@ -393,7 +393,8 @@ class BlockIntegrator {
             const double a = th[l];
             if (which[l] == kSwVel) {
                 for (size_t k = 0; k < kVelCuts.size(); ++k)
-                    cuts[l][k] = kVelCuts[k] <= 1.0 ? a * kVelCuts[k] : a + (1.0 - a) * (kVelCuts[k] - 1.0);
+                    cuts[l][k] =
+                        kVelCuts[k] <= 1.0 ? a * kVelCuts[k] : a + (1.0 - a) * (kVelCuts[k] - 1.0);
                 n_cut[l] = static_cast<int>(kVelCuts.size());
             } else {
                 cuts[l][0] = a;
@@ -424,8 +425,8 @@ class BlockIntegrator {
 
     // the friction reversal's sub-step ends, as fractions: up to 1 of the way to the
     // instant, beyond 1 of the way from it to the step's end (1 + f)
-    static constexpr std::array<double, 8> kVelCuts = {0.5, 0.75, 0.875, 1.0,
-                                                       1.125, 1.25, 1.5, 2.0};
+    static constexpr std::array<double, 8> kVelCuts = {0.5,   0.75, 0.875, 1.0,
+                                                       1.125, 1.25, 1.5,   2.0};
 
     // §7: a lane whose step from t to tn contains instants where the valve law has a
     // kink (kinks_) takes it as a chain of RK4 sub-steps that land on each of them, each

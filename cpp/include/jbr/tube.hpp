@@ -65,8 +65,7 @@ struct FlowHistory {
         const double f = q - static_cast<double>(j);
         const double* b = &buf[lane * cap];
         if (f == 0.0) return b[j % cap];
-        if (j == 0 || j + 2 > last || cap < 4)
-            return b[j % cap] * (1.0 - f) + b[(j + 1) % cap] * f;
+        if (j == 0 || j + 2 > last || cap < 4) return b[j % cap] * (1.0 - f) + b[(j + 1) % cap] * f;
         // Lagrange weights on the steps j − 1 … j + 2 at j + f
         const double fm = f - 1.0, fp = f + 1.0, f2 = f - 2.0;
         const double w0 = -f * fm * f2 / 6.0, w1 = fp * fm * f2 / 2.0;
