@@ -157,7 +157,7 @@ class BlockIntegrator {
             std::array<bool, W> entered{};
             split_contacts(y, Vec<W>::Constant(t), Vec<W>::Constant(tn), yt, spool_at_t, plain,
                            &entered);
-            if (any_kink) segmented_step(t, tn, y, yt, spool_at_t, kinked, sw0);
+            if (any_kink) segmented_step(t, tn, y, yt, spool_at_t, kinked, k1, sw0);
             // the RHS at the step's end is the next step's first stage; where one of its
             // switches changed sign across a plain step, the step is redone, cut there
             delayed_lanes(Vec<W>::Constant(tn), gdl, gdu);
@@ -434,17 +434,21 @@ class BlockIntegrator {
     // cut where a switch of the RHS changes sign across it, as a plain step is: a stop
     // release or a choke transition inside a kinked step is no rarer than inside a plain
     // one (iso6358-leaks at dt = 1e-4: the bottom stop's release in the step where the
-    // spool reaches its end, 1.5 µm in z over 13 cycles uncut). sw_start: the switches
-    // at t. Other lanes keep their step.
+    // spool reaches its end, 1.5 µm in z over 13 cycles uncut). k_start, sw_start: the
+    // RHS and its switches at t (the grid step's first stage). The RHS at a sub-step's
+    // end, evaluated for its switches, is the next sub-step's first stage (the same
+    // state, instant and valve: the same bits). Other lanes keep their step.
     void segmented_step(double t, double tn, const std::array<Vec<W>, kNumStates>& y,
                         std::array<Vec<W>, kNumStates>& yt, const std::array<Spool, W>& spool_at_t,
-                        const std::array<bool, W>& lanes, const SwitchValues<W>& sw_start) {
+                        const std::array<bool, W>& lanes, const Deriv<W>& k_start,
+                        const SwitchValues<W>& sw_start) {
         spool_ = spool_at_t;
         std::array<Vec<W>, kNumStates> cur = y, nxt;
         std::array<bool, W> todo = lanes;
         Vec<W> t0 = Vec<W>::Constant(t);
         const double eps = 1e-6 * dt_;
         SwitchValues<W> swa = sw_start, swb;
+        Deriv<W> ka = k_start, kb;
         for (bool more = true; more;) {
             Vec<W> t1 = Vec<W>::Constant(tn);
             for (int l = 0; l < W; ++l) {
@@ -458,17 +462,22 @@ class BlockIntegrator {
             // lanes already done take a dummy full step that is thrown away
             for (int l = 0; l < W; ++l)
                 if (!todo[l]) t0[l] = t;
-            substep(cur, t0, t1 - t0, t1, Vec<W>::Zero(), nxt);
+            {
+                const Vec<W> h = t1 - t0, tb = t0 + 0.5 * h;
+                ValveLanes<W> vb, vc;
+                valve_at_lanes(tb, vb);
+                valve_at_lanes(t1, vc);
+                stages(cur, ka, h, tb, t1, vb, vc, Vec<W>::Zero(), nxt);
+            }
             // split_contacts replays the spool from spool_at_t (monotone in time per lane)
             std::array<bool, W> entered{};
             split_contacts(cur, t0, t1, nxt, spool_at_t, todo, &entered);
-            if (land_kinks_) {
-                switches_at(t1, nxt, swb);
-                std::array<bool, W> crossed{};
-                if (crossings(todo, entered, swa, swb, crossed)) {
-                    split_switches(t0, t1, cur, nxt, spool_at_t, crossed, swa, swb);
-                    switches_at(t1, nxt, swb);
-                }
+            // (only the step plan has kinks, so the switches are always wanted here)
+            rhs_at(t1, nxt, kb, swb);
+            std::array<bool, W> crossed{};
+            if (crossings(todo, entered, swa, swb, crossed)) {
+                split_switches(t0, t1, cur, nxt, spool_at_t, crossed, swa, swb);
+                rhs_at(t1, nxt, kb, swb);
             }
             more = false;
             for (int l = 0; l < W; ++l) {
@@ -476,6 +485,9 @@ class BlockIntegrator {
                 if (sinks_[l]) ++sinks_[l]->n_substeps;
                 for (int s = 0; s < kNumStates; ++s) cur[s][l] = nxt[s][l];
                 for (int j = 0; j < kNumSwitches; ++j) swa[j][l] = swb[j][l];
+                for (int s = 0; s < kNumStates; ++s) ka.dy[s][l] = kb.dy[s][l];
+                ka.gvl[l] = kb.gvl[l];
+                ka.gvu[l] = kb.gvu[l];
                 if (t1[l] >= tn) {
                     todo[l] = false;
                     for (int s = 0; s < kNumStates; ++s) yt[s][l] = cur[s][l];
@@ -487,15 +499,14 @@ class BlockIntegrator {
         }
     }
 
-    // The switches of the RHS at per-lane instants t and states y (the delayed flow
-    // from the right, as at a step's start).
-    void switches_at(const Vec<W>& t, const std::array<Vec<W>, kNumStates>& y,
-                     SwitchValues<W>& sw) {
+    // The RHS and its switches at per-lane instants t and states y (the delayed flow
+    // from the right, as at a step's start: a sub-step's first stage).
+    void rhs_at(const Vec<W>& t, const std::array<Vec<W>, kNumStates>& y, Deriv<W>& d,
+                SwitchValues<W>& sw) {
         ValveLanes<W> v;
         valve_at_lanes(t, v);
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
         delayed_lanes(t, gdl, gdu);
-        Deriv<W> d;
         rhs<W>(c_, y, v, gdl, gdu, Vec<W>::Zero(), d, &sw);
     }
 
