@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -744,6 +745,32 @@ the steps 5× — worth more than (1)–(5) together. Even (1)–(3) together (�
 """
 
 
+ISSUE2_HEADING = "## Engine: RK4 kernel throughput vs Python baselines (issue 2)"
+
+
+def _kept_issue2() -> str:
+    """The issue 2 part of the engine section now in RESULTS.md, for ``--issue11-only``
+    to keep (with the note saying from which run it is), or "" if there is none."""
+    path = Path(__file__).with_name("RESULTS.md")
+    text = path.read_text() if path.exists() else ""
+    begin, end = "<!-- BEGIN engine -->", "<!-- END engine -->"
+    if begin not in text or end not in text:
+        return ""
+    section = text.split(begin, 1)[1].split(end, 1)[0]
+    if ISSUE2_HEADING not in section:
+        return ""
+    start = section.find("*Kept from the previous run")
+    kept = section[start if 0 <= start < section.index(ISSUE2_HEADING)
+                   else section.index(ISSUE2_HEADING):].rstrip()
+    if not kept.startswith("*Kept"):
+        revs = re.findall(r"Code revision: (\w+)", section)
+        kept = (f"*Kept from the previous run of this benchmark (code revision "
+                f"{revs[-1] if revs else 'not recorded'}); `bench/bench_engine.py` without "
+                f"`--issue11-only` re-runs it.*\n\n{kept}")
+    # (it ends with its own revision line; write_section adds this run's after it)
+    return "\n\n" + kept
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, no 512 batch")
@@ -766,7 +793,8 @@ def main(argv: list[str] | None = None) -> int:
             from _results import write_section
 
             write_section("engine", md11 + f"\n\nBenchmark wall time "
-                                           f"{time.perf_counter() - t_start:.0f} s.")
+                                           f"{time.perf_counter() - t_start:.0f} s."
+                          + _kept_issue2())
         return 0
     print("checking answers ...", flush=True)
     ref = jbr.simulate(P0, dt=DT, t_end=N_CYCLES / P0.frequency)
