@@ -61,3 +61,11 @@ def write_section(name: str, body: str) -> None:
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
     RESULTS.write_text(text)
+
+
+def publish(name: str, body: str, write: bool = True) -> None:
+    """Print a benchmark's section and, unless ``write`` is False (``--no-write``), put it
+    into RESULTS.md."""
+    print(body)
+    if write:
+        write_section(name, body)

@@ -171,12 +171,9 @@ def main(argv: list[str] | None = None) -> int:
         f"the packages at their default dt, {dz_grid * 1e6:.3f} µm on the plain grid at "
         "2e-5 s.",
     ]
-    body = "\n".join(lines)
-    print(body)
-    if not args.no_write:
-        from _results import write_section
+    from _results import publish
 
-        write_section("engine-then", body)
+    publish("engine-then", "\n".join(lines), write=not args.no_write)
     return 0
 
 

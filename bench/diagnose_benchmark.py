@@ -592,12 +592,9 @@ def main(argv: list[str] | None = None) -> int:
         run_all(cases, args.jobs, log, args.current_code,
                 [c for c in args.first.split(",") if c])
     load_run = (load0, os.getloadavg()[0]) if not args.report_only else ()
-    text = summary(cases, args, load_run)
-    print(text)
-    if not args.no_write:
-        from _results import write_section
+    from _results import publish
 
-        write_section("diagnose", text)
+    publish("diagnose", summary(cases, args, load_run), write=not args.no_write)
     return 0
 
 
