@@ -45,6 +45,7 @@ and the load average — goes to the ``diagnose`` section of ``bench/RESULTS.md`
     python bench/diagnose_benchmark.py --per-effect 2 --nulls 4 --jobs 2
     python bench/diagnose_benchmark.py --timing --per-effect 0 --nulls 0
     python bench/diagnose_benchmark.py --report-only --per-effect 2 --nulls 3
+    python bench/diagnose_benchmark.py --report-only --current-code --section diagnose-current
 
 The machine is shared: wall times move with the load of other jobs, so the load
 average at the start and end of every case is recorded with it.
@@ -569,6 +570,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated case ids to run before the others")
     ap.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
     ap.add_argument("--csv", type=Path, default=CSV_PATH, help="per-case results file")
+    ap.add_argument("--section", default="diagnose",
+                    help="RESULTS.md section to write (e.g. one for a tier still running on "
+                         "new code, beside the last complete one)")
     args = ap.parse_args(argv)
     if args.quick:
         args.per_effect, args.nulls = 1, 2
@@ -594,7 +598,7 @@ def main(argv: list[str] | None = None) -> int:
     load_run = (load0, os.getloadavg()[0]) if not args.report_only else ()
     from _results import publish
 
-    publish("diagnose", summary(cases, args, load_run), write=not args.no_write)
+    publish(args.section, summary(cases, args, load_run), write=not args.no_write)
     return 0
 
 
