@@ -598,7 +598,10 @@ def main(argv: list[str] | None = None) -> int:
     load_run = (load0, os.getloadavg()[0]) if not args.report_only else ()
     from _results import publish
 
-    publish(args.section, summary(cases, args, load_run), write=not args.no_write)
+    text = summary(cases, args, load_run)
+    if args.section != "diagnose":  # its own heading, so the two sections are told apart
+        text = text.replace("## diagnose:", f"## {args.section}:", 1)
+    publish(args.section, text, write=not args.no_write)
     return 0
 
 
