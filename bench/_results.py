@@ -48,9 +48,22 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}"
 
 
+def _markers(name: str) -> tuple[str, str]:
+    return f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
+
+
+def read_section(name: str) -> str:
+    """The text of section ``name`` now in RESULTS.md (between its markers), or ""."""
+    begin, end = _markers(name)
+    text = RESULTS.read_text() if RESULTS.exists() else ""
+    if begin not in text or end not in text:
+        return ""
+    return text.split(begin, 1)[1].split(end, 1)[0]
+
+
 def write_section(name: str, body: str) -> None:
     """Replace (or append) the section ``name`` of RESULTS.md with ``body``."""
-    begin, end = f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
+    begin, end = _markers(name)
     block = (f"{begin}\n{body.rstrip()}\n\nCode revision: {REVISION}. Machine: {machine()}\n"
              f"{end}")
     text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"

@@ -751,24 +751,20 @@ ISSUE2_HEADING = "## Engine: RK4 kernel throughput vs Python baselines (issue 2)
 def _kept_issue2() -> str:
     """The issue 2 part of the engine section now in RESULTS.md, for ``--issue11-only``
     to keep (with the note saying from which run it is), or "" if there is none."""
-    path = Path(__file__).with_name("RESULTS.md")
-    text = path.read_text() if path.exists() else ""
-    begin, end = "<!-- BEGIN engine -->", "<!-- END engine -->"
-    if begin not in text or end not in text:
-        return ""
-    section = text.split(begin, 1)[1].split(end, 1)[0]
+    from _results import read_section
+
+    section = read_section("engine")
     if ISSUE2_HEADING not in section:
         return ""
-    start = section.find("*Kept from the previous run")
-    kept = section[start if 0 <= start < section.index(ISSUE2_HEADING)
-                   else section.index(ISSUE2_HEADING):].rstrip()
-    if not kept.startswith("*Kept"):
-        revs = re.findall(r"Code revision: (\w+)", section)
-        kept = (f"*Kept from the previous run of this benchmark (code revision "
-                f"{revs[-1] if revs else 'not recorded'}); `bench/bench_engine.py` without "
-                f"`--issue11-only` re-runs it.*\n\n{kept}")
+    head = section.index(ISSUE2_HEADING)
+    note = section.rfind("*Kept from the previous run", 0, head)
+    if note >= 0:  # kept once already: keep it with its note
+        return "\n\n" + section[note:].rstrip()
+    revs = re.findall(r"Code revision: (\w+)", section)
     # (it ends with its own revision line; write_section adds this run's after it)
-    return "\n\n" + kept
+    return (f"\n\n*Kept from the previous run of this benchmark (code revision "
+            f"{revs[-1] if revs else 'not recorded'}); `bench/bench_engine.py` without "
+            f"`--issue11-only` re-runs it.*\n\n{section[head:].rstrip()}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -810,12 +806,9 @@ def main(argv: list[str] | None = None) -> int:
     md = md11 + "\n\n" + render(J, N, S, chk, acc, (load0, os.getloadavg()[0]))
     md += "\n\n" + ANALYSIS
     md += f"\n\nBenchmark wall time {time.perf_counter() - t_start:.0f} s."
-    print(md)
-    if write:
-        from _results import write_section
+    from _results import publish
 
-        write_section("engine", md)
-        print(f"wrote the engine section of {Path(__file__).with_name('RESULTS.md')}")
+    publish("engine", md, write=write)
     return 0 if chk["numba"]["ok"] and chk["scipy"]["ok"] else 1
 
 

@@ -42,8 +42,7 @@ CHILD = r"""
 import json, sys, time
 import numpy as np
 import jbr
-from jbr import simulate as _s
-mod = sys.modules["jbr.simulate"]
+mod = sys.modules["jbr.simulate"]  # the module (jbr.simulate is also the function)
 P0 = jbr.Params()
 t_end = 13 / P0.frequency
 n = 256

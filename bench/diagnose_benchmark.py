@@ -354,7 +354,9 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
         got = [r for r in got if r["workflow"] == CODE_VERSION]
     full = args.per_effect >= 10 and args.nulls >= 20
     n_eff = {e: sum(r["true"] == e for r in got) for e in [*EFFECTS, "null"]}
-    out = ["## diagnose: `jbr.diagnose` on hidden-effect data (issues 5, 12)", ""]
+    # the section's own name heads it, so a tier still running is told from the last one
+    out = [f"## {getattr(args, 'section', 'diagnose')}: `jbr.diagnose` on hidden-effect data "
+           "(issues 5, 12)", ""]
     tier_name = ("the **full tier**" if full else "a **reduced tier**, not the full one "
                  "(≥ 10 per effect + 20 nulls, `python bench/diagnose_benchmark.py`)")
     out.append(
@@ -598,10 +600,7 @@ def main(argv: list[str] | None = None) -> int:
     load_run = (load0, os.getloadavg()[0]) if not args.report_only else ()
     from _results import publish
 
-    text = summary(cases, args, load_run)
-    if args.section != "diagnose":  # its own heading, so the two sections are told apart
-        text = text.replace("## diagnose:", f"## {args.section}:", 1)
-    publish(args.section, text, write=not args.no_write)
+    publish(args.section, summary(cases, args, load_run), write=not args.no_write)
     return 0
 
 
