@@ -5,6 +5,8 @@ function. Imports under ``TYPE_CHECKING`` never run and are left out of the grap
 from __future__ import annotations
 
 import ast
+import importlib.machinery
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -23,6 +25,18 @@ def _modules() -> dict[str, tuple[Path, bool]]:
     return out
 
 
+def _compiled(name: str) -> bool:
+    """Whether ``name`` is an extension module. Asked of the import system, not of the
+    folder: an editable install keeps ``_core`` in site-packages, not beside the
+    sources."""
+    try:
+        spec = importlib.util.find_spec(name)
+    except ModuleNotFoundError:
+        return False
+    origin = spec.origin if spec else None
+    return bool(origin) and origin.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES))
+
+
 def _type_checking_only(node: ast.AST, parents: dict[ast.AST, ast.AST]) -> bool:
     while node in parents:
         node = parents[node]
@@ -34,8 +48,6 @@ def _type_checking_only(node: ast.AST, parents: dict[ast.AST, ast.AST]) -> bool:
 def _imports() -> tuple[dict[str, set[str]], list[str]]:
     """(module -> jbr modules it imports, private names imported across modules)."""
     mods = _modules()
-    compiled = {".".join((*p.relative_to(ROOT).parts[:-1], p.name.split(".")[0]))
-                for ext in ("*.so", "*.pyd") for p in (ROOT / "jbr").rglob(ext)}  # _core
     graph: dict[str, set[str]] = {m: set() for m in mods}
     private = []
     for mod, (path, is_pkg) in mods.items():
@@ -56,7 +68,7 @@ def _imports() -> tuple[dict[str, set[str]], list[str]]:
                 sub = f"{target}.{alias.name}"
                 if sub in mods:  # from . import module
                     graph[mod].add(sub)
-                elif sub in compiled:  # a leaf: imports nothing of jbr
+                elif _compiled(sub):  # a leaf (_core): imports nothing of jbr
                     continue
                 elif target in mods:
                     graph[mod].add(target)
