@@ -312,6 +312,11 @@ def run_all(cases: list[Case], jobs: int, log: Any, current_code: bool = False,
             append_row(row)
             log(_line(row, i, len(todo), t0))
         return
+    # each process runs the kernel on one thread and the processes fill the cores, so a
+    # second BLAS thread per process only spins (OpenBLAS's blas_thread_server took 16 %
+    # of a worker's CPU time, perf); the spawned workers load numpy with this set
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as ex:
         futs = [ex.submit(run_case, c, threads) for c in todo]
         for i, fut in enumerate(as_completed(futs), 1):
