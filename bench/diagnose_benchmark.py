@@ -385,6 +385,8 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
         f"repr): `bench/{CSV_PATH.name}`. Code (last commit of python/jbr and cpp when "
         f"the cases ran): {_versions(got)}.")
     out.append("")
+    if getattr(args, "note", ""):
+        out += [f"Note: {args.note}", ""]
     if got:
         cols = EFFECTS + [FAMILY, "none"] + (["error"] if any(r["named"] == "error"
                                                           for r in got) else [])
@@ -577,6 +579,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated case ids to run before the others")
     ap.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
     ap.add_argument("--csv", type=Path, default=CSV_PATH, help="per-case results file")
+    ap.add_argument("--note", default="",
+                    help="a paragraph on how the run went, printed under its description "
+                         "(e.g. what changed in the machine's setup part way through)")
     ap.add_argument("--section", default="diagnose",
                     help="RESULTS.md section to write (e.g. one for a tier still running on "
                          "new code, beside the last complete one)")
