@@ -360,7 +360,7 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
     full = args.per_effect >= 10 and args.nulls >= 20
     n_eff = {e: sum(r["true"] == e for r in got) for e in [*EFFECTS, "null"]}
     # the section's own name heads it, so a tier still running is told from the last one
-    out = [f"## {getattr(args, 'section', 'diagnose')}: `jbr.diagnose` on hidden-effect data "
+    out = [f"## {args.section}: `jbr.diagnose` on hidden-effect data "
            "(issues 5, 12)", ""]
     tier_name = ("the **full tier**" if full else "a **reduced tier**, not the full one "
                  "(≥ 10 per effect + 20 nulls, `python bench/diagnose_benchmark.py`)")
@@ -385,7 +385,7 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
         f"repr): `bench/{CSV_PATH.name}`. Code (last commit of python/jbr and cpp when "
         f"the cases ran): {_versions(got)}.")
     out.append("")
-    if getattr(args, "note", ""):
+    if args.note:
         out += [f"Note: {args.note}", ""]
     if got:
         cols = EFFECTS + [FAMILY, "none"] + (["error"] if any(r["named"] == "error"
