@@ -91,6 +91,7 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=1000)
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "bench.mp4")
         t0 = time.perf_counter()
@@ -134,6 +135,7 @@ def main() -> int:
     assert res_full.vessel.as_tuple() == (0, 0, W, H) and res_full.average.mean > 0
     best = min(times)
     ok = max(best, t_full) < 10.0
+    load1 = os.getloadavg()[0]
     body = f"""## mixing: `jbr.mixing.analyse` on a {args.frames}-frame {W}x{H} video
 
 Scene: white wrap framing the vessel ({VW}x{VH} px), sand bed with a void and 4x4-px
@@ -154,7 +156,8 @@ Target under 10 s: {"met" if ok else "NOT MET"}. Answer checked: vessel box exac
 tracked offsets equal the planted motion in all frames, and all seven statistics of the
 time-averaged frame (mean, variance, CV; lateral and vertical variance and CV) within
 {worst:.1e} relative of the exact rational values of the rendered fields (stated
-tolerance {RTOL:g}); in memory the same to rounding.
+tolerance {RTOL:g}); in memory the same to rounding. Wall times, one process; load
+average {load0:.2f} at start, {load1:.2f} at end on {os.cpu_count()} cores.
 """
     write_section("mixing", body)
     print(body)
