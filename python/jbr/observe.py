@@ -8,6 +8,7 @@ model and pass it through this layer before comparing with a :class:`Measurement
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
@@ -63,15 +64,25 @@ OBSERVATION_BOUNDS: Mapping[str, tuple[float, float]] = {
     "lag": (0.0, 0.02), "time_offset": (-0.005, 0.005), "p_offset": (-5e3, 5e3)}
 
 
+@functools.lru_cache(maxsize=256)
+def _lag_filter(dt: float, tau: float) -> tuple[tuple[float, float], tuple[float, float], float]:
+    """The lag's discrete filter (b, a) and its steady-state initial condition per unit
+    input. Cached: a fit evaluates every run and channel at the same few lags, and
+    scipy's lfilter_zi (a companion matrix and a solve) cost more than the filtering."""
+    a = np.exp(-dt / tau)
+    q = tau / dt * (1.0 - a)
+    b = (1.0 - q, q - a)
+    zi = lfilter_zi(b, [1.0, -a])
+    return b, (1.0, -a), float(zi[0])
+
+
 def _lag(p: np.ndarray, dt: float, tau: float) -> np.ndarray:
     """Exact solution of tau·y' = p − y, y(0) = p(0), for p linear between samples
     (first-order hold): smooth in tau down to 0, where it tends to p(t − tau)."""
     if tau <= 0:
         return p
-    a = np.exp(-dt / tau)
-    q = tau / dt * (1.0 - a)
-    b = [1.0 - q, q - a]
-    y, _ = lfilter(b, [1.0, -a], p, zi=lfilter_zi(b, [1.0, -a]) * p[0])
+    b, a, zi = _lag_filter(float(dt), float(tau))
+    y, _ = lfilter(b, a, p, zi=np.array([zi]) * p[0])
     return y
 
 

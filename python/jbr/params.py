@@ -132,14 +132,22 @@ class Params:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _check_field(f, getattr(self, f.name))
-            v = getattr(self, f.name)
-            if f.type in ("float", float):
-                object.__setattr__(self, f.name, float(v))
-            elif f.type in ("int", int):
-                object.__setattr__(self, f.name, int(v))
-            elif f.type in ("bool", bool):
-                object.__setattr__(self, f.name, bool(v))
+            self._set_checked(f, getattr(self, f.name))
+        self._check_relations()
+
+    def _set_checked(self, f: dataclasses.Field, v: Any) -> None:
+        """Check one field's value and store it as its declared type."""
+        _check_field(f, v)
+        if f.type in ("float", float):
+            v = float(v)
+        elif f.type in ("int", int):
+            v = int(v)
+        elif f.type in ("bool", bool):
+            v = bool(v)
+        object.__setattr__(self, f.name, v)
+
+    def _check_relations(self) -> None:
+        """The checks that involve more than one field."""
         a_l = math.pi * self.bore**2 / 4
         a_r = self.n_rods * math.pi * self.rod_d**2 / 4
         if not a_r < a_l:
@@ -168,7 +176,15 @@ class Params:
         if unknown:
             raise ValueError(f"unknown Params field(s) {sorted(unknown)}; "
                              f"known fields: {', '.join(FIELD_NAMES)}")
-        return dataclasses.replace(self, **changes)
+        # the other fields were checked when self was made: check the changed ones and
+        # the relations (a fit makes thousands of copies; checking all ~50 fields of
+        # each was a tenth of its time)
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        for name, v in changes.items():
+            out._set_checked(FIELDS[name], v)
+        out._check_relations()
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         """Field name -> value (JSON-serialisable)."""
