@@ -3,6 +3,7 @@
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 import jbr
@@ -39,6 +40,25 @@ def test_frozen_and_replace():
     with pytest.raises(ValueError, match="unknown Params field"):
         p.replace(cff=0.7)
 
+
+
+def test_replace_checks_the_changed_fields_and_the_relations():
+    # replace checks only what changed (the rest was checked when p was made): its
+    # result must be the Params a full construction gives, and its errors the same
+    p = jbr.Params(m_load=4.0, flow_law="iso6358", iso_b=0.3)
+    q = p.replace(m_load=np.float64(3), n_rods=np.int64(1), tube_delay=1)
+    full = jbr.Params(**{**p.to_dict(), "m_load": 3.0, "n_rods": 1, "tube_delay": True})
+    assert q == full and type(q) is jbr.Params
+    assert [type(getattr(q, n)) for n in ("m_load", "n_rods", "tube_delay")] == [float, int, bool]
+    for bad, match in [(dict(cf=-1.0), "cf=-1.0"), (dict(n_rods=2.5), "n_rods=2.5"),
+                       (dict(rod_d=0.05), "the rods' area"),  # a relation of two fields
+                       (dict(r_lin=0.2), "r_lin=0.2"),         # r_lin against iso_b
+                       (dict(iso_b=0.9999), "r_lin=")]:        # the same, from iso_b
+        with pytest.raises(ValueError, match=match):
+            p.replace(**bad)
+        with pytest.raises(ValueError, match=match):
+            jbr.Params(**{**p.to_dict(), **bad})
+    assert p.m_load == 4.0  # p itself is untouched
 
 def test_units_helpers():
     assert jbr.psig(25) == 25 * PSI
