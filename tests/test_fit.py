@@ -326,3 +326,22 @@ def test_notebook_html(result):
     assert html.startswith("<table") and "std err" in html and "RMSE per run" in html
     for n in result.free:
         assert f">{n}<" in html
+
+
+def test_fits_and_diagnoses_run_with_one_blas_thread():
+    # the kernel uses every core; OpenBLAS's own threads only spin beside it (jbr/_blas.py)
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from jbr._blas import one_blas_thread
+    from jbr._estimation import optimise
+
+    def blas_threads():
+        return {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+
+    with threadpool_limits(limits=2, user_api="blas"):  # as OpenBLAS starts on 2 cores
+        before = blas_threads()
+        inside = one_blas_thread(blas_threads)()
+        after = blas_threads()
+    assert before == after == {2} and inside == {1}  # limited inside, restored after
+    for fn in (jbr.fit, jbr.diagnose, optimise):
+        assert fn.__wrapped__ is not None and fn.__code__ is one_blas_thread(len).__code__

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ._blas import one_blas_thread
 from ._estimation import (
     DEFAULT_FREE,
     Problem,
@@ -126,6 +127,7 @@ class FitResult:
         return fit_overlay([ms[i] for i in idx], pre, post, names=[f"run {i}" for i in idx])
 
 
+@one_blas_thread
 def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params | None = None,
         bounds: Mapping[str, tuple[float, float]] | None = None,
         weights: Mapping[str, float] | None = None, observation: Observation | None = None,

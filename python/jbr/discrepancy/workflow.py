@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .._blas import one_blas_thread
 from .._estimation import DEFAULT_FREE, as_list, optimise, random_starts, staged
 from ..observe import Observation
 from ..params import PSI, Params
@@ -820,6 +821,7 @@ def _aic_bic(cost: float, k: int, n_cycles: int, n_res: int) -> tuple[float, flo
     return (chi2_per_cycle + 2 * k, chi2_per_cycle + k * math.log(n_cycles))
 
 
+@one_blas_thread
 def diagnose(measurements: Any, *, base: Params | None = None,
              candidates: Sequence[str] | None = None, observation: Observation | None = None,
              fit_lag: bool = True, free: Sequence[str] = DEFAULT_FREE, margin: float = 0.05,
