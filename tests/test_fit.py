@@ -333,7 +333,6 @@ def test_fits_and_diagnoses_run_with_one_blas_thread():
     from threadpoolctl import threadpool_info, threadpool_limits
 
     from jbr._blas import one_blas_thread
-    from jbr._estimation import optimise
 
     def blas_threads():
         return {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
@@ -343,5 +342,5 @@ def test_fits_and_diagnoses_run_with_one_blas_thread():
         inside = one_blas_thread(blas_threads)()
         after = blas_threads()
     assert before == after == {2} and inside == {1}  # limited inside, restored after
-    for fn in (jbr.fit, jbr.diagnose, optimise):
+    for fn in (jbr.fit, jbr.diagnose):  # every optimise call runs inside one of them
         assert fn.__wrapped__ is not None and fn.__code__ is one_blas_thread(len).__code__

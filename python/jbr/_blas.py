@@ -1,4 +1,5 @@
-"""One BLAS thread while jbr fits.
+"""One BLAS thread while jbr fits (``jbr.fit`` and ``jbr.diagnose``: every least-squares
+fit of the package runs inside one of them).
 
 A fit's linear algebra is small (Jacobians with a few columns), and the kernel already
 runs on every core. OpenBLAS's extra threads only spin between calls and take CPU from

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from ._blas import one_blas_thread
 from ._effects import effect_bounds, effect_scales
 from .observe import (
     CHANNELS,
@@ -458,7 +457,6 @@ class Optimum:
     start_costs: tuple[float, ...]
 
 
-@one_blas_thread
 def optimise(prob: Problem, starts: Iterable[np.ndarray], max_nfev: int = 60) -> Optimum:
     """Bounded trust-region least squares of ``prob`` from each start; the best wins.
     Residuals and the forward-difference Jacobian of a point share one batched call."""
