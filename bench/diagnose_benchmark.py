@@ -312,6 +312,11 @@ def run_all(cases: list[Case], jobs: int, log: Any, current_code: bool = False,
             append_row(row)
             log(_line(row, i, len(todo), t0))
         return
+    # each process runs the kernel on one thread and the processes fill the cores, so a
+    # second BLAS thread per process only spins (OpenBLAS's blas_thread_server took 16 %
+    # of a worker's CPU time, perf); the spawned workers load numpy with this set
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as ex:
         futs = [ex.submit(run_case, c, threads) for c in todo]
         for i, fut in enumerate(as_completed(futs), 1):
@@ -355,7 +360,7 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
     full = args.per_effect >= 10 and args.nulls >= 20
     n_eff = {e: sum(r["true"] == e for r in got) for e in [*EFFECTS, "null"]}
     # the section's own name heads it, so a tier still running is told from the last one
-    out = [f"## {getattr(args, 'section', 'diagnose')}: `jbr.diagnose` on hidden-effect data "
+    out = [f"## {args.section}: `jbr.diagnose` on hidden-effect data "
            "(issues 5, 12)", ""]
     tier_name = ("the **full tier**" if full else "a **reduced tier**, not the full one "
                  "(≥ 10 per effect + 20 nulls, `python bench/diagnose_benchmark.py`)")
@@ -380,6 +385,8 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
         f"repr): `bench/{CSV_PATH.name}`. Code (last commit of python/jbr and cpp when "
         f"the cases ran): {_versions(got)}.")
     out.append("")
+    if args.note:
+        out += [f"Note: {args.note}", ""]
     if got:
         cols = EFFECTS + [FAMILY, "none"] + (["error"] if any(r["named"] == "error"
                                                           for r in got) else [])
@@ -572,6 +579,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated case ids to run before the others")
     ap.add_argument("--no-write", action="store_true", help="do not touch RESULTS.md")
     ap.add_argument("--csv", type=Path, default=CSV_PATH, help="per-case results file")
+    ap.add_argument("--note", default="",
+                    help="a paragraph on how the run went, printed under its description "
+                         "(e.g. what changed in the machine's setup part way through)")
     ap.add_argument("--section", default="diagnose",
                     help="RESULTS.md section to write (e.g. one for a tier still running on "
                          "new code, beside the last complete one)")
