@@ -69,6 +69,12 @@ SWITCHES = ("re_lower", "re_upper", "inflow_lower", "inflow_upper", "lin_lower",
 #: Sub-step ends of a step cut at the friction's reversal (the "velocity" switch), as
 #: fractions: up to 1 of the way to the root, 1 + f of the way from it to the step's end
 VEL_CUTS = (0.5, 0.75, 0.875, 1.0, 1.125, 1.25, 1.5, 2.0)
+#: rk4_kink_solve's equal sub-steps: on a stop, each turns the contact's oscillation
+#: (rate √(stop_k/M) + stop_c/2M) by at most CONTACT_THETA rad; where the friction
+#: turns (|v| < TURN_VEPS·v_eps at a step's start or plain end), TURN_SUBSTEPS of them
+CONTACT_THETA = 0.07
+TURN_VEPS = 8.0
+TURN_SUBSTEPS = 8
 
 
 def default_params() -> dict[str, Any]:
@@ -933,14 +939,23 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
       (regula falsi) iterations on the switch at the end of a sub-step of length θ·h;
       when it is the friction's reversal, the step is cut into eight sub-steps graded
       by halves toward θ from both sides (``VEL_CUTS``).
-    * Tube delay: G_v stored at grid step starts, interpolated by the cubic through
-      the four nearest (linear next to t = 0 and at the newest step). At t = τ
-      exactly (where the delayed flow jumps from 0) the last stage of a step and the
-      Illinois evaluation take it from the left (0), every other stage from the right.
+    * Equal sub-steps: a grid step that starts on an end stop or whose plain RK4 step
+      ends on one is taken as m = ceil(dt·(√(k/M) + c/2M)/CONTACT_THETA) equal
+      sub-steps (1 ≤ m ≤ 64) on the grid t + i·dt/m; one where the friction turns (a
+      Coulomb force or fric_alpha ≠ 1, and min(|v| at the start, |v| at the plain end)
+      < TURN_VEPS·v_eps) as at least TURN_SUBSTEPS. The landing instants of that step
+      fall between them: a sub-step ends at the next instant or the next grid point
+      of dt/m, whichever comes first. Each sub-step is split or cut as above.
+    * Tube delay: the valve flow G_v(t − τ) from the chamber and supply pressures of
+      t − τ and the valve law at t − τ. The pressures are stored at grid step starts
+      and interpolated by the cubic through the four nearest (linear next to t = 0
+      and at the newest step). At t = τ exactly (where the delayed flow jumps from 0)
+      the last stage of a step and the Illinois evaluation take it from the left (0),
+      every other stage from the right.
 
     Returns the dict of :func:`solve` (no ``stop_events``) with ``step_plan`` =
-    {"kink_substeps", "contact_splits", "switch_splits"}, counted as the kernel's
-    ``Trajectory.step_plan`` counts them. Slow: about 4·t_end/dt pure-Python RHS calls.
+    {"kink_substeps", "contact_splits", "switch_splits", "fine_steps"}, counted as the
+    kernel's ``Trajectory.step_plan`` counts them. Slow: about 4·t_end/dt pure-Python RHS calls.
     """
     m = _Model(p, t_end)
     n = round(t_end / dt)
@@ -956,13 +971,17 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
     y = np.array(m.y0())
     out = np.empty((m.n, n // stride + 1))
     out[:, 0] = y
-    hl: list[float] = []
-    hu: list[float] = []
-    delayed = _step_history(hl, hu, dt)
-    plan = dict(kink_substeps=0, contact_splits=0, switch_splits=0)
+    hp: list[tuple[float, float, float]] = []  # (p_L, p_U, p_s) at step starts
+    plan = dict(kink_substeps=0, contact_splits=0, switch_splits=0, fine_steps=0)
 
     def gd(tt: float, left: bool) -> tuple[float, float] | None:
-        return delayed(tt - m.tau, left) if m.delay else None
+        if not m.delay:
+            return None
+        s = tt - m.tau
+        if s < 0.0 or (left and s == 0.0):
+            return 0.0, 0.0
+        g_l, g_u, _ = m.valve_flows(s, *_cubic_history(hp, s / dt))
+        return g_l, g_u
 
     def f(tt: float, yy: np.ndarray, left: bool = False) -> np.ndarray:
         return np.array(m.f(tt, yy, gd(tt, left)))
@@ -1021,29 +1040,53 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
     j = 0
     eps = 1e-6 * dt
     s_start = switches(0.0, y)
+    rate = math.sqrt(m.stop_k / m.M) + 0.5 * m.stop_c / m.M
+    contact_m = int(min(max(math.ceil(dt * rate / CONTACT_THETA - 1e-9), 1), 64))
+    turns = m.fc > 0.0 or m.alpha != 1.0
     for i in range(n):
         t, tn = i * dt, (i + 1) * dt
         if m.delay:
-            p_s = y[4] if m.droop else m.p_sup
-            g_l, g_u, _ = m.valve_flows(t, y[2], y[3], p_s)
-            hl.append(g_l)
-            hu.append(g_u)
+            hp.append((y[2], y[3], y[4] if m.droop else m.p_sup))
         while j < len(kinks) and kinks[j] <= t + eps:
             j += 1
         k = j
         while k < len(kinks) and kinks[k] < tn - eps:
             k += 1
-        if k > j:  # sub-steps landing on each instant, each cut at a switch as a step is
+        # equal sub-steps: on a stop at the start or at the plain step's end, and where
+        # the friction turns
+        m.contact = (None, None)
+        y_plain = step(t, dt, y, tn)
+        on_stop = any(not 0.0 <= zz <= m.stroke for zz in (y[0], y_plain[0]))
+        fine = contact_m if on_stop and contact_m > 1 else 1
+        if turns and min(abs(y[1]), abs(y_plain[1])) / m.v_eps < TURN_VEPS:
+            fine = max(fine, TURN_SUBSTEPS)
+        if fine > 1:
+            plan["fine_steps"] += 1
+        if k > j or fine > 1:
+            # sub-steps landing on each instant and on the grid of dt/fine, each cut at
+            # a switch as a step is
+            ends, t0, hf = [], t, dt / fine
+            while t0 < tn:
+                tf = tn
+                if fine > 1:
+                    tf = t + (math.floor((t0 - t) / hf + 1e-6) + 1.0) * hf
+                    if tf > tn - eps:
+                        tf = tn
+                if j < len(kinks) and kinks[j] < tn - eps and kinks[j] <= tf + eps:
+                    t0 = kinks[j]
+                    j += 1
+                else:
+                    t0 = tf
+                ends.append(t0)
             t0 = t
-            for tc in [*kinks[j:k], tn]:
+            for tc in ends:
                 y_new, entered = split(t0, tc, y)
                 s_end = switches(tc, y_new)
                 if not entered and any((a > 0.0) != (b > 0.0) for a, b in zip(s_start, s_end)):
                     y_new = cut(t0, tc, y, s_start, s_end)
                     s_end = switches(tc, y_new)
                 y, s_start, t0 = y_new, s_end, tc
-            plan["kink_substeps"] += k - j + 1
-            j = k
+            plan["kink_substeps"] += len(ends)
         else:
             y_new, entered = split(t, tn, y)
             s_end = switches(tn, y_new)
@@ -1056,6 +1099,23 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
     res = _pack(m, np.arange(out.shape[1]) * sample_dt, out)
     res["step_plan"] = plan
     return res
+
+
+def _cubic_history(h: Sequence[tuple[float, ...]], u: float) -> tuple[float, ...]:
+    """The values stored at steps 0, 1, … (h) at the fractional step u ≥ 0: the cubic
+    through the steps i − 1 … i + 2, linear next to u = 0 and where i + 2 is not stored
+    yet."""
+    i = min(int(u), len(h) - 1)
+    w = u - i
+    if w == 0.0:
+        return h[i]
+    if i == 0 or i + 2 >= len(h):
+        if i + 1 < len(h):
+            return tuple(a * (1.0 - w) + b * w for a, b in zip(h[i], h[i + 1]))
+        return h[i]
+    wm, wp, w2 = w - 1.0, w + 1.0, w - 2.0
+    c = (-w * wm * w2 / 6.0, wp * wm * w2 / 2.0, -wp * w * w2 / 2.0, wp * w * wm / 6.0)
+    return tuple(sum(ci * h[i - 1 + k][q] for k, ci in enumerate(c)) for q in range(len(h[i])))
 
 
 def _first_root(s0: Sequence[float], s1: Sequence[float]) -> tuple[int, float]:

@@ -64,6 +64,7 @@ py::dict run_batch(const Params2D& params, double dt, long sample_every, const L
     out["n_substeps"] = to_numpy(std::move(res.n_substeps));
     out["n_contact_splits"] = to_numpy(std::move(res.n_contact_splits));
     out["n_switch_splits"] = to_numpy(std::move(res.n_switch_splits));
+    out["n_fine_steps"] = to_numpy(std::move(res.n_fine_steps));
     return out;
 }
 

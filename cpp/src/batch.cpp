@@ -174,12 +174,14 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     res.n_substeps.assign(n, 0);
     res.n_contact_splits.assign(n, 0);
     res.n_switch_splits.assign(n, 0);
+    res.n_fine_steps.assign(n, 0);
     for (long i = 0; i < n; ++i) {
         res.status[i] = sinks[i].status;
         res.fail_time[i] = sinks[i].fail_time;
         res.n_substeps[i] = sinks[i].n_substeps;
         res.n_contact_splits[i] = sinks[i].n_contact_splits;
         res.n_switch_splits[i] = sinks[i].n_switch_splits;
+        res.n_fine_steps[i] = sinks[i].n_fine_steps;
         res.message[i] = sinks[i].message;
         res.event_offset[i] = static_cast<long>(res.events.size());
         res.events.insert(res.events.end(), sinks[i].events.begin(), sinks[i].events.end());

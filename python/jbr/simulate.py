@@ -151,7 +151,9 @@ class Trajectory:
     #: ``step_plan`` = {"plan" ("kinks" or "grid", see :func:`simulate_batch`), "dt",
     #: "grid_steps", "kink_substeps" (sub-steps of the steps cut
     #: at the valve law's known kinks, MODEL.md §7), "contact_splits" (steps split at a
-    #: stop entry), "switch_splits" (steps cut where a switch of the RHS changes sign)};
+    #: stop entry), "switch_splits" (steps cut where a switch of the RHS changes sign),
+    #: "fine_steps" (grid steps taken as equal sub-steps: on an end stop, and where the
+    #: friction turns)};
     #: ``status`` 0 ok, 1 numerical blow-up (simulated runs only).
     n_steps: int = 0
     step_plan: dict | None = None
@@ -491,7 +493,8 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
         plan = {"plan": step_plan, "dt": dt, "grid_steps": n_grid,
                 "kink_substeps": int(raw["n_substeps"][i]),
                 "contact_splits": int(raw["n_contact_splits"][i]),
-                "switch_splits": int(raw["n_switch_splits"][i])}
+                "switch_splits": int(raw["n_switch_splits"][i]),
+                "fine_steps": int(raw["n_fine_steps"][i])}
         droop = p.supply_volume > 0 and p.supply_area > 0
         runs.append(Trajectory(
             t=ch["t"], z=ch["z"], v=ch["v"], a=ch["a"], p_lower=ch["p_lower"],

@@ -40,6 +40,7 @@ struct BatchResult {
     std::vector<long> n_substeps;        // per run: sub-steps landing on valve kinks
     std::vector<long> n_contact_splits;  // per run: steps split at a stop entry
     std::vector<long> n_switch_splits;   // per run: steps cut at a switch of the RHS
+    std::vector<long> n_fine_steps;      // per run: grid steps taken as equal sub-steps
 };
 
 // Validates the spec (std::invalid_argument) and allocates the result.

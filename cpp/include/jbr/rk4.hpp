@@ -42,6 +42,7 @@ struct RunSink {
     long n_substeps = 0;        // sub-steps of steps cut at valve kinks (§7 step plan)
     long n_contact_splits = 0;  // (sub-)steps split at a stop entry
     long n_switch_splits = 0;   // steps cut where a switch of the RHS changes sign
+    long n_fine_steps = 0;      // grid steps taken as equal sub-steps (contact, friction turn)
 };
 
 // Illinois iterations locating the tube's Re = 2300 switch inside a step (rk4.hpp).
@@ -64,8 +65,22 @@ class BlockIntegrator {
             c_.set(l, *runs[l]);
             const RunConst& r = *runs[l];
             spool_[l] = Spool(r.period, r.duty, r.dead, r.travel, r.spool_time);
+            // the valve law at t − τ: the same spool, its command edges τ later
+            dspool_[l] = Spool(r.period, r.duty, r.dead + r.tau, r.travel, r.spool_time);
         }
         c_.finalise();
+        // §7 contact sub-steps: while a lane's piston is on a stop, the stop's spring and
+        // damper (rate ≈ √(k/M) + c/2M, 1.1e4 rad/s on the default rig) are far stiffer than
+        // the free motion, and a grid step resolves them poorly (at dt = 2e-4, 2.2 rad per
+        // step: 1.4 µm in z over 13 cycles of the default rig, 0.26 µm with sub-steps). A
+        // step that starts on a stop or ends on one is taken as m equal sub-steps, m chosen
+        // so that each turns the contact's oscillation by at most kContactTheta radians.
+        for (int l = 0; l < W; ++l) {
+            const RunConst& r = *runs[l];
+            const double rate = std::sqrt(r.stop_k * r.inv_m) + 0.5 * r.stop_c * r.inv_m;
+            const double m = std::ceil(dt_ * rate / kContactTheta - 1e-9);
+            contact_m_[l] = land_kinks_ ? static_cast<int>(std::clamp(m, 1.0, 64.0)) : 1;
+        }
         // lanes with the same command timing and valve geometry share one valve law
         for (int l = 0; l < W; ++l) {
             leader_[l] = l;
@@ -104,8 +119,9 @@ class BlockIntegrator {
         }
         if (c_.any_delay) {
             const double tau_max = c_.tau.maxCoeff();
-            hl_.reset(static_cast<int>(std::ceil(tau_max / dt_)) + 5);  // + the cubic's reach
-            hu_.reset(hl_.cap);
+            hpl_.reset(static_cast<int>(std::ceil(tau_max / dt_)) + 5);  // + the cubic's reach
+            hpu_.reset(hpl_.cap);
+            hps_.reset(hpl_.cap);
         }
         // the step's start and end: the valve, the RHS (the end's is the next step's first
         // stage) and its switches; swapped, not copied, from step to step
@@ -131,8 +147,10 @@ class BlockIntegrator {
             const double t = static_cast<double>(n) * dt_;
             if (c_.any_delay) {
                 for (int l = 0; l < W; ++l) {
-                    hl_.store(n, l, k1.gvl[l]);
-                    hu_.store(n, l, k1.gvu[l]);
+                    dspool_[l].at(t);  // the step's queries are at t or later
+                    hpl_.store(n, l, y[S_PL][l]);
+                    hpu_.store(n, l, y[S_PU][l]);
+                    hps_.store(n, l, y[S_PS][l]);
                 }
             }
             if (n % every_ == 0) record(n / every_, t, y, k1, v0, alive);
@@ -150,7 +168,21 @@ class BlockIntegrator {
             for (int l = 0; l < W; ++l) {
                 RunKinks& ks = kinks_[l];
                 while (ks.peek() <= t + eps) ks.pop();
-                kinked[l] = alive[l] && ks.peek() < tn - eps;
+                // in contact at the step's start, or entering a stop by its plain end
+                const double z0 = y[S_Z][l], z1 = yt[S_Z][l], top = c_.stroke[l];
+                const bool contact = z0 < 0.0 || z0 > top || z1 < 0.0 || z1 > top;
+                fine_[l] = contact && contact_m_[l] > 1 ? contact_m_[l] : 1;
+                // the friction's turn (|v| within a few v_eps, where tanh(v/v_eps) turns)
+                // outlasts the step in which v crosses 0, which split_switches grades
+                // toward the crossing: the steps it spans are taken as sub-steps too (at
+                // dt = 2e-4 a crossing at 0.975 of its step left the rest of the turn to
+                // one plain step: coulomb_friction 3.1 µm in z over 13 cycles, 0.24 µm)
+                const bool turns = c_.fc[l] > 0.0 || c_.alpha_is_one[l] == 0.0;
+                if (land_kinks_ && turns &&
+                    std::min(std::abs(y[S_V][l]), std::abs(yt[S_V][l])) * c_.inv_veps[l] < kTurnVeps)
+                    fine_[l] = std::max(fine_[l], kTurnSubsteps);
+                if (fine_[l] > 1 && alive[l] && sinks_[l]) ++sinks_[l]->n_fine_steps;
+                kinked[l] = alive[l] && (ks.peek() < tn - eps || fine_[l] > 1);
                 plain[l] = alive[l] && !kinked[l];
                 any_kink = any_kink || kinked[l];
             }
@@ -453,10 +485,20 @@ class BlockIntegrator {
             Vec<W> t1 = Vec<W>::Constant(tn);
             for (int l = 0; l < W; ++l) {
                 if (!todo[l]) continue;
+                // the next equal sub-step's end (fine_), on the step's grid of dt / m
+                double tf = tn;
+                if (fine_[l] > 1) {
+                    const double hf = dt_ / fine_[l];
+                    const double k = std::floor((t0[l] - t) / hf + 1e-6) + 1.0;
+                    tf = t + k * hf;
+                    if (tf > tn - eps) tf = tn;
+                }
                 RunKinks& ks = kinks_[l];  // the kinks inside the step are used up here
-                if (ks.peek() < tn - eps) {
+                if (ks.peek() < tn - eps && ks.peek() <= tf + eps) {
                     t1[l] = ks.peek();
                     ks.pop();
+                } else {
+                    t1[l] = tf;
                 }
             }
             // lanes already done take a dummy full step that is thrown away
@@ -598,12 +640,38 @@ class BlockIntegrator {
     // flow of t = 0 after; a step lands there): a stage at the end of a step takes the
     // value from the left (kLeft), every other stage from the right.
     static constexpr bool kLeft = true;
-    void delayed_lanes(const Vec<W>& t, Vec<W>& gdl, Vec<W>& gdu, bool left = false) const {
+    void delayed_lanes(const Vec<W>& t, Vec<W>& gdl, Vec<W>& gdu, bool left = false) {
         if (!c_.any_delay) return;
+        // §8 tube delay: G_v(t − τ), the valve flow of t − τ, from the pressures of t − τ
+        // (StateHistory) and the valve law at t − τ (dspool_); 0 before t = τ. Lanes
+        // without the delay (their value is not used) see a closed valve.
+        std::array<Vec<W>, 3> p;  // p_L, p_U, p_s at t − τ
+        ValveLanes<W> v;
+        std::array<bool, W> on{};
         for (int l = 0; l < W; ++l) {
-            gdl[l] = hl_.at(l, t[l], c_.tau[l], dt_, left);
-            gdu[l] = hu_.at(l, t[l], c_.tau[l], dt_, left);
+            const double tq = t[l] - c_.tau[l];
+            on[l] = c_.delay[l] != 0.0 && tq >= 0.0 && !(left && tq == 0.0);
+            if (!on[l]) {
+                p[0][l] = p[1][l] = p[2][l] = c_.p_atm[l];
+                set_valve_lane(v, l, 0.0, ValveState{});
+                continue;
+            }
+            p[0][l] = hpl_.at(l, t[l], c_.tau[l], dt_);
+            p[1][l] = hpu_.at(l, t[l], c_.tau[l], dt_);
+            p[2][l] = hps_.at(l, t[l], c_.tau[l], dt_);
+            Spool sp = dspool_[l];  // a copy: the stages of a step go back and forth
+            const double x = sp.at(t[l]);
+            if (!(x == dlast_x_[l]) || !dcached_[l]) {
+                dlast_state_[l] = valve_state(x, runs_[l]->valve);
+                dlast_x_[l] = x;
+                dcached_[l] = true;
+            }
+            set_valve_lane(v, l, x, dlast_state_[l]);
         }
+        valve_flows<W>(c_, p[0], p[1], p[2], p[0].inverse(), p[1].inverse(), p[2].inverse(), v,
+                       gdl, gdu);
+        for (int l = 0; l < W; ++l)
+            if (!on[l]) gdl[l] = gdu[l] = 0.0;
     }
 
     void fail(int l, double t, const std::array<Vec<W>, kNumStates>& y_ok,
@@ -686,8 +754,19 @@ class BlockIntegrator {
     std::array<double, W> last_x_{};
     std::array<bool, W> cached_{};
     std::array<ValveState, W> last_state_{};
-    FlowHistory<W> hl_, hu_;
+    // §8 tube delay: the pressures' history, the valve law at t − τ (advanced to each
+    // step's start) and its last state (cached while the delayed spool rests)
+    StateHistory<W> hpl_, hpu_, hps_;
+    std::array<Spool, W> dspool_{};
+    std::array<double, W> dlast_x_{};
+    std::array<bool, W> dcached_{};
+    std::array<ValveState, W> dlast_state_{};
     std::array<RunKinks, W> kinks_{};  // instants known in advance per lane, s
+    static constexpr double kContactTheta = 0.07;  // rad per contact sub-step
+    static constexpr double kTurnVeps = 8.0;       // |v|/v_eps below which friction turns
+    static constexpr int kTurnSubsteps = 8;        // sub-steps of a step where it turns
+    std::array<int, W> contact_m_{};  // sub-steps per grid step in contact, per lane
+    std::array<int, W> fine_{};       // this step's: contact_m_ in contact, else 1
     bool land_kinks_;  // the §7 step plan; false: the plain grid (stop entries still split)
     std::array<int, W> leader_{};  // first lane with the same valve law
 };

@@ -36,14 +36,17 @@ inline Vec<W> attenuate(const Vec<W>& g, const Vec<W>& inv_p, const Vec<W>& ka, 
     return vexp<W>(-(rt * ka) * inv_p) * g;
 }
 
-// History of the valve flow G_v at step starts, per lane, in a ring buffer; read back
-// at t − τ, 0 before t = 0. Between steps it is interpolated by the cubic through the
-// four nearest stored steps (linear next to t = 0 and where the later two are not
-// stored yet): linear interpolation's O(dt²) error, fed into the chambers all run long,
-// was the largest error of the tube_delay runs at dt = 1e-4 (1.2 µm in z over 13
-// cycles against 0.33 µm at 5e-5).
+// History of one smooth state (a chamber or the supply pressure) at step starts, per
+// lane, in a ring buffer; read back at t − τ by the tube delay of §8, which evaluates
+// the delayed valve flow G_v(t − τ) from the delayed pressures and the closed-form valve
+// at t − τ (rk4.hpp). Between steps it is interpolated by the cubic through the four
+// nearest stored steps (linear next to t = 0 and where the later two are not stored
+// yet). The pressures are smooth, so the cubic follows them to O(dt⁴); the flow itself
+// is not: near a flow reversal ψ(r) turns like √(1 − r), and a cubic through the stored
+// flow could not follow it (tube_delay at dt = 2e-4: 3.3 µm in z over 13 cycles from the
+// flow history, 0.24 µm from the pressure history; bench/RESULTS.md engine section).
 template <int W>
-struct FlowHistory {
+struct StateHistory {
     int cap = 0;
     long last = -1;           // the latest step stored
     std::vector<double> buf;  // [lane][cap]
@@ -52,15 +55,13 @@ struct FlowHistory {
         last = -1;
         buf.assign(static_cast<size_t>(cap) * W, 0.0);
     }
-    void store(long n, int lane, double g) {
-        buf[lane * cap + n % cap] = g;
+    void store(long n, int lane, double x) {
+        buf[lane * cap + n % cap] = x;
         last = std::max(last, n);
     }
-    // value at time t − tau, dt the step; requires tau ≥ dt (checked upstream). At
-    // t = tau exactly, left = true gives the limit from before (0).
-    double at(int lane, double t, double tau, double dt, bool left = false) const {
-        const double q = (t - tau) / dt;
-        if (q < 0.0 || (left && q == 0.0)) return 0.0;
+    // value at time t − tau ≥ 0, dt the step; requires tau ≥ dt (checked upstream)
+    double at(int lane, double t, double tau, double dt) const {
+        const double q = std::max((t - tau) / dt, 0.0);
         const long j = static_cast<long>(q);
         const double f = q - static_cast<double>(j);
         const double* b = &buf[lane * cap];
