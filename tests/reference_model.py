@@ -65,14 +65,18 @@ PSI = 6894.757293168361  # Pa per psi
 RE_CRIT = 2300.0  # laminar/turbulent switch of the tube resistance (§5)
 #: The state-dependent switches of the RHS, in the order ``_Model.switches`` returns.
 SWITCHES = ("re_lower", "re_upper", "inflow_lower", "inflow_upper", "lin_lower",
-            "lin_upper", "choke_lower", "choke_upper", "stop_release", "velocity")
-#: Sub-step ends of a step cut at the friction's reversal (the "velocity" switch), as
-#: fractions: up to 1 of the way to the root, 1 + f of the way from it to the step's end
+            "lin_upper", "choke_lower", "choke_upper", "reversal_lower", "reversal_upper",
+            "stop_release", "velocity")
+#: Sub-step ends of a step cut at the friction's reversal (the "velocity" switch) or a
+#: valve flow's ("reversal_*"), as fractions: up to 1 of the way to the root, 1 + f of
+#: the way from it to the step's end
 VEL_CUTS = (0.5, 0.75, 0.875, 1.0, 1.125, 1.25, 1.5, 2.0)
 #: rk4_kink_solve's equal sub-steps: on a stop, each turns the contact's oscillation
-#: (rate √(stop_k/M) + stop_c/2M) by at most CONTACT_THETA rad; where the friction
+#: (rate √(stop_k/M) + stop_c/2M) by at most CONTACT_THETA rad, and there are at least
+#: CONTACT_MIN_SUBSTEPS of them; where the friction
 #: turns (|v| < TURN_VEPS·v_eps at a step's start or plain end), TURN_SUBSTEPS of them
 CONTACT_THETA = 0.07
+CONTACT_MIN_SUBSTEPS = 4
 TURN_VEPS = 8.0
 TURN_SUBSTEPS = 8
 
@@ -300,17 +304,12 @@ class SpoolSchedule:
         i = bisect.bisect_right(self.starts, t) - 1
         return 0.0 if i < 0 else self._motion(i, t)
 
-    def kinks(self, p: Mapping[str, Any], grade: float = 0.0) -> list[float]:
+    def kinks(self, p: Mapping[str, Any]) -> list[float]:
         """Instants where the valve law of time is not smooth, sorted.
 
         Command edges, motion starts, arrivals at the ends, and the instants the spool
         crosses a Table 3-2 breakpoint or an x where the uncovered area hits one of
         its own kinks (A_seg = A_t, where the tube cap engages, and h = 2Rh).
-
-        ``grade`` > 0 (s) adds, around every such crossing, the instants
-        ±grade·2^-j, j = 1..4, that lie inside the same spool motion (after its start,
-        before its arrival and before the next motion starts): the graded landing
-        instants of ``rk4_kink_solve``.
         """
         xs = sorted(set(TABLE_BREAKS) | set(_area_kink_positions(p)))
         out = set(self.edges) | set(self.starts)
@@ -327,16 +326,7 @@ class SpoolSchedule:
                     tb = t0 + math.sqrt(2.0 * abs(xb - x0) / self.a_s)
                     if tb < t_next:
                         out.add(tb)
-                        out.update(_graded(tb, grade, t0, min(t_next, t_arr)))
         return sorted(out)
-
-
-def _graded(tb: float, grade: float, lo: float, hi: float) -> list[float]:
-    """The instants tb ± grade·2^-j, j = 1..4, strictly inside (lo, hi)."""
-    if grade <= 0.0:
-        return []
-    ds = [grade * 2.0 ** -j for j in range(1, 5)]
-    return [tb - d for d in ds if tb - d > lo] + [tb + d for d in ds if tb + d < hi]
 
 
 def _area_kink_positions(p: Mapping[str, Any]) -> list[float]:
@@ -518,7 +508,9 @@ class _Model:
         tube's Re − 2300 of the flow entering it (§5; the delayed one with §8
         tube_delay), the net inflow (§6 G⁺/G⁻, where k_in ≠ k_out), the valve pressure
         ratio r − r_lin (the linear tail, where the passage is open and r_lin < 1) and
-        r − b (choking, b = Ω or ``iso_b``, where open); the end stop's release
+        r − b (choking, b = Ω or ``iso_b``, where open) and p_ch − p_far (the valve
+        flow's reversal, where open: a step can hold the whole linear tail, r − r_lin
+        then has one sign at both ends); the end stop's release
         (§7): −k z − c v below 0, k (z − stroke) + c v above stroke, −1 off the stops;
         and v, where the friction reverses, with a Coulomb force or fric_alpha ≠ 1
         (tanh(v/v_eps) turns inside |v| ~ v_eps). A switch that cannot change sign is
@@ -532,13 +524,15 @@ class _Model:
         lm, al, rm, au = self.areas(self.sched.position(t))
         sw = [self.re_k * abs(dl) - RE_CRIT, self.re_k * abs(du) - RE_CRIT]
         sw += [g_l, g_u] if self.k_in != self.k_out else [1.0, 1.0]
-        ratios = []
+        ratios, diffs = [], []
         for mode, a, p_ch in ((lm, al, p_l), (rm, au, p_u)):
             far = p_s if mode == "in" else self.p_atm
             ratios.append(min(p_ch, far) / max(p_ch, far) if a > 0.0 else None)
+            diffs.append(p_ch - far if a > 0.0 else None)
         sw += [r - self.r_lin if r is not None and self.r_lin < 1.0 else 1.0
                for r in ratios]
         sw += [r - self.crit if r is not None else 1.0 for r in ratios]
+        sw += [d if d is not None else 1.0 for d in diffs]
         if z < 0.0:
             sw.append(-self.stop_k * z - self.stop_c * v)
         elif z > self.stroke:
@@ -918,11 +912,9 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
     file's RHS so that ``test_independent.test_same_scheme`` can compare the two to
     round-off plus the flow table of §4.3:
 
-    * Landing instants (``SpoolSchedule.kinks(p, grade=dt)`` less the command edges
-      that start no motion): every spool start and stop, every Table 3-2 breakpoint
-      and tube-cap crossing and, around each crossing, the graded instants
-      ±dt·2^-j, j = 1..4, inside the same motion; with the tube delay also τ and all
-      of those instants τ later (where G_v(t - τ) has them). A grid step holding any
+    * Landing instants (``SpoolSchedule.kinks(p)`` less the command edges that start
+      no motion): every spool start and stop, every Table 3-2 breakpoint and
+      tube-cap crossing; with the tube delay also τ and all of those instants τ later (where G_v(t - τ) has them). A grid step holding any
       (more than 1e-6·dt from its ends) is taken as RK4 sub-steps landing on each,
       each sub-step split or cut as a grid step is (below).
     * Stop entry: a (sub-)step in which z enters an end stop is redone as two
@@ -932,16 +924,16 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
       force in its later stages), or on that step if the free one does not cross.
     * Switches: a grid step or sub-step without stop entry across which one of
       the switches of the RHS (``_Model.switches``: Re − 2300, net inflow, r − r_lin,
-      r − b per chamber, the stop's release) changes sign between the step's start
+      r − b, p_ch − p_far per chamber, the stop's release) changes sign between the step's start
       and end is redone as two sub-steps cut at the smallest linear root
       θ = s0/(s0 - s1) over the switches that changed, clamped to [1e-6, 1 - 1e-6].
       When that switch is a Re one (φ jumps there), θ is refined by 3 Illinois
       (regula falsi) iterations on the switch at the end of a sub-step of length θ·h;
-      when it is the friction's reversal, the step is cut into eight sub-steps graded
-      by halves toward θ from both sides (``VEL_CUTS``).
+      when it is the friction's reversal or a valve flow's, the step is cut into eight
+      sub-steps graded by halves toward θ from both sides (``VEL_CUTS``).
     * Equal sub-steps: a grid step that starts on an end stop or whose plain RK4 step
-      ends on one is taken as m = ceil(dt·(√(k/M) + c/2M)/CONTACT_THETA) equal
-      sub-steps (1 ≤ m ≤ 64) on the grid t + i·dt/m; one where the friction turns (a
+      ends on one is taken as m = max(ceil(dt·(√(k/M) + c/2M)/CONTACT_THETA),
+      CONTACT_MIN_SUBSTEPS) equal sub-steps (m ≤ 64) on the grid t + i·dt/m; one where the friction turns (a
       Coulomb force or fric_alpha ≠ 1, and min(|v| at the start, |v| at the plain end)
       < TURN_VEPS·v_eps) as at least TURN_SUBSTEPS. The landing instants of that step
       fall between them: a sub-step ends at the next instant or the next grid point
@@ -963,7 +955,7 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
     if abs(stride * dt - sample_dt) > 1e-12 or n % stride:
         raise ValueError("sample_dt must be a multiple of dt and divide t_end")
     starts, edges = set(m.sched.starts), set(m.sched.edges)
-    motion = [k for k in m.sched.kinks(p, grade=dt) if not (k in edges and k not in starts)]
+    motion = [k for k in m.sched.kinks(p) if not (k in edges and k not in starts)]
     instants = set(motion)
     if m.delay:
         instants |= {k + m.tau for k in motion} | {m.tau}
@@ -1022,11 +1014,12 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
         """The step redone as two sub-steps cut where its first switch changes sign."""
         plan["switch_splits"] += 1
         h = t1 - t0
-        which, th = _first_root(s0, s1)
+        which, th = _first_root(s0, s1, m.r_lin < 1.0)
         if SWITCHES[which].startswith("re_"):
             th = _illinois(th, s0[which], s1[which], lambda u: switches(
                 t0 + u * h, step(t0, u * h, y0, t0 + u * h), left=True)[which])
-        if SWITCHES[which] == "velocity":  # graded by halves toward the reversal
+        if SWITCHES[which] in ("velocity", "reversal_lower", "reversal_upper"):
+            # graded by halves toward the reversal
             ends = [th * c if c <= 1.0 else th + (1.0 - th) * (c - 1.0) for c in VEL_CUTS]
         else:
             ends = [th, 1.0]
@@ -1041,7 +1034,8 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
     eps = 1e-6 * dt
     s_start = switches(0.0, y)
     rate = math.sqrt(m.stop_k / m.M) + 0.5 * m.stop_c / m.M
-    contact_m = int(min(max(math.ceil(dt * rate / CONTACT_THETA - 1e-9), 1), 64))
+    contact_m = int(min(max(math.ceil(dt * rate / CONTACT_THETA - 1e-9),
+                            CONTACT_MIN_SUBSTEPS), 64))
     turns = m.fc > 0.0 or m.alpha != 1.0
     for i in range(n):
         t, tn = i * dt, (i + 1) * dt
@@ -1082,7 +1076,7 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
             for tc in ends:
                 y_new, entered = split(t0, tc, y)
                 s_end = switches(tc, y_new)
-                if not entered and any((a > 0.0) != (b > 0.0) for a, b in zip(s_start, s_end)):
+                if not entered and _changed(s_start, s_end, m.r_lin < 1.0):
                     y_new = cut(t0, tc, y, s_start, s_end)
                     s_end = switches(tc, y_new)
                 y, s_start, t0 = y_new, s_end, tc
@@ -1090,7 +1084,7 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
         else:
             y_new, entered = split(t, tn, y)
             s_end = switches(tn, y_new)
-            if not entered and any((a > 0.0) != (b > 0.0) for a, b in zip(s_start, s_end)):
+            if not entered and _changed(s_start, s_end, m.r_lin < 1.0):
                 y_new = cut(t, tn, y, s_start, s_end)
                 s_end = switches(tn, y_new)
             y, s_start = y_new, s_end
@@ -1118,11 +1112,44 @@ def _cubic_history(h: Sequence[tuple[float, ...]], u: float) -> tuple[float, ...
     return tuple(sum(ci * h[i - 1 + k][q] for k, ci in enumerate(c)) for q in range(len(h[i])))
 
 
-def _first_root(s0: Sequence[float], s1: Sequence[float]) -> tuple[int, float]:
-    """The switch that changes sign first along a step (linear in between) and its
-    root as a fraction of the step, clamped to [1e-6, 1 - 1e-6]."""
-    roots = [(a / (a - b), i) for i, (a, b) in enumerate(zip(s0, s1))
-             if (a > 0.0) != (b > 0.0)]
+def _changed(s0: Sequence[float], s1: Sequence[float], tail: bool) -> list[int]:
+    """The switches that count as changed across a step (SWITCHES order): those whose
+    sign differs at its ends; the valve's (r − r_lin, r − b, p_ch − p_far) only with
+    the passage open at both ends (r − b < 1: a passage opens or closes at an instant
+    known in advance, not at a switch); a valve flow's reversal only if, with a linear
+    tail (``tail``), not both ends are inside it (r > r_lin: the flow is linear in
+    p_ch − p_far there, smooth through its reversal). Where a reversal counts, the
+    same side's r − r_lin does not. The net inflow's sign (k_in ↔ k_out) counts only
+    where it is nonzero at both ends (it is exactly 0 while the passage is closed and
+    no leak flows; a passage opens at an instant landed on, and which side of it that
+    instant falls on is rounding)."""
+    out = []
+    for i, (a, b) in enumerate(zip(s0, s1)):
+        if (a > 0.0) == (b > 0.0):
+            continue
+        kind, _, side = SWITCHES[i].rpartition("_")
+        if kind in ("inflow", "lin", "choke", "reversal"):
+            lin, choke = SWITCHES.index("lin_" + side), SWITCHES.index("choke_" + side)
+            rev = SWITCHES.index("reversal_" + side)
+            open0, open1 = s0[choke] < 1.0, s1[choke] < 1.0
+            if kind == "inflow":
+                if a != 0.0 and b != 0.0:
+                    out.append(i)
+                continue
+            if not (open0 and open1):
+                continue
+            in_tail = tail and s0[lin] > 0.0 and s1[lin] > 0.0
+            reversal = (s0[rev] > 0.0) != (s1[rev] > 0.0) and not in_tail
+            if (kind == "reversal" and not reversal) or (kind == "lin" and reversal):
+                continue
+        out.append(i)
+    return out
+
+
+def _first_root(s0: Sequence[float], s1: Sequence[float], tail: bool) -> tuple[int, float]:
+    """The switch that changes sign first along a step (linear in between; _changed)
+    and its root as a fraction of the step, clamped to [1e-6, 1 - 1e-6]."""
+    roots = [(s0[i] / (s0[i] - s1[i]), i) for i in _changed(s0, s1, tail)]
     frac, which = min(roots)
     return which, min(max(frac, 1e-6), 1.0 - 1e-6)
 

@@ -1,6 +1,8 @@
 """Batch mode: results independent of thread count, batch size and order; per-run
 failures reported without touching the other runs."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -150,21 +152,39 @@ def test_trajectory_reports_dt_and_step_plan():
     assert tr.dt == DEFAULT_DT and tr.status == 0
     plan = tr.step_plan
     assert set(plan) == {"plan", "dt", "grid_steps", "kink_substeps", "contact_splits",
-                         "switch_splits"}
+                         "switch_splits", "fine_steps"}
     assert plan["plan"] == "kinks"
     assert plan["dt"] == DEFAULT_DT
     assert plan["grid_steps"] == tr.n_steps == (len(tr.t) - 1) * round(tr.sample_dt / DEFAULT_DT)
     # the valve law's kinks: two spool motions per cycle, each with its start, stop and
-    # ~10 breakpoint and tube-cap crossings (73 instants in these 3 cycles). Around
-    # every crossing the steps are graded (±dt/2 .. dt/16, 8 more instants): measured
-    # 682 sub-steps; landing on the kinks alone would give about 2 per instant
+    # ~10 breakpoint and tube-cap crossings (73 instants in these 3 cycles)
     n_kinks = len(jbr._core.valve_kink_times(pack_params([tr.params]), tr.t[-1]))
     assert n_kinks > 6 * 10
-    assert plan["kink_substeps"] > 5 * n_kinks
+    # equal sub-steps while the piston is on a stop: m = max(4, ceil(dt·rate/0.07)), rate =
+    # √(k/M) + c/2M; the grid steps that start or end on a stop, counted from the
+    # samples (1 ms apart), within a sample's worth of steps per contact phase
+    p = tr.params
+    mass = p.m_piston + p.m_load
+    rate = math.sqrt(p.stop_k / mass) + p.stop_c / (2 * mass)
+    m = max(4, math.ceil(DEFAULT_DT * rate / 0.07 - 1e-9))
+    assert m >= 2
+    on_stop = int(np.count_nonzero((tr.z < 0) | (tr.z > p.stroke)))
+    per_sample = round(tr.sample_dt / DEFAULT_DT)
+    n_phases = int(np.count_nonzero(np.diff(((tr.z < 0) | (tr.z > p.stroke)).astype(int)) == 1))
+    assert abs(plan["fine_steps"] - on_stop * per_sample) <= (n_phases + 1) * per_sample
+    # every one of those steps is m sub-steps, and every kink adds one more: measured
+    # 796 = 4 x 166 + 132
+    assert plan["kink_substeps"] >= m * plan["fine_steps"] + n_kinks // 2
     assert plan["contact_splits"] >= 1  # the first landing on the bottom stop
     # steps redone cut where a switch of the RHS changes sign (Re 2300, flow reversal,
-    # r_lin tail, choking, stop release): measured 46 in these 3 cycles
+    # r_lin tail, choking, stop release): measured 42 in these 3 cycles
     assert plan["switch_splits"] > 10
+    # where the friction turns (|v| < 8 v_eps, with a Coulomb force) steps are taken as
+    # 8 sub-steps too: about two steps per reversal, measured 21 more in these cycles
+    tc = jbr.simulate(jbr.Params(coulomb_force=15.0), n_cycles=2)
+    reversals = int(np.count_nonzero(np.diff(np.sign(tc.v[np.abs(tc.v) > 0.05])) != 0))
+    assert reversals >= 4
+    assert tc.step_plan["fine_steps"] >= plan["fine_steps"] + reversals
     ds = tr.to_xarray()
     assert ds.attrs["step_plan_dt"] == DEFAULT_DT
 

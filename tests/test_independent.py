@@ -5,33 +5,34 @@ function, ``solve_ivp`` (DOP853, rtol 1e-10) split at every kink of the valve la
 end-stop contacts located by events, the tube delay by the method of steps. Its own
 error is up to about 1e-7 m and 1 Pa (test_reference_model.py), so what these tests
 see is the kernel's error (physics mismatches plus the discretisation error of
-fixed-step RK4 at DEFAULT_DT = 1e-4 s in the kernel's step plan, MODEL.md §7) or,
+fixed-step RK4 at DEFAULT_DT = 2e-4 s in the kernel's step plan, MODEL.md §7) or,
 where that is smaller, the reference's own.
 
 Tolerances are per case, 3x the error measured at this dt (``MEASURED``; issue 12),
-printed by tests/measure_tolerances.py. Measured at DEFAULT_DT = 1e-4 on the kernel
-that also cuts steps at the friction's reversal (graded toward it) and cuts the
-sub-steps between valve kinks at the RHS switches, with the cubic tube-delay history:
-the worst are "coulomb_friction" (5.2e-7 m, 3.8 Pa; the tanh(v/v_eps) turnover at a
-reversal), "tube_delay" (4.5e-7 m, 2.4 Pa; the delayed flow read from a history
-stored at grid steps) and "8Hz-2kg", "r_lin1", "cross_leakage", "valve_dead_time"
-(1.3e-7 .. 1.6e-7 m). At the previous 5e-5 s the worst was 2.4e-7 m (Coulomb
-friction, with steps uncut at the reversal); the earlier tolerances of 0.1 mm, 500 Pa,
-50 m/s² in contact dated from before stop entries were split.
+printed by tests/measure_tolerances.py. Measured at DEFAULT_DT = 2e-4 on the kernel
+that also takes steps on an end stop, and where the friction turns, as equal
+sub-steps, cuts steps at the valve flow's reversal (graded toward it) and reads the
+tube delay's flow from a history of the pressures: the worst are "cross_leakage"
+(3.2e-7 m, 2.8 Pa) and "fric_alpha0.7", "8Hz-2kg", "r_lin1", "iso6358-leaks" (2.2e-7 ..
+2.5e-7 m). At the previous 1e-4 s (without the sub-steps and the
+reversal cut) the worst was 5.2e-7 m (Coulomb friction); at 5e-5 s before that,
+2.4e-7 m; the earlier tolerances of 0.1 mm, 500 Pa, 50 m/s² in contact dated from
+before stop entries were split.
 
 ``test_same_scheme`` is a second, much sharper check: the kernel against the same
 RK4 step plan applied to the reference RHS (reference_model.rk4_kink_solve, written
-from the plan's description: sub-steps on the valve kinks graded toward each port
-opening and on the tube delay's instants, stop entries split on the Hermite
-interpolant of a free-flight step, steps and sub-steps cut where a switch of the RHS
-changes sign, Re switches refined by Illinois, the friction's reversal graded, the
-delayed flow's cubic history and its left limit in a step's last stage). The only
-allowed difference is then the flow table of MODEL.md §4.3 (|Δψ| ≤ 1e-6·C1): measured
-≤ 2.2e-9 m, 0.0039 Pa, 5.4e-4 m/s² (``MEASURED_SAME``; the tube-delay cases among
-them, which with the linear history were 12x further apart, where Illinois landed on
-the root of a delayed flow linear in time to round-off and kernel and reference fell
-on opposite sides of φ's jump), and the step plans agree step for step
-(``test_step_plan_matches_the_reference``).
+from the plan's description: sub-steps on the valve kinks and on the tube delay's
+instants, equal sub-steps on a stop and where the friction turns, stop entries split
+on the Hermite interpolant of a free-flight step, steps and sub-steps cut where a
+switch of the RHS changes sign, Re switches refined by Illinois, the friction's and
+the valve flow's reversals graded, the delayed flow from the pressures' cubic history
+and its left limit in a step's last stage). The only allowed difference is then the
+flow table of MODEL.md §4.3 (|Δψ| ≤ 1e-6·C1): measured ≤ 2.2e-9 m, 0.0084 Pa, 5.7e-4
+m/s² (``MEASURED_SAME``), and the step plans agree step for step
+(``test_step_plan_matches_the_reference``). That needs both sides to read the switches
+alike where their sign is rounding: at a passage's opening, an instant landed on, the
+valve's switches and a net inflow of exactly 0 do not count (with them, kernel and
+reference cut one step apart in three cases and were 1e-8 m, 1e-6 m/s apart).
 
 ``test_metrics_over_13_cycles`` compares the §9 metrics (12 cycles measured from, one
 more simulated) of the kernel's default run with the same metrics of the reference's
@@ -64,54 +65,54 @@ SAMPLE_DT = 1e-3  # s
 N_CYCLES = 3
 
 #: Measured max |kernel − reference| over the N_CYCLES cycles of each case, at
-#: DEFAULT_DT = 1e-4 s in the step plan of the kernel that also cuts at the friction's
-#: reversal (graded) and cuts sub-steps between kinks at the RHS switches, with the
-#: cubic tube-delay history (tests/measure_tolerances.py prints these tables): z (m),
+#: DEFAULT_DT = 2e-4 s in the step plan of the kernel with equal sub-steps on a stop
+#: and where the friction turns, and the cut at the valve flow's reversal
+#: (tests/measure_tolerances.py prints these tables): z (m),
 #: v (m/s), chamber/supply p (Pa), a off the stops and a in stop contact (m/s²). The
 #: tolerances are 3x these (TOL_FACTOR), floored at TOL_FLOOR where the measured value
 #: is at rounding level.
 MEASURED = {
-    "default": (1.04e-07, 2.06e-05, 0.675, 0.000352, 0.0128),
-    "8Hz-2kg": (1.61e-07, 3.9e-06, 0.611, 0.000492, 4.05e-05),
-    "10psig-8kg": (3.61e-08, 2.3e-05, 0.172, 4.36e-05, 0.0138),
-    "iso6358-b0.3": (1.22e-07, 1.75e-05, 0.594, 0.00027, 0.0157),
-    "cross_leakage": (1.32e-07, 2.74e-05, 0.453, 0.000204, 0.0227),
-    "rod_leakage": (4.6e-08, 7.04e-06, 0.368, 0.000169, 0.00458),
-    "valve_dead_time": (1.3e-07, 4e-06, 0.269, 0.000114, 0.00397),
-    "coulomb_friction": (5.24e-07, 0.000266, 3.82, 0.00197, 0.199),
-    "supply_droop": (6.3e-08, 1.57e-05, 0.232, 0.000105, 0.014),
-    "tube_delay": (4.47e-07, 7.45e-05, 2.35, 0.00105, 0.053),
-    "all_effects": (1.07e-07, 1.66e-05, 0.73, 0.00198, 0.0273),
-    "duty0.65": (3.37e-08, 8.22e-07, 0.0483, 2.36e-05, 1.57e-05),
-    "18Hz-restart": (7.91e-09, 4.64e-07, 0.023, 3.14e-05, 7.24e-05),
-    "fric_alpha0.7": (1.04e-07, 3.5e-05, 0.487, 0.000256, 0.0248),
-    "r_lin1": (1.4e-07, 1.31e-05, 0.876, 0.000357, 0.0104),
-    "iso6358-leaks": (4.38e-08, 1.13e-05, 0.571, 0.000257, 0.00814),
-    "geometry": (4.53e-09, 2.18e-07, 0.0205, 1.53e-05, 1.44e-05),
-    "polytropic": (8.66e-08, 7.22e-06, 0.354, 0.000141, 0.0063),
+    "default": (1.84e-07, 0.000105, 2.29, 0.00109, 0.0745),
+    "8Hz-2kg": (2.31e-07, 6.51e-06, 0.984, 0.000802, 1.32e-06),
+    "10psig-8kg": (8.05e-08, 5.16e-05, 0.446, 8.87e-05, 0.0313),
+    "iso6358-b0.3": (1.55e-08, 5.95e-06, 0.357, 0.00017, 0.00632),
+    "cross_leakage": (3.21e-07, 0.000214, 2.75, 0.00143, 0.166),
+    "rod_leakage": (2.15e-07, 6.68e-05, 1.34, 0.000726, 0.0592),
+    "valve_dead_time": (2.14e-07, 9.91e-05, 1.94, 0.000945, 0.0708),
+    "coulomb_friction": (1.11e-07, 6.53e-05, 1, 0.000513, 0.0479),
+    "supply_droop": (7.5e-08, 2.14e-05, 0.386, 0.000204, 0.0193),
+    "tube_delay": (1.43e-07, 1.65e-05, 0.416, 0.000184, 0.0114),
+    "all_effects": (1.85e-07, 4.84e-05, 0.478, 0.00685, 0.0502),
+    "duty0.65": (4.94e-08, 1.06e-06, 0.187, 8.41e-05, 8.53e-06),
+    "18Hz-restart": (2.75e-08, 1.13e-06, 0.119, 0.000121, 4.87e-06),
+    "fric_alpha0.7": (2.48e-07, 0.000119, 1.92, 0.000916, 0.0883),
+    "r_lin1": (2.25e-07, 0.000119, 1.84, 0.000903, 0.0848),
+    "iso6358-leaks": (2.26e-07, 5.89e-05, 1.21, 0.000671, 0.0375),
+    "geometry": (2.09e-08, 8.77e-07, 0.266, 0.000189, 3.69e-06),
+    "polytropic": (7.7e-08, 5.13e-06, 0.588, 0.00026, 0.00434),
 }
 #: The same against reference_model.rk4_kink_solve (the kernel's step plan on the
 #: reference RHS), same dt and kernel: z, v, p, a. What is left is the flow table of
 #: §4.3 (|Δψ| ≤ 1e-6·C1).
 MEASURED_SAME = {
-    "default": (8.31e-10, 2.4e-08, 0.00116, 1.69e-05),
-    "8Hz-2kg": (6.95e-10, 1.75e-08, 0.00111, 8.65e-07),
-    "10psig-8kg": (5.2e-10, 3.33e-07, 0.00289, 0.000202),
-    "iso6358-b0.3": (6.16e-10, 1.68e-07, 0.00241, 0.000163),
-    "cross_leakage": (8.07e-10, 1.2e-07, 0.0016, 9.04e-05),
-    "rod_leakage": (9.17e-10, 8.38e-08, 0.00173, 7.2e-05),
-    "valve_dead_time": (8.25e-10, 3.29e-08, 0.00108, 2.73e-05),
-    "coulomb_friction": (8.05e-10, 1.66e-07, 0.00218, 0.000121),
-    "supply_droop": (7.36e-10, 7.03e-08, 0.00136, 5.96e-05),
-    "tube_delay": (1.22e-09, 7.79e-07, 0.00391, 0.000536),
-    "all_effects": (5.28e-10, 5.13e-08, 0.000721, 3.62e-05),
-    "duty0.65": (2.15e-09, 1.58e-08, 0.00157, 7.11e-07),
-    "18Hz-restart": (6.33e-11, 5.58e-09, 0.000413, 4.78e-07),
-    "fric_alpha0.7": (8.86e-10, 3.16e-08, 0.00123, 2.74e-05),
-    "r_lin1": (9.3e-10, 1.7e-08, 0.0013, 1.64e-05),
-    "iso6358-leaks": (7.73e-10, 1.55e-07, 0.00318, 0.000107),
-    "geometry": (1.03e-09, 1.75e-08, 0.00188, 1.17e-06),
-    "polytropic": (8.56e-10, 4.92e-08, 0.0012, 4.93e-05),
+    "default": (8.31e-10, 2.08e-08, 0.00114, 1.64e-05),
+    "8Hz-2kg": (6.86e-10, 1.75e-08, 0.00115, 8.94e-07),
+    "10psig-8kg": (1.49e-09, 9.5e-07, 0.00835, 0.000572),
+    "iso6358-b0.3": (6.11e-10, 1.97e-07, 0.00282, 0.00019),
+    "cross_leakage": (7.96e-10, 1.29e-07, 0.00173, 9.76e-05),
+    "rod_leakage": (9.38e-10, 8.89e-08, 0.00185, 7.66e-05),
+    "valve_dead_time": (8.31e-10, 2.19e-08, 0.00113, 1.65e-05),
+    "coulomb_friction": (7.95e-10, 1.84e-07, 0.0024, 0.000135),
+    "supply_droop": (6.65e-10, 6.51e-08, 0.00133, 6.28e-05),
+    "tube_delay": (8e-10, 4.64e-07, 0.0021, 0.000318),
+    "all_effects": (5.35e-10, 6.97e-08, 0.000724, 5.07e-05),
+    "duty0.65": (2.13e-09, 1.58e-08, 0.00155, 7.06e-07),
+    "18Hz-restart": (6.09e-11, 5.5e-09, 0.000408, 4.73e-07),
+    "fric_alpha0.7": (8.8e-10, 1.74e-08, 0.00121, 1.58e-05),
+    "r_lin1": (9.3e-10, 1.72e-08, 0.00129, 1.5e-05),
+    "iso6358-leaks": (8.04e-10, 1.66e-07, 0.00339, 0.000113),
+    "geometry": (1.04e-09, 1.78e-08, 0.0019, 1.19e-06),
+    "polytropic": (8.55e-10, 5.48e-08, 0.00119, 5.37e-05),
 }
 TOL_FACTOR = 3.0
 TOL_FLOOR = dict(z=1e-9, v=1e-6, p=0.01, a_free=1e-4, a_contact=1e-4)
@@ -314,32 +315,33 @@ def test_step_plan_matches_the_reference(name):
 
 
 #: max |Δz| (m) against the reference over the 3 cycles, step_plan="grid" at dt/4 and
-#: the default plan at dt (measured at DEFAULT_DT = 1e-4 by tests/measure_tolerances.py)
-GRID_MEASURED = {"default": (2.02e-07, 1.04e-07), "all_effects": (1.72e-06, 1.07e-07)}
+#: the default plan at dt (measured at DEFAULT_DT = 2e-4 by tests/measure_tolerances.py)
+GRID_MEASURED = {"default": (5.71e-07, 1.84e-07), "all_effects": (1.52e-05, 1.85e-07)}
 
 
 @pytest.mark.parametrize("name", list(GRID_MEASURED))
 def test_the_plain_grid_converges_and_the_step_plan_is_what_buys_the_accuracy(name):
     """step_plan="grid" is the textbook RK4 (no cut but the stop entries): it converges
     to the reference as dt shrinks, and at the default dt it is far further from it
-    than the §7 step plan (measured at 1e-4: 70x for the default rig, 124x with all
-    effects), because its steps straddle the valve law's kinks.
+    than the §7 step plan, because its steps straddle the valve law's kinks.
 
-    Monotone from DT/2 on, not from DT: at 1e-4 and 5e-5 the grid's error with all
+    Monotone from DT/4 on, not from DT: at 1e-4 and 5e-5 the grid's error with all
     effects is set by where the kinks fall between its steps (measured 1.32e-5 and
-    1.51e-5 m; then 1.72e-6 and 3.73e-7 at DT/4 and DT/8; the default rig 7.24e-6,
-    5.71e-7, 2.02e-7, 3.84e-8)."""
+    1.51e-5 m; then 1.72e-6 and 3.73e-7 at 2.5e-5 and 1.25e-5; the default rig
+    7.24e-6, 5.71e-7, 2.02e-7, 3.84e-8). The step plan at DT = 2e-4 is 1.9e-7 m off
+    in both cases."""
     p, ref = _params(name), _reference(name)
     err = {}
     for plan, dt in (("grid", DT), ("grid", DT / 2), ("grid", DT / 4), ("grid", DT / 8),
-                     ("kinks", DT)):
+                     ("grid", DT / 16), ("kinks", DT)):
         k = jbr.simulate(p, t_end=_t_end(p), dt=dt, sample_dt=SAMPLE_DT, step_plan=plan)
         assert k.step_plan["plan"] == plan
         if plan == "grid":
             assert k.step_plan["kink_substeps"] == k.step_plan["switch_splits"] == 0
+            assert k.step_plan["fine_steps"] == 0
             assert k.step_plan["contact_splits"] >= 1  # stop entries are still split
         err[plan, dt] = np.abs(k.z - ref["z"]).max()
-    assert err["grid", DT / 2] > err["grid", DT / 4] > err["grid", DT / 8]
+    assert err["grid", DT / 4] > err["grid", DT / 8] > err["grid", DT / 16]
     grid_quarter, kinks = GRID_MEASURED[name]
     assert err["grid", DT / 4] <= TOL_FACTOR * grid_quarter, err
     assert err["kinks", DT] <= TOL_FACTOR * kinks, err
@@ -389,7 +391,7 @@ def _stop_events(ev: list) -> Any:
     return StopEvents([e[0] for e in ev], [e[1] for e in ev], [_STOP_KIND[e[2]] for e in ev])
 
 
-#: §9 metrics over 12 measured-from cycles (13 simulated), kernel at DEFAULT_DT = 1e-4
+#: §9 metrics over 12 measured-from cycles (13 simulated), kernel at DEFAULT_DT = 2e-4
 #: vs the reference at rtol 1e-11, |kernel - reference| per case, measured by
 #: tests/measure_tolerances.py: a_up, a_down, a_mix (m/s²), amplitude, z_mean (m), impact speeds
 #: bottom and top (m/s), spread (m/s², the a_mix spread), air mass (relative). Impact
@@ -399,24 +401,24 @@ def _stop_events(ev: list) -> Any:
 METRIC_FIELDS = ("a_up", "a_down", "a_mix", "amplitude", "z_mean", "impact_speed_bottom",
                  "impact_speed_top", "spread")
 METRIC_MEASURED = {
-    "default": (1.22e-05, 1.19e-05, 1.19e-05, 1.75e-08, 2.37e-08, 1.06e-07, 0, 1.22e-06, 9.98e-08),
-    "8Hz-2kg": (0.000326, 4.19e-05, 4.19e-05, 6.07e-08, 4.18e-08, 1.34e-06, 0, 3.67e-06, 4.81e-07),
-    "10psig-8kg": (3.12e-09, 4.11e-08, 4.11e-08, 4.51e-13, 1.99e-14, 0, 0, 4.41e-07, 3.07e-09),
-    "iso6358-b0.3": (0.000167, 1.19e-05, 1.19e-05, 1.72e-08, 1.89e-08, 2.46e-06, 0, 1.36e-06, 1.56e-07),
-    "cross_leakage": (0.000432, 3.16e-05, 3.16e-05, 9.81e-08, 7.93e-08, 2.12e-06, 0, 2.45e-06, 1.27e-07),
-    "rod_leakage": (0.000198, 1.27e-05, 1.27e-05, 1.32e-08, 1.51e-08, 2.87e-06, 0, 1.69e-07, 2.27e-07),
-    "valve_dead_time": (0.000304, 1.4e-05, 1.4e-05, 1.78e-08, 2.14e-08, 1.39e-06, 0, 4.77e-07, 1.25e-07),
-    "coulomb_friction": (0.000389, 3.32e-05, 3.32e-05, 3.26e-08, 1.58e-09, 3.69e-06, 0, 8.62e-07, 4.57e-08),
-    "supply_droop": (0.000194, 8.89e-06, 8.89e-06, 1.35e-08, 1.57e-08, 8.98e-07, 0, 8.55e-07, 1.83e-07),
-    "tube_delay": (0.00115, 2.18e-05, 2.18e-05, 2.42e-07, 1.57e-07, 3.77e-06, 0, 5.73e-07, 3.29e-06),
-    "all_effects": (0.0012, 0.000169, 0.000169, 2.73e-07, 9.65e-08, 1.17e-05, 0, 2.02e-05, 1.6e-06),
-    "duty0.65": (3e-05, 0.00147, 0.00147, 2.32e-07, 1.02e-07, 0, 1.16e-06, 4.87e-05, 1.83e-06),
-    "18Hz-restart": (3.33e-05, 0.000128, 3.33e-05, 3.1e-09, 6.78e-09, 6.32e-07, 0, 6.69e-06, 4.69e-07),
-    "fric_alpha0.7": (0.000636, 2.23e-05, 2.23e-05, 4.16e-08, 3.66e-08, 2.54e-06, 0, 3.56e-06, 9.89e-08),
-    "r_lin1": (0.000223, 2.51e-05, 2.51e-05, 3.53e-08, 4.28e-08, 8.86e-07, 0, 1.16e-06, 5.34e-08),
-    "iso6358-leaks": (2.13e-05, 3.61e-06, 3.61e-06, 2.15e-08, 1.59e-08, 1.36e-06, 0, 5.23e-06, 3.32e-08),
-    "geometry": (9.31e-05, 2.8e-06, 2.8e-06, 1.48e-09, 5.5e-10, 6.86e-07, 0, 1.66e-06, 5.36e-08),
-    "polytropic": (0.000188, 1.82e-05, 1.82e-05, 1.43e-08, 2.3e-08, 6.81e-07, 0, 1.42e-06, 6.58e-08),
+    "default": (0.000177, 9.06e-06, 9.06e-06, 3.3e-10, 4e-09, 5.44e-07, 0, 5.92e-07, 2.9e-07),
+    "8Hz-2kg": (0.000206, 1.01e-05, 1.01e-05, 1.02e-08, 1.51e-08, 4.25e-06, 0, 4.21e-06, 8.64e-07),
+    "10psig-8kg": (7.16e-08, 3.8e-08, 3.8e-08, 2.64e-13, 5.26e-14, 0, 0, 6.73e-08, 8.46e-09),
+    "iso6358-b0.3": (3.8e-05, 5.02e-06, 5.02e-06, 1.31e-08, 8.3e-09, 3.51e-07, 0, 3.07e-07, 5.43e-07),
+    "cross_leakage": (0.000698, 8.49e-05, 8.49e-05, 9.77e-08, 6.19e-08, 6.05e-07, 0, 1.01e-06, 2.26e-07),
+    "rod_leakage": (0.00045, 9.62e-06, 9.62e-06, 2.03e-08, 8.08e-09, 6.76e-06, 0, 7.14e-07, 8.14e-08),
+    "valve_dead_time": (0.000108, 6.41e-06, 6.41e-06, 7.57e-10, 4.84e-10, 3.21e-07, 0, 1.84e-07, 5.54e-07),
+    "coulomb_friction": (0.000138, 6.03e-05, 6.03e-05, 4e-08, 2.98e-08, 2.99e-07, 0, 2.25e-06, 2.09e-08),
+    "supply_droop": (0.000176, 4.91e-06, 4.91e-06, 2.18e-09, 2.62e-09, 2.19e-06, 0, 9.45e-07, 3.1e-07),
+    "tube_delay": (2.56e-05, 1.53e-05, 1.53e-05, 3.35e-08, 2.39e-08, 2.27e-06, 0, 3.9e-06, 1.02e-06),
+    "all_effects": (0.000657, 3.8e-06, 3.8e-06, 1.77e-08, 9.57e-09, 8.33e-06, 0, 4.15e-06, 1.91e-07),
+    "duty0.65": (1.55e-05, 0.000242, 0.000242, 4.97e-08, 2.07e-08, 0, 3.28e-07, 8.71e-06, 4.77e-07),
+    "18Hz-restart": (9.09e-05, 0.000283, 9.09e-05, 3.04e-08, 5.97e-09, 1.63e-05, 0, 2.11e-05, 3.44e-07),
+    "fric_alpha0.7": (2.16e-05, 7.93e-06, 7.93e-06, 3.38e-09, 2.04e-09, 1.99e-06, 0, 4.84e-06, 5.6e-08),
+    "r_lin1": (0.000386, 5.87e-06, 5.87e-06, 1.71e-09, 5.62e-09, 2.49e-06, 0, 2.91e-06, 1.28e-07),
+    "iso6358-leaks": (0.000244, 9.94e-06, 9.94e-06, 2.52e-08, 1.24e-08, 3.51e-06, 0, 4.01e-08, 8.31e-08),
+    "geometry": (0.000121, 7.44e-06, 7.44e-06, 1.29e-08, 1.66e-09, 5.08e-06, 0, 8.89e-06, 1.47e-07),
+    "polytropic": (0.000237, 2.05e-05, 2.05e-05, 8.95e-09, 1.66e-08, 2.23e-07, 0, 1.58e-06, 3.33e-07),
 }
 METRIC_FLOOR = dict(a_up=1e-7, a_down=1e-7, a_mix=1e-7, amplitude=1e-12, z_mean=1e-12,
                     impact_speed_bottom=1e-9, impact_speed_top=1e-9, spread=1e-9,

@@ -95,7 +95,7 @@ def _make_files(d: Path) -> None:
     rig = TRUE_RIG.replace(**OP)
     n_cycles = 2
     t_end = n_cycles / OP["frequency"]
-    tr = jbr.simulate(rig, t_end=t_end + 0.01, sample_dt=1e-4)
+    tr = jbr.simulate(rig, t_end=t_end + 0.01, dt=1e-4, sample_dt=1e-4)
     t = np.arange(0.0, t_end, 1 / FPS)
     z = np.interp(t, tr.t, tr.z)
     _led_video(d / "run01.avi", BOTTOM - PX_PER_M * z)

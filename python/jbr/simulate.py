@@ -32,17 +32,18 @@ __all__ = [
 
 #: The default RK4 step, s: every function that integrates takes its ``dt`` from here.
 #: Chosen from the measured error against the independent reference (SciPy at rtol
-#: 1e-11, 13 cycles of every tests/test_independent.py case): at 1e-4 s every case is
-#: within 1 µm and 50 Pa (worst 0.72 µm, 4.8 Pa; bench/RESULTS.md, engine). The step
-#: plan (MODEL.md §7) lands on the valve law's kinks, graded toward each port opening,
-#: and cuts a step, or a sub-step between kinks, where a switch of the RHS changes sign
-#: (Re = 2300, the k_in/k_out flow reversal, the r_lin tail, choking, the stop's
-#: release, and the friction's reversal, graded toward it: with a Coulomb force
-#: tanh(v/v_eps) turns over in tens of µs) or where the piston enters a stop. Before
-#: the reversal and sub-step cuts, 1e-4 s missed in four cases (Coulomb friction 7 µm,
-#: tube delay and all effects 1.2-1.4 µm, ISO 6358 with leaks 1.5 µm) and the default
-#: was 5e-5.
-DEFAULT_DT = 1e-4
+#: 1e-11, 13 cycles of every tests/test_independent.py case): at 2e-4 s every case is
+#: within 1 µm and 50 Pa (worst 0.46 µm, 4.1 Pa; at 2.5e-4 s five cases miss, up to
+#: 1.3 µm; bench/RESULTS.md, engine). The step plan (MODEL.md §7) lands on the valve
+#: law's kinks and cuts a step, or a sub-step between kinks, where a switch of the RHS
+#: changes sign (Re = 2300, the k_in/k_out flow reversal, the r_lin tail, choking, the
+#: valve flow's reversal, the stop's release, and the friction's reversal; the two
+#: reversals graded toward them, since ψ turns as √(1 − r) and tanh(v/v_eps) turns
+#: over in tens of µs) or where the piston enters a stop. A step on an end stop is
+#: taken as equal sub-steps that resolve the contact's oscillation, and so is a step
+#: where the friction turns. The default was 1e-4 before the contact sub-steps and the
+#: flow-reversal cut (at 2e-4 then: 18.6 µm worst), 5e-5 before the switch cuts.
+DEFAULT_DT = 2e-4
 
 #: Where the kernel cuts steps (``step_plan`` of :func:`simulate_batch`): MODEL.md §7's
 #: plan, or the plain grid of dt (split only at stop entries).
@@ -149,8 +150,8 @@ class Trajectory:
     dt: float = float("nan")
     #: RK4 steps of the fixed grid (t = 0 .. last sample), and what the kernel integrated:
     #: ``step_plan`` = {"plan" ("kinks" or "grid", see :func:`simulate_batch`), "dt",
-    #: "grid_steps", "kink_substeps" (sub-steps of the steps cut
-    #: at the valve law's known kinks, MODEL.md §7), "contact_splits" (steps split at a
+    #: "grid_steps", "kink_substeps" (sub-steps of the steps cut at the valve law's known
+    #: kinks, MODEL.md §7, or taken as equal sub-steps), "contact_splits" (steps split at a
     #: stop entry), "switch_splits" (steps cut where a switch of the RHS changes sign),
     #: "fine_steps" (grid steps taken as equal sub-steps: on an end stop, and where the
     #: friction turns)};
@@ -395,9 +396,10 @@ def simulate_batch(
         bottom stop, both chambers atmospheric.
     step_plan : {"kinks", "grid"}
         ``"kinks"`` (default): MODEL.md §7's plan, steps cut at the instants known in
-        advance (valve kinks, graded toward port openings; the tube delay's instants)
-        and where a switch of the RHS changes sign. ``"grid"``: the plain grid of
-        ``dt``, split only at stop entries; RK4 then straddles every kink, so it needs a
+        advance (valve kinks; the tube delay's instants) and where a switch of the RHS
+        changes sign, and steps on an end stop or where the friction turns taken as
+        equal sub-steps. ``"grid"``: the plain grid of ``dt``, split only at stop
+        entries; RK4 then straddles every kink, so it needs a
         smaller ``dt`` for the same accuracy (for convergence studies and comparisons
         with a textbook RK4). ``Trajectory.step_plan`` records what was integrated.
 
@@ -529,7 +531,7 @@ def simulate(
         Simulated time, s; default ``(n_cycles + 1) / params.frequency``: the cycles
         the metrics take and one more, unmeasured (MODEL.md §9).
     dt : float
-        RK4 step, s (default ``DEFAULT_DT`` = 1e-4; checked against a stability
+        RK4 step, s (default ``DEFAULT_DT`` = 2e-4; checked against a stability
         estimate).
     sample_dt : float
         Output interval, s (a whole multiple of dt; default 1e-3).

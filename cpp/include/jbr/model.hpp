@@ -190,6 +190,8 @@ enum Switch : int {
     kSwLinU,     //
     kSwChokeL,   // valve r − b, lower / upper (choked ↔ subsonic)
     kSwChokeU,   //
+    kSwRevL,     // valve p_ch − p_far, lower / upper (the flow reverses: ψ turns as
+    kSwRevU,     //   √(1 − r) on both sides of the linear tail, in tens of µs)
     kSwStop,     // the stop force's clamp at 0 while in contact (leaving the stop)
     kSwVel,      // v, where friction reverses: tanh(v/v_eps) turns within |v| ~ v_eps
     kNumSwitches
@@ -208,7 +210,8 @@ struct Deriv {
 template <int W>
 inline void switches(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
                      const ValveLanes<W>& vs, const Vec<W>& gl, const Vec<W>& gu, const Vec<W>& g_l,
-                     const Vec<W>& g_u, const Vec<W>& r_l, const Vec<W>& r_u, SwitchValues<W>& sw) {
+                     const Vec<W>& g_u, const Vec<W>& r_l, const Vec<W>& r_u, const Vec<W>& d_l,
+                     const Vec<W>& d_u, SwitchValues<W>& sw) {
     // plain lane loops with selects: GCC vectorises them (Eigen's select does not)
     const Vec<W>& z = y[S_Z];
     const Vec<W>& v = y[S_V];
@@ -225,6 +228,8 @@ inline void switches(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates
         sw[kSwLinU][l] = open_u && tail ? r_u[l] - c.tab.r_lin[l] : 1.0;
         sw[kSwChokeL][l] = open_l ? r_l[l] - c.tab.b[l] : 1.0;
         sw[kSwChokeU][l] = open_u ? r_u[l] - c.tab.b[l] : 1.0;
+        sw[kSwRevL][l] = open_l ? d_l[l] : 1.0;
+        sw[kSwRevU][l] = open_u ? d_u[l] : 1.0;
         // in contact the unclamped force −k z − c v (bottom) or k (z − stroke) + c v (top)
         // is positive while the stop pushes; free flight is −1, so the entry (split
         // separately) is no sign change here and only the release is
@@ -330,7 +335,7 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
             r_l[l] = pl[l] >= far_l[l] ? far_l[l] * inv_pl[l] : pl[l] * inv_far_l[l];
             r_u[l] = pu[l] >= far_u[l] ? far_u[l] * inv_pu[l] : pu[l] * inv_far_u[l];
         }
-        switches<W>(c, y, vs, gl, gu, g_l, g_u, r_l, r_u, *sw);
+        switches<W>(c, y, vs, gl, gu, g_l, g_u, r_l, r_u, pl - far_l, pu - far_u, *sw);
     }
 }
 

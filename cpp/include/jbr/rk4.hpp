@@ -2,9 +2,10 @@
 // The spool position is a closed-form function of time (valve.hpp); the valve is
 // evaluated at t + dt/2 and t + dt once per step and cached while the spool rests.
 // The step plan: grid steps of dt, cut where the RHS has a kink or jump at an instant
-// known in advance (RunKinks: valve kinks, graded toward port openings, and the tube
-// delay's instants), where the piston enters a stop (split_contacts), and where a
-// switch of the RHS changes sign across a plain step (split_switches).
+// known in advance (RunKinks: valve kinks and the tube delay's instants), where the
+// piston enters a stop (split_contacts), and where a switch of the RHS changes sign
+// across a step (split_switches; graded toward a flow reversal or the friction's); a
+// step on an end stop, or where the friction turns, taken as equal sub-steps (fine_).
 #pragma once
 #include <algorithm>
 #include <array>
@@ -70,15 +71,19 @@ class BlockIntegrator {
         }
         c_.finalise();
         // §7 contact sub-steps: while a lane's piston is on a stop, the stop's spring and
-        // damper (rate ≈ √(k/M) + c/2M, 1.1e4 rad/s on the default rig) are far stiffer than
-        // the free motion, and a grid step resolves them poorly (at dt = 2e-4, 2.2 rad per
-        // step: 1.4 µm in z over 13 cycles of the default rig, 0.26 µm with sub-steps). A
-        // step that starts on a stop or ends on one is taken as m equal sub-steps, m chosen
-        // so that each turns the contact's oscillation by at most kContactTheta radians.
+        // damper (rate ≈ √(k/M) + c/2M, 1.3e3 rad/s on the default rig) are far stiffer
+        // than the free motion, and a grid step resolves them poorly (at dt = 2e-4, 0.26
+        // rad per step: 1.4 µm in z over 13 cycles of the default rig, 0.26 µm with
+        // sub-steps). A step that starts on a stop or ends on one is taken as m equal
+        // sub-steps, m chosen so that each turns the contact's oscillation by at most
+        // kContactTheta radians, and at least kContactMinSubsteps: the sub-step then
+        // shrinks with dt (bounded by the angle alone it would stay at θ/rate until dt
+        // fell below it, and the error would stop falling with dt).
         for (int l = 0; l < W; ++l) {
             const RunConst& r = *runs[l];
             const double rate = std::sqrt(r.stop_k * r.inv_m) + 0.5 * r.stop_c * r.inv_m;
-            const double m = std::ceil(dt_ * rate / kContactTheta - 1e-9);
+            const double m =
+                std::max(kContactMinSubsteps, std::ceil(dt_ * rate / kContactTheta - 1e-9));
             contact_m_[l] = land_kinks_ ? static_cast<int>(std::clamp(m, 1.0, 64.0)) : 1;
         }
         // lanes with the same command timing and valve geometry share one valve law
@@ -94,7 +99,7 @@ class BlockIntegrator {
         // (on the plain grid the streams stay empty: their next instant is +inf)
         for (int l = 0; l < W && land_kinks_; ++l) {
             const RunConst& r = *runs[l];
-            kinks_[l] = RunKinks(spool_[l], valve_kink_positions(r.valve, r.travel), dt_,
+            kinks_[l] = RunKinks(spool_[l], valve_kink_positions(r.valve, r.travel),
                                  r.delay != 0.0 ? r.tau : 0.0);
         }
     }
@@ -179,7 +184,8 @@ class BlockIntegrator {
                 // one plain step: coulomb_friction 3.1 µm in z over 13 cycles, 0.24 µm)
                 const bool turns = c_.fc[l] > 0.0 || c_.alpha_is_one[l] == 0.0;
                 if (land_kinks_ && turns &&
-                    std::min(std::abs(y[S_V][l]), std::abs(yt[S_V][l])) * c_.inv_veps[l] < kTurnVeps)
+                    std::min(std::abs(y[S_V][l]), std::abs(yt[S_V][l])) * c_.inv_veps[l] <
+                        kTurnVeps)
                     fine_[l] = std::max(fine_[l], kTurnSubsteps);
                 if (fine_[l] > 1 && alive[l] && sinks_[l]) ++sinks_[l]->n_fine_steps;
                 kinked[l] = alive[l] && (ks.peek() < tn - eps || fine_[l] > 1);
@@ -323,9 +329,13 @@ class BlockIntegrator {
         // one branch-free pass over the switches (GCC vectorises the lane loop); lanes
         // are visited only if any lane crossed
         std::array<double, W> hits{};
-        for (int j = 0; j < kNumSwitches; ++j)
+        for (int j = 0; j < kNumSwitches; ++j) {
+            if (valve_switch(j)) continue;
             for (int l = 0; l < W; ++l)
                 hits[l] += (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0) ? 1.0 : 0.0;
+        }
+        for (int j : {kSwGL, kSwGU, kSwLinL, kSwLinU, kSwChokeL, kSwChokeU, kSwRevL, kSwRevU})
+            for (int l = 0; l < W; ++l) hits[l] += changed(j, l, sw0, sw1) ? 1.0 : 0.0;
         double total = 0.0;
         for (int l = 0; l < W; ++l) total += hits[l];
         if (!(total > 0.0)) return false;
@@ -335,6 +345,39 @@ class BlockIntegrator {
             any = any || crossed[l];
         }
         return any;
+    }
+
+    // Whether switch j of lane l counts as changed across a step with switch values sw0,
+    // sw1 at its ends: a sign change, and for the valve's switches (r − r_lin, r − b,
+    // p_ch − p_far) only with the passage open at both ends (r − b < 1; a passage opens
+    // or closes at an instant known in advance, landed on, not at a switch). A valve
+    // flow's reversal counts only if not both ends are inside the linear tail (r >
+    // r_lin): there the flow is linear in p_ch − p_far, smooth through its reversal,
+    // and a pressure that settles in the tail (a chamber venting to atmosphere) would
+    // cross it again and again. Where a reversal counts, the same side's r − r_lin
+    // does not: the reversal's graded cut covers the tail around it. The net inflow's
+    // sign (k_in ↔ k_out) counts only where it is nonzero at both ends: it is exactly 0
+    // while the passage is closed and no leak flows, and a passage opens at an instant
+    // landed on (the side of which that instant falls on is rounding).
+    static bool valve_switch(int j) {
+        return j == kSwGL || j == kSwGU || j == kSwLinL || j == kSwLinU || j == kSwChokeL ||
+               j == kSwChokeU || j == kSwRevL || j == kSwRevU;
+    }
+    bool changed(int j, int l, const SwitchValues<W>& sw0, const SwitchValues<W>& sw1) const {
+        const bool sign = (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0);
+        if (!valve_switch(j) || !sign) return sign;
+        const bool lower = j == kSwGL || j == kSwLinL || j == kSwChokeL || j == kSwRevL;
+        const int lin = lower ? kSwLinL : kSwLinU, choke = lower ? kSwChokeL : kSwChokeU;
+        const int rev = lower ? kSwRevL : kSwRevU;
+        const bool open0 = sw0[choke][l] < 1.0, open1 = sw1[choke][l] < 1.0;
+        if (j == kSwGL || j == kSwGU) return sw0[j][l] != 0.0 && sw1[j][l] != 0.0;
+        if (!(open0 && open1)) return false;  // not open
+        const bool tail = c_.tab.r_lin[l] < 1.0;
+        const bool in_tail = tail && sw0[lin][l] > 0.0 && sw1[lin][l] > 0.0;
+        const bool reversal = (sw0[rev][l] > 0.0) != (sw1[rev][l] > 0.0) && !in_tail;
+        if (j == rev) return reversal;
+        if (j == lin) return !reversal;
+        return true;
     }
 
     // Redo the step of each crossed lane as two RK4 sub-steps cut where its first switch
@@ -356,7 +399,7 @@ class BlockIntegrator {
             double best = 2.0;
             for (int j = 0; j < kNumSwitches; ++j) {
                 const double a = sw0[j][l], b = sw1[j][l];
-                if ((a > 0.0) == (b > 0.0)) continue;
+                if (!changed(j, l, sw0, sw1)) continue;
                 const double f = a / (a - b);
                 if (f < best) {
                     best = f;
@@ -414,16 +457,21 @@ class BlockIntegrator {
                                        hi[l]);
             }
         }
-        // the sub-steps: two, cut at the instant; at the friction's reversal eight,
-        // graded by halves toward it from both sides (kVelCuts), since the turn of
-        // tanh(v/v_eps) is far shorter than a step and its derivatives are large there
+        // the sub-steps: two, cut at the instant; at the friction's reversal and at a
+        // valve flow's reversal eight, graded by halves toward it from both sides
+        // (kVelCuts): the turn of tanh(v/v_eps), and ψ's √(1 − r) on both sides of its
+        // linear tail (|1 − r| < 1 − r_lin, tens of µs), are far shorter than a step and
+        // their derivatives are large there. (A step can hold the whole tail: r − r_lin
+        // then has the same sign at both ends, and only p_ch − p_far shows the reversal.
+        // Cut there, iso6358-leaks at dt = 2e-4 went from 1.25 to 0.22 µm in z over 13
+        // cycles, cross_leakage from 0.93 to 0.32 µm.)
         std::array<std::array<double, kVelCuts.size()>, W> cuts{};
         std::array<int, W> n_cut{};
         int n_max = 0;
         for (int l = 0; l < W; ++l) {
             if (!lanes[l]) continue;
             const double a = th[l];
-            if (which[l] == kSwVel) {
+            if (which[l] == kSwVel || which[l] == kSwRevL || which[l] == kSwRevU) {
                 for (size_t k = 0; k < kVelCuts.size(); ++k)
                     cuts[l][k] =
                         kVelCuts[k] <= 1.0 ? a * kVelCuts[k] : a + (1.0 - a) * (kVelCuts[k] - 1.0);
@@ -668,8 +716,8 @@ class BlockIntegrator {
             }
             set_valve_lane(v, l, x, dlast_state_[l]);
         }
-        valve_flows<W>(c_, p[0], p[1], p[2], p[0].inverse(), p[1].inverse(), p[2].inverse(), v,
-                       gdl, gdu);
+        valve_flows<W>(c_, p[0], p[1], p[2], p[0].inverse(), p[1].inverse(), p[2].inverse(), v, gdl,
+                       gdu);
         for (int l = 0; l < W; ++l)
             if (!on[l]) gdl[l] = gdu[l] = 0.0;
     }
@@ -761,10 +809,11 @@ class BlockIntegrator {
     std::array<double, W> dlast_x_{};
     std::array<bool, W> dcached_{};
     std::array<ValveState, W> dlast_state_{};
-    std::array<RunKinks, W> kinks_{};  // instants known in advance per lane, s
-    static constexpr double kContactTheta = 0.07;  // rad per contact sub-step
-    static constexpr double kTurnVeps = 8.0;       // |v|/v_eps below which friction turns
-    static constexpr int kTurnSubsteps = 8;        // sub-steps of a step where it turns
+    std::array<RunKinks, W> kinks_{};                   // instants known in advance per lane, s
+    static constexpr double kContactTheta = 0.07;       // rad per contact sub-step, at most
+    static constexpr double kContactMinSubsteps = 4.0;  // and dt/4 at most
+    static constexpr double kTurnVeps = 8.0;            // |v|/v_eps below which friction turns
+    static constexpr int kTurnSubsteps = 8;             // sub-steps of a step where it turns
     std::array<int, W> contact_m_{};  // sub-steps per grid step in contact, per lane
     std::array<int, W> fine_{};       // this step's: contact_m_ in contact, else 1
     bool land_kinks_;  // the §7 step plan; false: the plain grid (stop entries still split)

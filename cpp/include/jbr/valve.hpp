@@ -191,14 +191,8 @@ inline std::vector<double> valve_kink_positions(const ValveGeometry& g, double t
 class KinkStream {
  public:
     KinkStream() = default;
-    // grade > 0 (the step, s): around every breakpoint crossing also the instants
-    // ±grade·2^-j, j = 1…4. Where a passage opens or closes, its segment area grows as
-    // h^1.5 (eq. 3-11), so the RHS is not smooth at the crossing itself: a full RK4 step
-    // next to it errs as dt^2.5; steps graded toward the crossing shrink that to the
-    // first sub-step's (dt/16)^2.5 (at dt = 1e-4 the default rig went from 2.1 µm to
-    // 0.16 µm over 13 cycles, bench/RESULTS.md engine section).
-    KinkStream(const Spool& proto, std::vector<double> positions, double grade = 0.0)
-        : sp_(proto), xk_(std::move(positions)), grade_(grade) {
+    KinkStream(const Spool& proto, std::vector<double> positions)
+        : sp_(proto), xk_(std::move(positions)) {
         if (!(sp_.a_s > 0.0)) k_ = -1;  // no motion law: no kinks
         refill();
     }
@@ -230,11 +224,6 @@ class KinkStream {
                 const double tb = s0 + std::sqrt(2.0 * std::abs(b - x0) / sp_.a_s);
                 if (!(tb < s1 && tb < t_stop)) continue;
                 buf_.push_back(tb);
-                for (int j = 1; grade_ > 0.0 && j <= 4; ++j) {
-                    const double d = grade_ * std::ldexp(1.0, -j);
-                    if (tb - d > s0) buf_.push_back(tb - d);
-                    if (tb + d < std::min(s1, t_stop)) buf_.push_back(tb + d);
-                }
             }
         }
         std::sort(buf_.begin(), buf_.end());
@@ -242,7 +231,6 @@ class KinkStream {
     }
     Spool sp_;
     std::vector<double> xk_;
-    double grade_ = 0.0;
     std::vector<double> buf_;
     size_t i_ = 0;
     long k_ = 0;
@@ -255,12 +243,11 @@ class KinkStream {
 class RunKinks {
  public:
     RunKinks() = default;
-    RunKinks(const Spool& proto, const std::vector<double>& xk, double grade, double tau)
-        : now_(proto, xk, grade) {
+    RunKinks(const Spool& proto, const std::vector<double>& xk, double tau) : now_(proto, xk) {
         if (tau > 0.0) {
             Spool later = proto;
             later.dead += tau;
-            late_ = KinkStream(later, xk, grade);
+            late_ = KinkStream(later, xk);
             start_ = tau;
         }
     }
