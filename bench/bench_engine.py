@@ -348,7 +348,8 @@ def issue11_timings(quick: bool) -> dict:
                     wall_s=np.median(wall), steps=res[0].n_steps,
                     kink=res[0].step_plan["kink_substeps"],
                     switch=res[0].step_plan["switch_splits"],
-                    contact=res[0].step_plan["contact_splits"])
+                    contact=res[0].step_plan["contact_splits"],
+                    fine=res[0].step_plan["fine_steps"])
     # the numba loop at dt = 2e-5, one run of the same length (CPU per run)
     B.simulate_numba(P0, n_cycles=N_CYCLES_STD + 1)  # compile
     nb = [timeit(lambda: B.simulate_numba(P0, n_cycles=N_CYCLES_STD + 1), 1)[2]
@@ -398,8 +399,9 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
         f"{DEFAULT_DT:g} s. Default rig, a "
         f"standard run = {N_CYCLES_STD}+1 cycles at {P0.frequency:g} Hz "
         f"({R['std']['steps']:,} grid steps at the default dt; {R['std']['kink']:,} sub-steps "
-        f"at valve kinks, graded toward port openings; {R['std']['switch']} steps cut where "
-        f"a switch of the RHS changes sign; {R['std']['contact']} split at stop entries). "
+        f"at valve kinks and in the {R['std']['fine']:,} steps taken as equal sub-steps on "
+        f"an end stop; {R['std']['switch']} steps cut where a switch of the RHS changes "
+        f"sign; {R['std']['contact']} split at stop entries). "
         f"Load average {load[0]:.2f} at start, "
         f"{load[1]:.2f} at end, 2 cores shared with other jobs; medians of the repeats "
         f"(best in brackets).\n")
