@@ -374,7 +374,7 @@ def simulate_batch(
         one cycle past the ``n_cycles`` whose metrics are taken, so the acceleration
         filter's edge fit never touches a measured cycle (MODEL.md §9).
     dt : float
-        RK4 step, s (default ``DEFAULT_DT`` = 1e-4; steps are cut at the valve law's
+        RK4 step, s (default ``DEFAULT_DT`` = 2e-4; steps are cut at the valve law's
         known kinks, MODEL.md §7).
     sample_dt : float
         Output interval, s; a whole multiple of ``dt`` (default 1e-3 = 1000 fps).
