@@ -243,19 +243,29 @@ inline void switches(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates
     }
 }
 
-// §5 valve flows into each chamber (kg/s) at chamber pressures pl, pu and supply pressure
-// ps, with their reciprocals given: inflow G(p_in → p_ch) = −G(p_ch → p_in), outflow
-// −G(p_ch → p_atm). Also the delayed flows G_v(t − τ) of the tube delay (rk4.hpp).
+// The pressure on the far side of each passage (the supply where it feeds from it, else
+// the atmosphere) and its reciprocal, per chamber.
+template <int W>
+struct FarSide {
+    Vec<W> l, u, inv_l, inv_u;  // Pa, 1/Pa
+};
+template <int W>
+inline FarSide<W> far_side(const BlockConst<W>& c, const ValveLanes<W>& vs, const Vec<W>& ps,
+                           const Vec<W>& inv_ps) {
+    return {vs.wl * ps + (1.0 - vs.wl) * c.p_atm, vs.wu * ps + (1.0 - vs.wu) * c.p_atm,
+            vs.wl * inv_ps + (1.0 - vs.wl) * c.inv_p_atm,
+            vs.wu * inv_ps + (1.0 - vs.wu) * c.inv_p_atm};
+}
+
+// §5 valve flows into each chamber (kg/s) at chamber pressures pl, pu, with their
+// reciprocals given: inflow G(p_in → p_ch) = −G(p_ch → p_in), outflow −G(p_ch → p_atm).
+// Also the delayed flows G_v(t − τ) of the tube delay (rk4.hpp).
 template <int W>
 inline void valve_flows(const BlockConst<W>& c, const Vec<W>& pl, const Vec<W>& pu,
-                        const Vec<W>& ps, const Vec<W>& inv_pl, const Vec<W>& inv_pu,
-                        const Vec<W>& inv_ps, const ValveLanes<W>& vs, Vec<W>& gvl, Vec<W>& gvu) {
-    const Vec<W> far_l = vs.wl * ps + (1.0 - vs.wl) * c.p_atm;
-    const Vec<W> far_u = vs.wu * ps + (1.0 - vs.wu) * c.p_atm;
-    const Vec<W> inv_far_l = vs.wl * inv_ps + (1.0 - vs.wl) * c.inv_p_atm;
-    const Vec<W> inv_far_u = vs.wu * inv_ps + (1.0 - vs.wu) * c.inv_p_atm;
-    gvl = -valve_flow_block<W>(pl, inv_pl, far_l, inv_far_l, vs.cal, c.inv_sqrt_t, c.tab);
-    gvu = -valve_flow_block<W>(pu, inv_pu, far_u, inv_far_u, vs.cau, c.inv_sqrt_t, c.tab);
+                        const Vec<W>& inv_pl, const Vec<W>& inv_pu, const FarSide<W>& far,
+                        const ValveLanes<W>& vs, Vec<W>& gvl, Vec<W>& gvu) {
+    gvl = -valve_flow_block<W>(pl, inv_pl, far.l, far.inv_l, vs.cal, c.inv_sqrt_t, c.tab);
+    gvu = -valve_flow_block<W>(pu, inv_pu, far.u, far.inv_u, vs.cau, c.inv_sqrt_t, c.tab);
 }
 
 // RHS of the model. gdl/gdu: the delayed valve flows G_v(t − τ) (used by lanes with the
@@ -277,7 +287,8 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     const Vec<W> inv_pl = pu * inv_pp, inv_pu = pl * inv_pp;
     const Vec<W> inv_ps = c.any_droop ? Vec<W>(ps.inverse()) : c.inv_p_reg;
 
-    valve_flows<W>(c, pl, pu, ps, inv_pl, inv_pu, inv_ps, vs, out.gvl, out.gvu);
+    const FarSide<W> far = far_side<W>(c, vs, ps, inv_ps);
+    valve_flows<W>(c, pl, pu, inv_pl, inv_pu, far, vs, out.gvl, out.gvu);
 
     // §5 tube attenuation, §8 tube_delay: G_ch(t) = φ·G_v(t − τ)
     Vec<W> gl = out.gvl, gu = out.gvu;
@@ -326,16 +337,12 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
     out.dy[S_Z] = v;
     out.dy[S_V] = (pl * c.a_l - pu * c.a_u - c.p_atm * c.a_r - ff + fs) * c.inv_m - kG;
     if (sw) {  // the valve's pressure ratios again, apart: the flow loop stays vectorised
-        const Vec<W> far_l = vs.wl * ps + (1.0 - vs.wl) * c.p_atm;  // as in valve_flows
-        const Vec<W> far_u = vs.wu * ps + (1.0 - vs.wu) * c.p_atm;
-        const Vec<W> inv_far_l = vs.wl * inv_ps + (1.0 - vs.wl) * c.inv_p_atm;
-        const Vec<W> inv_far_u = vs.wu * inv_ps + (1.0 - vs.wu) * c.inv_p_atm;
         Vec<W> r_l, r_u;
         for (int l = 0; l < W; ++l) {
-            r_l[l] = pl[l] >= far_l[l] ? far_l[l] * inv_pl[l] : pl[l] * inv_far_l[l];
-            r_u[l] = pu[l] >= far_u[l] ? far_u[l] * inv_pu[l] : pu[l] * inv_far_u[l];
+            r_l[l] = pl[l] >= far.l[l] ? far.l[l] * inv_pl[l] : pl[l] * far.inv_l[l];
+            r_u[l] = pu[l] >= far.u[l] ? far.u[l] * inv_pu[l] : pu[l] * far.inv_u[l];
         }
-        switches<W>(c, y, vs, gl, gu, g_l, g_u, r_l, r_u, pl - far_l, pu - far_u, *sw);
+        switches<W>(c, y, vs, gl, gu, g_l, g_u, r_l, r_u, pl - far.l, pu - far.u, *sw);
     }
 }
 

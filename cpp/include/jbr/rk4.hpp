@@ -49,6 +49,22 @@ struct RunSink {
 // Illinois iterations locating the tube's Re = 2300 switch inside a step (rk4.hpp).
 constexpr int kRefineIterations = 3;
 
+// The valve state at the last spool position asked for: valve_state is recomputed only
+// when the spool has moved (it rests most of a cycle).
+struct ValveCache {
+    double x = 0.0;
+    bool valid = false;
+    ValveState state;
+    const ValveState& at(double x_new, const ValveGeometry& g) {
+        if (!(x_new == x) || !valid) {
+            state = valve_state(x_new, g);
+            x = x_new;
+            valid = true;
+        }
+        return state;
+    }
+};
+
 template <int W>
 class BlockIntegrator {
  public:
@@ -85,6 +101,7 @@ class BlockIntegrator {
             const double m =
                 std::max(kContactMinSubsteps, std::ceil(dt_ * rate / kContactTheta - 1e-9));
             contact_m_[l] = land_kinks_ ? static_cast<int>(std::clamp(m, 1.0, 64.0)) : 1;
+            turns_[l] = land_kinks_ && (r.fc > 0.0 || r.alpha_is_one == 0.0);
         }
         // lanes with the same command timing and valve geometry share one valve law
         for (int l = 0; l < W; ++l) {
@@ -182,8 +199,7 @@ class BlockIntegrator {
                 // toward the crossing: the steps it spans are taken as sub-steps too (at
                 // dt = 2e-4 a crossing at 0.975 of its step left the rest of the turn to
                 // one plain step: coulomb_friction 3.1 µm in z over 13 cycles, 0.24 µm)
-                const bool turns = c_.fc[l] > 0.0 || c_.alpha_is_one[l] == 0.0;
-                if (land_kinks_ && turns &&
+                if (turns_[l] &&
                     std::min(std::abs(y[S_V][l]), std::abs(yt[S_V][l])) * c_.inv_veps[l] <
                         kTurnVeps)
                     fine_[l] = std::max(fine_[l], kTurnSubsteps);
@@ -334,8 +350,10 @@ class BlockIntegrator {
             for (int l = 0; l < W; ++l)
                 hits[l] += (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0) ? 1.0 : 0.0;
         }
-        for (int j : {kSwGL, kSwGU, kSwLinL, kSwLinU, kSwChokeL, kSwChokeU, kSwRevL, kSwRevU})
+        for (int j = 0; j < kNumSwitches; ++j) {
+            if (!valve_switch(j)) continue;
             for (int l = 0; l < W; ++l) hits[l] += changed(j, l, sw0, sw1) ? 1.0 : 0.0;
+        }
         double total = 0.0;
         for (int l = 0; l < W; ++l) total += hits[l];
         if (!(total > 0.0)) return false;
@@ -369,9 +387,8 @@ class BlockIntegrator {
         const bool lower = j == kSwGL || j == kSwLinL || j == kSwChokeL || j == kSwRevL;
         const int lin = lower ? kSwLinL : kSwLinU, choke = lower ? kSwChokeL : kSwChokeU;
         const int rev = lower ? kSwRevL : kSwRevU;
-        const bool open0 = sw0[choke][l] < 1.0, open1 = sw1[choke][l] < 1.0;
         if (j == kSwGL || j == kSwGU) return sw0[j][l] != 0.0 && sw1[j][l] != 0.0;
-        if (!(open0 && open1)) return false;  // not open
+        if (!(sw0[choke][l] < 1.0 && sw1[choke][l] < 1.0)) return false;  // not open
         const bool tail = c_.tab.r_lin[l] < 1.0;
         const bool in_tail = tail && sw0[lin][l] > 0.0 && sw1[lin][l] > 0.0;
         const bool reversal = (sw0[rev][l] > 0.0) != (sw1[rev][l] > 0.0) && !in_tail;
@@ -709,15 +726,10 @@ class BlockIntegrator {
             p[2][l] = hps_.at(l, t[l], c_.tau[l], dt_);
             Spool sp = dspool_[l];  // a copy: the stages of a step go back and forth
             const double x = sp.at(t[l]);
-            if (!(x == dlast_x_[l]) || !dcached_[l]) {
-                dlast_state_[l] = valve_state(x, runs_[l]->valve);
-                dlast_x_[l] = x;
-                dcached_[l] = true;
-            }
-            set_valve_lane(v, l, x, dlast_state_[l]);
+            set_valve_lane(v, l, x, dvalve_[l].at(x, runs_[l]->valve));
         }
-        valve_flows<W>(c_, p[0], p[1], p[2], p[0].inverse(), p[1].inverse(), p[2].inverse(), v, gdl,
-                       gdu);
+        const FarSide<W> far = far_side<W>(c_, v, p[2], p[2].inverse());
+        valve_flows<W>(c_, p[0], p[1], p[0].inverse(), p[1].inverse(), far, v, gdl, gdu);
         for (int l = 0; l < W; ++l)
             if (!on[l]) gdl[l] = gdu[l] = 0.0;
     }
@@ -764,12 +776,7 @@ class BlockIntegrator {
 
     void valve_lane(int l, double t, ValveLanes<W>& out) {
         const double x = spool_[l].at(t);
-        if (!(x == last_x_[l]) || !cached_[l]) {
-            last_state_[l] = valve_state(x, runs_[l]->valve);
-            last_x_[l] = x;
-            cached_[l] = true;
-        }
-        set_valve_lane(out, l, x, last_state_[l]);
+        set_valve_lane(out, l, x, valve_[l].at(x, runs_[l]->valve));
     }
 
     void record(long k, double t, const std::array<Vec<W>, kNumStates>& y, const Deriv<W>& d,
@@ -799,16 +806,12 @@ class BlockIntegrator {
     double* const* chan_;
     BlockConst<W> c_;
     std::array<Spool, W> spool_{};
-    std::array<double, W> last_x_{};
-    std::array<bool, W> cached_{};
-    std::array<ValveState, W> last_state_{};
+    std::array<ValveCache, W> valve_{};  // per lane, the valve state at t
     // §8 tube delay: the pressures' history, the valve law at t − τ (advanced to each
     // step's start) and its last state (cached while the delayed spool rests)
     StateHistory<W> hpl_, hpu_, hps_;
     std::array<Spool, W> dspool_{};
-    std::array<double, W> dlast_x_{};
-    std::array<bool, W> dcached_{};
-    std::array<ValveState, W> dlast_state_{};
+    std::array<ValveCache, W> dvalve_{};
     std::array<RunKinks, W> kinks_{};                   // instants known in advance per lane, s
     static constexpr double kContactTheta = 0.07;       // rad per contact sub-step, at most
     static constexpr double kContactMinSubsteps = 4.0;  // and dt/4 at most
@@ -816,6 +819,7 @@ class BlockIntegrator {
     static constexpr int kTurnSubsteps = 8;             // sub-steps of a step where it turns
     std::array<int, W> contact_m_{};  // sub-steps per grid step in contact, per lane
     std::array<int, W> fine_{};       // this step's: contact_m_ in contact, else 1
+    std::array<bool, W> turns_{};     // the step plan takes friction turns as sub-steps
     bool land_kinks_;  // the §7 step plan; false: the plain grid (stop entries still split)
     std::array<int, W> leader_{};  // first lane with the same valve law
 };
