@@ -37,7 +37,13 @@ target_link_libraries(_core PRIVATE Eigen3::Eigen)
 # Local builds target the host CPU (AVX2/FMA here); set JBR_PORTABLE=ON for a
 # distributable wheel. No -ffast-math: it breaks std::isfinite (blow-up detection).
 option(JBR_PORTABLE "Build for baseline x86-64 instead of the host CPU" OFF)
-target_compile_options(_core PRIVATE -O3 -fno-math-errno -fno-trapping-math)
+# -ffp-contract=off: every a*b + c rounds twice, as written, in scalar and vector code
+# alike. With contraction GCC fuses differently in a 1-, 2- or 16-lane block (measured:
+# the friction's (beta*|v| + F_c)*tanh and the piston's force sum moved dv/dt in the
+# last bit in 2-lane blocks only), and a run's result must not depend on its block's
+# width. Eigen's exp keeps its explicit FMAs. Its cost was within this machine's noise
+# in an A/B of alternating builds (single runs and 128-run batches).
+target_compile_options(_core PRIVATE -O3 -fno-math-errno -fno-trapping-math -ffp-contract=off)
 if(NOT JBR_PORTABLE)
   include(CheckCXXCompilerFlag)
   check_cxx_compiler_flag("-march=native" _jbr_has_march_native)

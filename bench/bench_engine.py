@@ -25,8 +25,9 @@ Python RHS), each first checked against ``jbr.simulate``. Everything goes to the
 Timings are wall-clock and CPU (``time.process_time``, all threads), medians and best
 of several repeats (the machine is shared). The kernel integrates blocks of
 ``jbr._core.N_WIDE_LANES`` = 16 runs while every thread still gets one, then the
-narrowest of 8, 4 or 2 lanes that still gives each thread a block; a single run is a
-2-lane block (a 1-lane one would not be bit-identical, lanes.hpp).
+narrowest of 8, 4, 2 or 1 lanes that still gives each thread a block; a single run is a
+1-lane block (its exp and log evaluated in a 2-lane packet, and the build without FMA
+contraction, so that every width gives the same bits: lanes.hpp, CMakeLists.txt).
 """
 
 from __future__ import annotations
@@ -441,7 +442,7 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
     # (2)
     b, m, c = R["single"]
     add(f"**(2) Single run** `jbr.simulate(jbr.Params())`: **{m * 1e3:.1f} ms wall** "
-        f"[{b * 1e3:.1f}], {c * 1e3:.1f} ms CPU (a 2-lane block); target ≤ {T11_SINGLE_MS:g} "
+        f"[{b * 1e3:.1f}], {c * 1e3:.1f} ms CPU (a 1-lane block); target ≤ {T11_SINGLE_MS:g} "
         f"ms: **{'met' if m * 1e3 <= T11_SINGLE_MS else 'missed'}** "
         f"({m * 1e3 / T11_SINGLE_MS:.1f}× the target). Against the numba loop (dt = "
         f"{DT_OLD:g}, `prange` batch, default threads), wall per call:\n")
@@ -499,10 +500,9 @@ def render(J: dict, N: dict, S: dict, chk: dict, acc: dict, load: tuple) -> str:
         f"{load[1]:.2f} at end on 2 cores shared with other jobs, so medians can be "
         f"far above the best.\n")
     b1, m1, b1c = J["single"]
-    add(f"**Single run** (`jbr.simulate(jbr.Params())`, one thread, one 2-lane block "
-        f"carrying 1 useful run): **{b1 * 1e3:.1f} ms** wall [{m1 * 1e3:.1f} ms], "
-        f"{b1c * 1e3:.1f} ms CPU = {s / b1c:.3g} useful steps per CPU-s "
-        f"({s * 2 / b1c:.3g} lane-steps).\n")
+    add(f"**Single run** (`jbr.simulate(jbr.Params())`, one thread, one 1-lane block): "
+        f"**{b1 * 1e3:.1f} ms** wall [{m1 * 1e3:.1f} ms], "
+        f"{b1c * 1e3:.1f} ms CPU = {s / b1c:.3g} steps per CPU-s.\n")
     add("**Batch throughput**, `jbr.simulate_batch` (Python packing and Trajectory "
         "objects included), useful RK4 steps per second per core given:\n")
     add("| runs | lanes computed | 1 thread: time | steps/s/core | per CPU-s | 2 threads: "
@@ -598,8 +598,8 @@ def render(J: dict, N: dict, S: dict, chk: dict, acc: dict, load: tuple) -> str:
     # count, so give it its best per-CPU-second figure from any of its measurements
     nb_best = max([s / nb1c] + [e["per_cpu"] for e in N["batch"].values()])
     x_head = best_cpu / nb_best
-    add(f"\nSingle run: {nb1c / b1c:.1f}× numba by CPU time (`jbr.simulate` computes 2 lanes "
-        f"for one run). Batch mode: the table's best is {best_x_cpu:.1f}× by CPU time "
+    add(f"\nSingle run: {nb1c / b1c:.1f}× numba by CPU time (`jbr.simulate` is a 1-lane "
+        f"block). Batch mode: the table's best is {best_x_cpu:.1f}× by CPU time "
         f"({best_x_wall:.1f}× by wall time), but single cells carry the noise of a shared "
         f"machine; the kernel's best batch throughput over numba's best figure from any of "
         f"its runs ({fmt_e(nb_best)} steps per CPU-s) is **{x_head:.1f}×** "

@@ -103,14 +103,16 @@ def test_empty_batch():
 
 def block_plan(n: int, threads: int) -> list[int]:
     """The kernel's block widths for ``n`` runs on ``threads`` threads (batch.cpp: wide
-    blocks while every thread still gets one, then the narrowest of 8, 4 or 2 lanes that
-    still gives each thread one block)."""
-    wide, narrow, small = jbr._core.N_WIDE_LANES, jbr._core.N_LANES, jbr._core.N_SMALL_LANES
+    blocks while every thread still gets one, then the narrowest of 8, 4, 2 or 1 lanes
+    that still gives each thread one block)."""
+    core = jbr._core
+    wide, narrow, small = core.N_WIDE_LANES, core.N_LANES, core.N_SMALL_LANES
+    pair, single = core.N_PAIR_LANES, core.N_SINGLE_LANE
     out, k = [], 0
     while k < n:
         per_thread = -(-(n - k) // threads)
         w = (wide if n - k >= wide * threads else narrow if per_thread > small
-             else small if per_thread > 2 else 2)
+             else small if per_thread > pair else pair if per_thread > single else single)
         out.append(w)
         k += w
     return out
@@ -120,12 +122,14 @@ def test_results_bit_identical_across_thread_counts():
     # 61 runs of varied parameters, effects and lengths (the kernel sorts them longest
     # first): the block plan differs between these thread counts (wide blocks but the
     # tail at 1 thread, fewer wide ones at 2 and 3, all narrow at 5 and 8; the default
-    # is the core count) and the last block is padded
+    # is the core count); at 1 thread the last block is padded, elsewhere the tail
+    # ends in 1-lane blocks
     n = 61
     t_end = list(0.06 + 0.1 * np.random.default_rng(4).random(n))
     plans = {t: block_plan(n, t) for t in (1, 2, 3, 5, 8)}
     assert len({tuple(p) for p in plans.values()}) >= 3, plans
-    assert all(sum(p) > n for p in plans.values())  # a padded last block everywhere
+    assert sum(plans[1]) > n  # a padded last block (the tails elsewhere end in 1-lane blocks)
+    assert all(1 in p for t, p in plans.items() if t > 1)
     params = varied_params(n, seed=3)
     ref = jbr.simulate_batch(params, t_end=t_end, threads=1)
     assert ref.success.all()
@@ -136,13 +140,54 @@ def test_results_bit_identical_across_thread_counts():
 
 
 def test_small_batches_use_narrow_blocks_with_the_same_bits(params64, batch64):
-    # 1-2 runs go to 2-lane blocks, 3-4 to 4-lane, then 8 and 16: every width must give a
-    # run the same bits (the tail of a batch of 5 and of 19 mixes the widths)
-    assert jbr._core.N_SMALL_LANES == 4
-    for n in (1, 2, 3, 4, 5, 19):
-        sub = jbr.simulate_batch(params64[:n], n_cycles=3, threads=1)
+    # a single run goes to a 1-lane block, 2 runs to 2-lane, 3-4 to 4-lane, then 8 and 16:
+    # every width must give a run the same bits (the tail of a batch of 5 and of 19 mixes
+    # the widths)
+    core = jbr._core
+    assert (core.N_SINGLE_LANE, core.N_PAIR_LANES, core.N_SMALL_LANES) == (1, 2, 4)
+    assert block_plan(1, 1) == [1] and block_plan(2, 2) == [1, 1] and block_plan(2, 1) == [2]
+    for n, threads in ((1, 1), (2, 1), (2, 2), (3, 1), (4, 1), (5, 1), (5, 2), (19, 1)):
+        sub = jbr.simulate_batch(params64[:n], n_cycles=3, threads=threads)
         for i in range(n):
-            assert same(sub[i], batch64[i]), f"batch of {n}: run {i} differs"
+            assert same(sub[i], batch64[i]), f"batch of {n} on {threads} threads: run {i} differs"
+
+
+def test_rhs_has_the_same_bits_at_every_block_width():
+    """The RHS and its switches, state by state, at each block width the kernel uses.
+
+    A trajectory rarely visits the states where widths could differ (the last bit of a
+    fused multiply-add, or a scalar exp against the vectorised one), so the integration
+    tests above could miss them: here 9 effect configurations × 600 states, a third of
+    them inside the friction's turn (|v| ≲ 10 v_eps, where tanh is evaluated), each lane
+    of a block holding a different state. With GCC's FMA contraction left on, the 2-lane
+    block moved dv/dt in the last bit for about 1 state in 4000 with a Coulomb force; the
+    build turns contraction off (CMakeLists.txt).
+    """
+    from jbr.simulate import pack_params
+
+    core = jbr._core
+    widths = (core.N_SINGLE_LANE, core.N_PAIR_LANES, core.N_SMALL_LANES, core.N_LANES,
+              core.N_WIDE_LANES)
+    rng = np.random.default_rng(11)
+    for k, p in enumerate(varied_params(9, seed=5)):
+        p = p.replace(coulomb_force=3.0 + k) if k % 3 == 0 else p
+        tr = jbr.simulate(p, n_cycles=2)
+        i = rng.integers(0, len(tr.t), 600)
+        ps = tr.p_supply if tr.p_supply is not None else np.full(len(tr.t), p.p_atm + p.p_feed)
+        y = np.column_stack([tr.z[i], tr.v[i], tr.p_lower[i], tr.p_upper[i], ps[i]])
+        y *= 1.0 + 1e-5 * rng.standard_normal(y.shape)
+        y[:200, 1] = 10.0 * p.v_eps * rng.standard_normal(200)
+        x = tr.spool[i]
+        g0 = core.rhs_lanes(pack_params([p]), y, x, np.zeros((len(i), 2)), 1)
+        gd = g0[:, 6:8] * rng.uniform(0.9, 1.1, (len(i), 2))  # delayed flows, for tube_delay
+        ref = core.rhs_lanes(pack_params([p]), y, x, gd, 1)
+        assert np.isfinite(ref[:, :8]).all()
+        for w in widths[1:]:
+            out = core.rhs_lanes(pack_params([p]), y, x, gd, w)
+            bad = np.nonzero(~((out == ref) | (np.isnan(out) & np.isnan(ref))).all(axis=1))[0]
+            assert len(bad) == 0, f"config {k}, width {w}: {len(bad)} states differ, first {bad[:3]}"
+    with pytest.raises(ValueError, match=r"width=3: allowed: the kernel's block widths"):
+        core.rhs_lanes(pack_params([jbr.Params()]), y[:2], x[:2], gd[:2], 3)
 
 
 def test_trajectory_reports_dt_and_step_plan():

@@ -77,6 +77,25 @@ py::array_t<double> rhs(const Params2D& params, const std::vector<double>& y, do
     return to_numpy(jbr::rhs_single(params.data(), y.data(), x, gdl, gdu));
 }
 
+// The RHS and switches of many states at one block width (tests of width independence).
+py::array_t<double> rhs_lanes(const Params2D& params, const Params2D& y, const Params2D& x,
+                              const Params2D& gd, int width) {
+    check_params(params);
+    if (params.shape(0) != 1) throw std::invalid_argument("rhs_lanes takes one parameter row");
+    const long n = static_cast<long>(y.shape(0));
+    if (y.ndim() != 2 || y.shape(1) != jbr::S_M)
+        throw std::invalid_argument("y must be (n, 5): z, v, p_lower, p_upper, p_supply");
+    if (x.ndim() != 1 || x.shape(0) != n) throw std::invalid_argument("x must be (n,)");
+    if (gd.ndim() != 2 || gd.shape(0) != n || gd.shape(1) != 2)
+        throw std::invalid_argument("gd must be (n, 2): delayed G_v lower, upper");
+    std::vector<double> out =
+        jbr::rhs_lanes(params.data(), y.data(), x.data(), gd.data(), n, width);
+    const long cols = n > 0 ? static_cast<long>(out.size()) / n : 0;
+    py::array_t<double> arr({n, cols});
+    std::copy(out.begin(), out.end(), arr.mutable_data());
+    return arr;
+}
+
 // The valve-law kink instants in [0, t_end] that the kernel lands steps on (§7).
 py::array_t<double> valve_kink_times(const Params2D& params, double t_end) {
     check_params(params);
@@ -102,6 +121,8 @@ void bind_kernel(py::module_& m) {
     m.attr("N_LANES") = jbr::kLanes;
     m.attr("N_WIDE_LANES") = jbr::kWideLanes;
     m.attr("N_SMALL_LANES") = jbr::kSmallLanes;
+    m.attr("N_PAIR_LANES") = jbr::kPairLanes;
+    m.attr("N_SINGLE_LANE") = jbr::kSingleLane;
     m.def("run_batch", &run_batch, py::arg("params"), py::arg("dt"), py::arg("sample_every"),
           py::arg("n_samples"), py::arg("threads") = 0, py::arg("y0") = py::none(),
           py::arg("land_kinks") = true,
@@ -113,6 +134,11 @@ void bind_kernel(py::module_& m) {
           py::arg("gv_lower_delayed") = 0.0, py::arg("gv_upper_delayed") = 0.0,
           "Model RHS at state y=(z, v, p_L, p_U, p_s) and spool position x (m): "
           "(dz, dv, dp_L, dp_U, dp_s, G_v lower, G_v upper, feed mass flow).");
+    m.def("rhs_lanes", &rhs_lanes, py::arg("params"), py::arg("y"), py::arg("x"), py::arg("gd"),
+          py::arg("width"),
+          "RHS of n states y (n, 5) at spool positions x (n,) with delayed valve flows gd "
+          "(n, 2), packed `width` to a kernel block: (n, 6 + 2 + switches) rows of dy, "
+          "G_v lower/upper and the step plan's switch values.");
     m.def("valve_kink_times", &valve_kink_times, py::arg("params"), py::arg("t_end"),
           "Instants (s) in [0, t_end] where the valve law has a kink; steps land on them.");
 }

@@ -111,15 +111,16 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
         int width;
     };
     std::vector<Block> blocks;
-    // Below that, the narrowest of 8, 4 or 2 lanes (lanes.hpp) that still covers the
+    // Below that, the narrowest of 8, 4, 2 or 1 lanes (lanes.hpp) that still covers the
     // remaining runs with one block per thread: small batches neither pay for 8 lanes
-    // nor leave a thread idle (5 runs on 2 threads: 4 + 2 lanes side by side).
+    // nor leave a thread idle (5 runs on 2 threads: 4 + 1 lanes side by side).
     for (long k = 0; k < n;) {
         const long left = n - k;
         const long per_thread = (left + n_threads - 1) / n_threads;
         const int w = left >= static_cast<long>(kWideLanes) * n_threads ? kWideLanes
                       : per_thread > kSmallLanes                        ? kLanes
-                      : per_thread > kSingleLane                        ? kSmallLanes
+                      : per_thread > kPairLanes                         ? kSmallLanes
+                      : per_thread > kSingleLane                        ? kPairLanes
                                                                         : kSingleLane;
         blocks.push_back({k, w});
         k += w;
@@ -156,6 +157,9 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
                     break;
                 case kSmallLanes:
                     run_block(std::integral_constant<int, kSmallLanes>{}, blocks[b]);
+                    break;
+                case kPairLanes:
+                    run_block(std::integral_constant<int, kPairLanes>{}, blocks[b]);
                     break;
                 default:
                     run_block(std::integral_constant<int, kSingleLane>{}, blocks[b]);
@@ -213,6 +217,72 @@ std::vector<double> rhs_single(const double* p, const double* y, double x, doubl
     out[S_M] = d.gvl[0];
     out[S_M + 1] = d.gvu[0];
     out[S_M + 2] = d.dy[S_M][0];
+    return out;
+}
+
+namespace {
+// rhs_lanes at one block width: states packed W to a block, one state per lane.
+template <int W>
+void rhs_lanes_w(const RunConst& rc, const FlowTable& table, const double* y, const double* x,
+                 const double* gd, long n, double* out) {
+    BlockConst<W> c;
+    for (int l = 0; l < W; ++l) c.set(l, rc);
+    c.tab.data = table.y.data();
+    c.finalise();
+    constexpr int kOut = kNumStates + 2 + kNumSwitches;
+    for (long k0 = 0; k0 < n; k0 += W) {
+        std::array<Vec<W>, kNumStates> ys;
+        ValveLanes<W> vs;
+        Vec<W> gdl, gdu;
+        for (int l = 0; l < W; ++l) {
+            const long k = std::min(k0 + l, n - 1);  // the last block padded with the last state
+            for (int s = 0; s < S_M; ++s) ys[s][l] = y[k * S_M + s];
+            ys[S_M][l] = 0.0;
+            if (rc.rt_over_vs == 0.0) ys[S_PS][l] = rc.p_reg;
+            set_valve_lane(vs, l, x[k], valve_state(x[k], rc.valve));
+            gdl[l] = gd[2 * k];
+            gdu[l] = gd[2 * k + 1];
+        }
+        Deriv<W> d;
+        SwitchValues<W> sw;
+        rhs<W>(c, ys, vs, gdl, gdu, Vec<W>::Zero(), d, &sw);
+        for (int l = 0; l < W && k0 + l < n; ++l) {
+            double* o = out + (k0 + l) * kOut;
+            for (int s = 0; s < kNumStates; ++s) o[s] = d.dy[s][l];
+            o[kNumStates] = d.gvl[l];
+            o[kNumStates + 1] = d.gvu[l];
+            for (int j = 0; j < kNumSwitches; ++j) o[kNumStates + 2 + j] = sw[j][l];
+        }
+    }
+}
+}  // namespace
+
+std::vector<double> rhs_lanes(const double* p, const double* y, const double* x, const double* gd,
+                              long n, int width) {
+    const FlowTable table = FlowTable::build(
+        p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle, p[P_r_lin], p[P_iso_b]);
+    const RunConst rc = RunConst::make(p, table, 0);
+    std::vector<double> out(static_cast<size_t>(n) * (kNumStates + 2 + kNumSwitches));
+    switch (width) {
+        case kWideLanes:
+            rhs_lanes_w<kWideLanes>(rc, table, y, x, gd, n, out.data());
+            break;
+        case kLanes:
+            rhs_lanes_w<kLanes>(rc, table, y, x, gd, n, out.data());
+            break;
+        case kSmallLanes:
+            rhs_lanes_w<kSmallLanes>(rc, table, y, x, gd, n, out.data());
+            break;
+        case kPairLanes:
+            rhs_lanes_w<kPairLanes>(rc, table, y, x, gd, n, out.data());
+            break;
+        case kSingleLane:
+            rhs_lanes_w<kSingleLane>(rc, table, y, x, gd, n, out.data());
+            break;
+        default:
+            throw std::invalid_argument("width=" + std::to_string(width) +
+                                        ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
+    }
     return out;
 }
 

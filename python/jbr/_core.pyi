@@ -11,6 +11,8 @@ EFFECT_FIELDS: tuple[str, ...]
 N_LANES: int
 N_WIDE_LANES: int
 N_SMALL_LANES: int
+N_PAIR_LANES: int
+N_SINGLE_LANE: int
 C1: float
 C2: float
 OMEGA: float
@@ -23,6 +25,9 @@ def valve_kink_times(params: npt.ArrayLike, t_end: float) -> np.ndarray: ...
 def rhs(
     params: npt.ArrayLike, y: list[float], x: float, gv_lower_delayed: float = 0.0,
     gv_upper_delayed: float = 0.0,
+) -> np.ndarray: ...
+def rhs_lanes(
+    params: npt.ArrayLike, y: npt.ArrayLike, x: npt.ArrayLike, gd: npt.ArrayLike, width: int,
 ) -> np.ndarray: ...
 def psi_exact(r: npt.ArrayLike, flow_law: str, r_lin: float, iso_b: float) -> np.ndarray: ...
 def psi_table(r: npt.ArrayLike, flow_law: str, r_lin: float, iso_b: float) -> np.ndarray: ...

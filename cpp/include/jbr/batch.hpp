@@ -54,4 +54,11 @@ void run_batch(const BatchSpec& spec, BatchResult& res);
 // chamber and the mass flow drawn from the feed (kg/s).
 std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl, double gdu);
 
+// The RHS and its switches for n states (tests), packed `width` to a block, one state per
+// lane, as the integrator evaluates them: y (n × 5, as above), spool positions x (n),
+// delayed flows gd (n × 2). Returns n rows of dy (6), G_v lower and upper, then the
+// kNumSwitches switch values. Every width must give every state the same bits.
+std::vector<double> rhs_lanes(const double* p, const double* y, const double* x, const double* gd,
+                              long n, int width);
+
 }  // namespace jbr

@@ -7,12 +7,10 @@ namespace jbr {
 
 constexpr int kLanes = 8;  // runs per block (one AVX-512 / two AVX2 registers)
 // narrow blocks for small batches, so that a single run does not pay for 8 lanes: 4
-// lanes for 3-4 runs, 2 for 1-2 runs. Not 1: Eigen evaluates a 1-lane array with the
-// scalar libm (std::exp), which rounds differently from its vectorised polynomial, and a
-// run's result must be the same bits at every block width (measured: a 1-lane block
-// moved v in the last bit near a velocity reversal; 2, 4, 8, 16 lanes agree).
+// lanes for 3-4 runs, 2 for 2 runs, 1 for a single run (per thread).
 constexpr int kSmallLanes = 4;
-constexpr int kSingleLane = 2;
+constexpr int kPairLanes = 2;
+constexpr int kSingleLane = 1;
 // runs per block in large batches: independent work hides the latency of the divisions
 // and square roots of one block's serial chain (bench/RESULTS.md, engine)
 constexpr int kWideLanes = 16;
@@ -28,6 +26,21 @@ inline Vec<W> vexp(const Vec<W>& x) {
 template <int W>
 inline Vec<W> vlog(const Vec<W>& x) {
     return x.log();
+}
+// A 1-lane array would go to the scalar libm (std::exp), which rounds differently from
+// Eigen's vectorised polynomial, and a run's result must be the same bits at every
+// block width (measured: the scalar exp moved v in the last bit near a velocity
+// reversal). The single lane is evaluated in a 2-lane packet instead (materialised:
+// indexing the expression itself would evaluate that one coefficient with std::exp).
+template <>
+inline Vec<1> vexp<1>(const Vec<1>& x) {
+    const Vec<2> e = Vec<2>::Constant(x[0]).exp();
+    return Vec<1>::Constant(e[0]);
+}
+template <>
+inline Vec<1> vlog<1>(const Vec<1>& x) {
+    const Vec<2> e = Vec<2>::Constant(x[0]).log();
+    return Vec<1>::Constant(e[0]);
 }
 
 }  // namespace jbr
