@@ -228,15 +228,21 @@ class BlockIntegrator {
             Vec<W> nonfinite = yt[0] * 0.0;
             for (int s = 1; s < kNumStates; ++s) nonfinite += yt[s] * 0.0;
             const Vec<W> p_min = yt[S_PL].min(yt[S_PU]).min(yt[S_PS]);
+            bool all_alive = true;
             for (int l = 0; l < W; ++l) {
                 if (alive[l] && !(nonfinite[l] == 0.0 && p_min[l] > 0.0)) {
                     alive[l] = false;
                     fail(l, tn, y, yt);
                 }
-                if (alive[l]) {
-                    for (int s = 0; s < kNumStates; ++s) y[s][l] = yt[s][l];
-                    any_alive = any_alive || n + 1 <= n_end[l];
-                }
+                all_alive = all_alive && alive[l];
+                any_alive = any_alive || (alive[l] && n + 1 <= n_end[l]);
+            }
+            if (all_alive) {  // the common case: whole arrays, not lane by lane
+                y = yt;
+            } else {
+                for (int l = 0; l < W; ++l)
+                    if (alive[l])
+                        for (int s = 0; s < kNumStates; ++s) y[s][l] = yt[s][l];
             }
             if (!any_alive) break;
             std::swap(v0p, vnp);
@@ -342,20 +348,36 @@ class BlockIntegrator {
     bool crossings(const std::array<bool, W>& plain, const std::array<bool, W>& entered,
                    const SwitchValues<W>& sw0, const SwitchValues<W>& sw1,
                    std::array<bool, W>& crossed) const {
-        // one branch-free pass over the switches (GCC vectorises the lane loop); lanes
-        // are visited only if any lane crossed
-        std::array<double, W> hits{};
+        // one branch-free pass over the signs of all switches (GCC vectorises the lane
+        // loop); the valve's rules (changed) need a sign change too, so they are read
+        // only for lanes where a valve switch changed sign, and lanes are visited only
+        // if any lane crossed
+        // (on raw pointers: through Eigen's operator[] GCC compared lane by lane)
+        std::array<double, W> hits{}, valve_hits{};
         for (int j = 0; j < kNumSwitches; ++j) {
-            if (valve_switch(j)) continue;
-            for (int l = 0; l < W; ++l)
-                hits[l] += (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0) ? 1.0 : 0.0;
+            const double* a = sw0[j].data();
+            const double* b = sw1[j].data();
+            double* to = valve_switch(j) ? valve_hits.data() : hits.data();
+            for (int l = 0; l < W; ++l) {
+                const double x = a[l] > 0.0 ? 1.0 : 0.0, y = b[l] > 0.0 ? 1.0 : 0.0;
+                to[l] += x != y ? 1.0 : 0.0;
+            }
         }
-        for (int j = 0; j < kNumSwitches; ++j) {
-            if (!valve_switch(j)) continue;
-            for (int l = 0; l < W; ++l) hits[l] += changed(j, l, sw0, sw1) ? 1.0 : 0.0;
+        double total = 0.0, valve_total = 0.0;
+        for (int l = 0; l < W; ++l) {
+            total += hits[l];
+            valve_total += valve_hits[l];
         }
-        double total = 0.0;
-        for (int l = 0; l < W; ++l) total += hits[l];
+        if (valve_total > 0.0) {
+            for (int l = 0; l < W; ++l) {
+                if (!(valve_hits[l] > 0.0)) continue;
+                double counted = 0.0;
+                for (int j = 0; j < kNumSwitches; ++j)
+                    if (valve_switch(j) && changed(j, l, sw0, sw1)) counted += 1.0;
+                hits[l] += counted;
+                total += counted;
+            }
+        }
         if (!(total > 0.0)) return false;
         bool any = false;
         for (int l = 0; l < W; ++l) {
