@@ -14,13 +14,13 @@ namespace jbr {
 namespace {
 
 // Index of the run's flow table in ``tables`` (one per distinct law, r_lin and critical
-// ratio), built and appended the first time it is needed.
-size_t table_index(std::vector<FlowTable>& tables, const double* p) {
+// ratio), taken from the process-wide cache the first time it is needed.
+size_t table_index(std::vector<std::shared_ptr<const FlowTable>>& tables, const double* p) {
     const FlowLaw law = p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle;
     const double b = critical_ratio(law, p[P_iso_b]);
     for (size_t k = 0; k < tables.size(); ++k)
-        if (tables[k].law == law && tables[k].r_lin == p[P_r_lin] && tables[k].b == b) return k;
-    tables.push_back(FlowTable::build(law, p[P_r_lin], p[P_iso_b]));
+        if (tables[k]->law == law && tables[k]->r_lin == p[P_r_lin] && tables[k]->b == b) return k;
+    tables.push_back(FlowTable::shared(law, p[P_r_lin], p[P_iso_b]));
     return tables.size() - 1;
 }
 
@@ -57,19 +57,19 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     const long n = spec.n_runs;
     if (n == 0) return;
     // flow tables (one per distinct law) in one flat array, then per-run constants
-    std::vector<FlowTable> tables;
+    std::vector<std::shared_ptr<const FlowTable>> tables;
     std::vector<size_t> table_of(n);
     for (long i = 0; i < n; ++i) table_of[i] = table_index(tables, spec.params + i * kNumParams);
     std::vector<double> flat;
     std::vector<int> offsets;
-    for (const FlowTable& t : tables) {
+    for (const auto& t : tables) {
         offsets.push_back(static_cast<int>(flat.size()));
-        flat.insert(flat.end(), t.y.begin(), t.y.end());
+        flat.insert(flat.end(), t->y.begin(), t->y.end());
     }
     std::vector<RunConst> consts(n);
     for (long i = 0; i < n; ++i) {
         const size_t k = table_of[i];
-        consts[i] = RunConst::make(spec.params + i * kNumParams, tables[k], offsets[k]);
+        consts[i] = RunConst::make(spec.params + i * kNumParams, *tables[k], offsets[k]);
         if (spec.y0) {
             const double* q = spec.y0 + 4 * i;
             if (!(std::isfinite(q[0]) && std::isfinite(q[1]) && q[2] > 0.0 && q[3] > 0.0 &&

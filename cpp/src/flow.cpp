@@ -1,6 +1,7 @@
 // MODEL.md §4: the exact flow laws and the table of §4.3.
 #include "jbr/flow.hpp"
 
+#include <mutex>
 #include <stdexcept>
 
 namespace jbr {
@@ -44,6 +45,20 @@ FlowTable FlowTable::build(FlowLaw law, double r_lin, double iso_b, int n) {
     t.y[n - 1] = kC1;                      // exact at the critical ratio
     for (int i = 1; i < n; ++i) t.y[i] = std::max(t.y[i], t.y[i - 1]);  // guard rounding
     t.tail_k = r_lin < 1.0 ? t.y[0] / (1.0 - r_lin) : 0.0;
+    return t;
+}
+
+std::shared_ptr<const FlowTable> FlowTable::shared(FlowLaw law, double r_lin, double iso_b) {
+    static std::mutex mutex;
+    static std::vector<std::shared_ptr<const FlowTable>> cache;  // newest last
+    constexpr size_t kKeep = 32;
+    const double b = critical_ratio(law, iso_b);
+    const std::lock_guard<std::mutex> lock(mutex);
+    for (const auto& t : cache)
+        if (t->law == law && t->r_lin == r_lin && t->b == b) return t;
+    auto t = std::make_shared<const FlowTable>(build(law, r_lin, iso_b));
+    if (cache.size() >= kKeep) cache.erase(cache.begin());  // users keep their copy alive
+    cache.push_back(t);
     return t;
 }
 

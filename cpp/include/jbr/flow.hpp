@@ -3,6 +3,7 @@
 #pragma once
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <vector>
 
 #include "constants.hpp"
@@ -31,6 +32,9 @@ struct FlowTable {
     std::vector<double> y;  // ψ at s_lo + i·h, non-decreasing in s
 
     static FlowTable build(FlowLaw law, double r_lin, double iso_b, int n = 4097);
+    // The same table from a process-wide cache of the last tables built (thread-safe):
+    // 4097 nodes cost two pow each, a few per cent of a single run.
+    static std::shared_ptr<const FlowTable> shared(FlowLaw law, double r_lin, double iso_b);
 
     double eval(double r) const {
         return table_lookup(r, s_lo, inv_h, n - 1.0, n - 2, b, r_lin, tail_k, y.data(), kC1);

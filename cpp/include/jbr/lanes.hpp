@@ -27,6 +27,17 @@ template <int W>
 inline Vec<W> vlog(const Vec<W>& x) {
     return x.log();
 }
+// exp of two blocks in one 2W-lane array (two independent exps of a 1-lane block share
+// one 2-lane packet; elementwise, so the same bits as two calls).
+template <int W>
+inline void vexp2(const Vec<W>& a, const Vec<W>& b, Vec<W>& ea, Vec<W>& eb) {
+    Eigen::Array<double, 2 * W, 1> t;
+    t.template head<W>() = a;
+    t.template tail<W>() = b;
+    const Eigen::Array<double, 2 * W, 1> e = t.exp();
+    ea = e.template head<W>();
+    eb = e.template tail<W>();
+}
 // A 1-lane array would go to the scalar libm (std::exp), which rounds differently from
 // Eigen's vectorised polynomial, and a run's result must be the same bits at every
 // block width (measured: the scalar exp moved v in the last bit near a velocity

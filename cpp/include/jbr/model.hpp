@@ -300,8 +300,8 @@ inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
             }
         }
     }
-    Vec<W> g_l = attenuate<W>(gl, inv_pl, c.ka, c.lam, c.turb, c.re_k);
-    Vec<W> g_u = attenuate<W>(gu, inv_pu, c.ka, c.lam, c.turb, c.re_k);
+    Vec<W> g_l, g_u;
+    attenuate<W>(gl, gu, inv_pl, inv_pu, c.ka, c.lam, c.turb, c.re_k, g_l, g_u);
 
     // §8 leakage
     if (c.any_leak_x) {

@@ -23,17 +23,24 @@ struct TubeConst {
     }
 };
 
-// Flow reaching the chamber, φ·g, across a block of lanes (kg/s); inv_p = 1/p_ch.
+// Flows reaching the two chambers, φ·g, across a block of lanes (kg/s); inv_p = 1/p_ch.
+// Both chambers' exponentials in one call (vexp2): a 1-lane block's two share a packet.
 template <int W>
-inline Vec<W> attenuate(const Vec<W>& g, const Vec<W>& inv_p, const Vec<W>& ka, const Vec<W>& lam,
-                        const Vec<W>& turb, const Vec<W>& re_k) {
-    Vec<W> rt;
+inline void attenuate(const Vec<W>& g_lo, const Vec<W>& g_up, const Vec<W>& inv_p_lo,
+                      const Vec<W>& inv_p_up, const Vec<W>& ka, const Vec<W>& lam,
+                      const Vec<W>& turb, const Vec<W>& re_k, Vec<W>& out_lo, Vec<W>& out_up) {
+    Vec<W> rt_lo, rt_up;
     for (int l = 0; l < W; ++l) {
-        const double re = re_k[l] * std::abs(g[l]);
-        const double q = std::sqrt(re);
-        rt[l] = re < 2300.0 ? lam[l] : turb[l] * q * std::sqrt(q);  // Re^0.75 = √Re·√√Re
+        const double re_lo = re_k[l] * std::abs(g_lo[l]), re_up = re_k[l] * std::abs(g_up[l]);
+        const double q_lo = std::sqrt(re_lo), q_up = std::sqrt(re_up);
+        // Re^0.75 = √Re·√√Re
+        rt_lo[l] = re_lo < 2300.0 ? lam[l] : turb[l] * q_lo * std::sqrt(q_lo);
+        rt_up[l] = re_up < 2300.0 ? lam[l] : turb[l] * q_up * std::sqrt(q_up);
     }
-    return vexp<W>(-(rt * ka) * inv_p) * g;
+    Vec<W> e_lo, e_up;
+    vexp2<W>(-(rt_lo * ka) * inv_p_lo, -(rt_up * ka) * inv_p_up, e_lo, e_up);
+    out_lo = e_lo * g_lo;
+    out_up = e_up * g_up;
 }
 
 // History of one smooth state (a chamber or the supply pressure) at step starts, per
