@@ -11,7 +11,9 @@ folder, and times both packages in the same run, alternately, in fresh processes
 2. a single ``jbr.simulate(jbr.Params(), t_end=13/f)``: wall time;
 3. the same batch at the fixed dt = 2e-5 s on one thread (the plain grid: the old kernel
    has no other plan, the current one takes ``step_plan="grid"``): RK4 steps per
-   CPU-second.
+   CPU-second;
+4. a map-like batch of 128 runs (feed 5-100 psig, 3-8 Hz, 2-8 kg, seeded), each
+   package's default cycles, dt and threads: CPU per run (the workload of ``jbr map``).
 
 Both packages' answers are compared (z at the end of the standard run), so a broken
 build cannot pass as a fast one. The ratios go to the ``engine-then`` section of
@@ -68,7 +70,16 @@ for _ in range(2):
     r = jbr.simulate_batch(ps, t_end=t_end, dt=2e-5, threads=1, **kw_grid)
     grid.append(time.process_time() - c0)
 steps = round(r[0].t[-1] / 2e-5)
-print(json.dumps({"dt": mod.DEFAULT_DT, "std_cpu_ms": float(np.median(cpu)) / n * 1e3,
+# a map-like batch: feed, frequency and load spread as `jbr map` spreads them
+rng = np.random.default_rng(1)
+pm = [jbr.Params(p_feed=jbr.psig(float(a)), frequency=float(f), m_load=float(m))
+      for a, f, m in zip(rng.uniform(5, 100, 128), rng.uniform(3, 8, 128), rng.uniform(2, 8, 128))]
+mcpu = []
+for _ in range(2):
+    c0 = time.process_time()
+    jbr.simulate_batch(pm, throw=False)
+    mcpu.append(time.process_time() - c0)
+print(json.dumps({"map_cpu_ms": min(mcpu) / len(pm) * 1e3, "dt": mod.DEFAULT_DT, "std_cpu_ms": float(np.median(cpu)) / n * 1e3,
                   "single_ms": float(np.median(wall)) * 1e3,
                   "grid_steps_per_cpu_s": n * steps / min(grid), "z_end": z_end,
                   "grid_z_end": float(r[0].z[-1]), "file": jbr.__file__}))
@@ -118,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--then", default="dca10f9", help="revision the issue measured")
     ap.add_argument("--work", type=Path, help="scratch folder (default: a temporary one)")
-    ap.add_argument("--rounds", type=int, default=2, help="alternating rounds per package")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds per package")
     ap.add_argument("--no-write", action="store_true", help="print, do not write RESULTS.md")
     args = ap.parse_args(argv)
     then = git("rev-parse", "--short", args.then)
@@ -144,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     dz_grid = abs(runs["then"][0]["grid_z_end"] - runs["now"][0]["grid_z_end"])
     t_std, n_std = best("then", "std_cpu_ms"), best("now", "std_cpu_ms")
     t_one, n_one = best("then", "single_ms"), best("now", "single_ms")
+    t_map, n_map = best("then", "map_cpu_ms"), best("now", "map_cpu_ms")
     t_grid = best("then", "grid_steps_per_cpu_s", hi=True)
     n_grid = best("now", "grid_steps_per_cpu_s", hi=True)
     lines = [
@@ -165,6 +177,9 @@ def main(argv: list[str] | None = None) -> int:
         f"| (3) plain grid at dt 2e-5, 1 thread, steps per CPU-s | {t_grid:.3g} | "
         f"{n_grid:.3g} | {n_grid / t_grid:.2f}× more | ≥ 1.2×10^7 (6.0-6.9×10^6 then "
         "there: 1.7-2.0×) |",
+        f"| map-like batch of 128 (5-100 psig, 3-8 Hz, 2-8 kg, 12 cycles), CPU per run | "
+        f"{t_map:.2f} ms | {n_map:.2f} ms | {t_map / n_map:.1f}× less | (none: the map's "
+        "workload) |",
         "",
         f"Answers: z at the end of the standard run differs by {dz * 1e6:.3f} µm between "
         f"the packages at their default dt, {dz_grid * 1e6:.3f} µm on the plain grid at "
