@@ -23,7 +23,9 @@ def _revision() -> str:
         rev = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], capture_output=True,
                              text=True, check=False, cwd=here).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
-                                ":(top)", ":(top,exclude)bench/RESULTS.md"],
+                                ":(top)", ":(top,exclude)bench/RESULTS.md",
+                                # the diagnose benchmark's own per-case output
+                                ":(top,exclude)bench/diagnose_cases*.csv"],
                                capture_output=True, text=True, check=False,
                                cwd=here).stdout.strip()
     except OSError:

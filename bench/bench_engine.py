@@ -85,6 +85,23 @@ def steps_per_run(p: jbr.Params = P0, dt: float = DT, sample_dt: float = SAMPLE_
     return (n_samples - 1) * every
 
 
+def block_widths(n: int, threads: int) -> list[int]:
+    """The kernel's block plan for ``n`` runs on ``threads`` threads (batch.cpp): wide
+    blocks while every thread still gets one, then the narrowest of 8, 4, 2 or 1 lanes
+    that still gives each thread a block."""
+    c = jbr._core
+    out, k = [], 0
+    while k < n:
+        per_thread = -(-(n - k) // threads)
+        w = (c.N_WIDE_LANES if n - k >= c.N_WIDE_LANES * threads
+             else c.N_LANES if per_thread > c.N_SMALL_LANES
+             else c.N_SMALL_LANES if per_thread > c.N_PAIR_LANES
+             else c.N_PAIR_LANES if per_thread > c.N_SINGLE_LANE else c.N_SINGLE_LANE)
+        out.append(w)
+        k += w
+    return out
+
+
 def batch(n: int) -> list[jbr.Params]:
     """n runs of the default rig, feed spread over 24-26 psig so lanes differ (a sweep);
     a batch of 1 is the default rig itself. All take the same number of steps."""
@@ -229,7 +246,7 @@ def time_jbr(quick: bool) -> dict:
             res["batch"][(n, th)] = dict(best=best, median=med, reps=reps + 1,
                                          per_core=n * s / (best * th), per_cpu=n * s / cpu,
                                          cores=cpu / best,
-                                         lanes=-(-n // jbr._core.N_LANES) * jbr._core.N_LANES)
+                                         lanes=sum(block_widths(n, 1)))
     # Python-side overhead: the same 64 runs through the bare kernel entry point
     from jbr.simulate import pack_params
 
@@ -495,7 +512,9 @@ def render(J: dict, N: dict, S: dict, chk: dict, acc: dict, load: tuple) -> str:
         f"(jbr integrates to the last whole sample, t = {s * DT:.3f} s). "
         f"Kernel: `{kernel_revision()}`, built by `pip install` with `-O3 -march=native` "
         f"(AVX-512 on this CPU), blocks of {jbr._core.N_WIDE_LANES} lanes while every "
-        f"thread still gets one, then of {jbr._core.N_LANES}. Wall-clock, best of "
+        f"thread still gets one, then the narrowest of {jbr._core.N_LANES}, "
+        f"{jbr._core.N_SMALL_LANES}, {jbr._core.N_PAIR_LANES} or {jbr._core.N_SINGLE_LANE} "
+        f"(lanes computed: at 1 thread). Wall-clock, best of "
         f"the repeats (median in brackets); load average {load[0]:.2f} at start, "
         f"{load[1]:.2f} at end on 2 cores shared with other jobs, so medians can be "
         f"far above the best.\n")
