@@ -13,6 +13,31 @@ namespace jbr {
 
 namespace {
 
+// Calls f(std::integral_constant<int, W>{}) for the block width w, one of the kernel's
+// widths (lanes.hpp); false for any other w.
+template <class F>
+bool with_width(int w, F&& f) {
+    switch (w) {
+        case kWideLanes:
+            f(std::integral_constant<int, kWideLanes>{});
+            return true;
+        case kLanes:
+            f(std::integral_constant<int, kLanes>{});
+            return true;
+        case kSmallLanes:
+            f(std::integral_constant<int, kSmallLanes>{});
+            return true;
+        case kPairLanes:
+            f(std::integral_constant<int, kPairLanes>{});
+            return true;
+        case kSingleLane:
+            f(std::integral_constant<int, kSingleLane>{});
+            return true;
+        default:
+            return false;
+    }
+}
+
 // Index of the run's flow table in ``tables`` (one per distinct law, r_lin and critical
 // ratio), taken from the process-wide cache the first time it is needed.
 size_t table_index(std::vector<std::shared_ptr<const FlowTable>>& tables, const double* p) {
@@ -148,22 +173,7 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     std::atomic<long> next{0};
     auto worker = [&]() {
         for (long b = next++; b < n_blocks; b = next++) {
-            switch (blocks[b].width) {
-                case kWideLanes:
-                    run_block(std::integral_constant<int, kWideLanes>{}, blocks[b]);
-                    break;
-                case kLanes:
-                    run_block(std::integral_constant<int, kLanes>{}, blocks[b]);
-                    break;
-                case kSmallLanes:
-                    run_block(std::integral_constant<int, kSmallLanes>{}, blocks[b]);
-                    break;
-                case kPairLanes:
-                    run_block(std::integral_constant<int, kPairLanes>{}, blocks[b]);
-                    break;
-                default:
-                    run_block(std::integral_constant<int, kSingleLane>{}, blocks[b]);
-            }
+            with_width(blocks[b].width, [&](auto width) { run_block(width, blocks[b]); });
         }
     };
     n_threads = std::min<int>(n_threads, static_cast<int>(n_blocks));
@@ -263,26 +273,12 @@ std::vector<double> rhs_lanes(const double* p, const double* y, const double* x,
         p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle, p[P_r_lin], p[P_iso_b]);
     const RunConst rc = RunConst::make(p, table, 0);
     std::vector<double> out(static_cast<size_t>(n) * (kNumStates + 2 + kNumSwitches));
-    switch (width) {
-        case kWideLanes:
-            rhs_lanes_w<kWideLanes>(rc, table, y, x, gd, n, out.data());
-            break;
-        case kLanes:
-            rhs_lanes_w<kLanes>(rc, table, y, x, gd, n, out.data());
-            break;
-        case kSmallLanes:
-            rhs_lanes_w<kSmallLanes>(rc, table, y, x, gd, n, out.data());
-            break;
-        case kPairLanes:
-            rhs_lanes_w<kPairLanes>(rc, table, y, x, gd, n, out.data());
-            break;
-        case kSingleLane:
-            rhs_lanes_w<kSingleLane>(rc, table, y, x, gd, n, out.data());
-            break;
-        default:
-            throw std::invalid_argument("width=" + std::to_string(width) +
-                                        ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
-    }
+    const bool known = with_width(width, [&](auto w) {
+        rhs_lanes_w<decltype(w)::value>(rc, table, y, x, gd, n, out.data());
+    });
+    if (!known)
+        throw std::invalid_argument("width=" + std::to_string(width) +
+                                    ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
     return out;
 }
 
