@@ -85,23 +85,6 @@ def steps_per_run(p: jbr.Params = P0, dt: float = DT, sample_dt: float = SAMPLE_
     return (n_samples - 1) * every
 
 
-def block_widths(n: int, threads: int) -> list[int]:
-    """The kernel's block plan for ``n`` runs on ``threads`` threads (batch.cpp): wide
-    blocks while every thread still gets one, then the narrowest of 8, 4, 2 or 1 lanes
-    that still gives each thread a block."""
-    c = jbr._core
-    out, k = [], 0
-    while k < n:
-        per_thread = -(-(n - k) // threads)
-        w = (c.N_WIDE_LANES if n - k >= c.N_WIDE_LANES * threads
-             else c.N_LANES if per_thread > c.N_SMALL_LANES
-             else c.N_SMALL_LANES if per_thread > c.N_PAIR_LANES
-             else c.N_PAIR_LANES if per_thread > c.N_SINGLE_LANE else c.N_SINGLE_LANE)
-        out.append(w)
-        k += w
-    return out
-
-
 def batch(n: int) -> list[jbr.Params]:
     """n runs of the default rig, feed spread over 24-26 psig so lanes differ (a sweep);
     a batch of 1 is the default rig itself. All take the same number of steps."""
@@ -246,7 +229,7 @@ def time_jbr(quick: bool) -> dict:
             res["batch"][(n, th)] = dict(best=best, median=med, reps=reps + 1,
                                          per_core=n * s / (best * th), per_cpu=n * s / cpu,
                                          cores=cpu / best,
-                                         lanes=sum(block_widths(n, 1)))
+                                         lanes=sum(jbr._core.block_plan(n, 1)))
     # Python-side overhead: the same 64 runs through the bare kernel entry point
     from jbr.simulate import pack_params
 

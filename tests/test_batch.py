@@ -105,17 +105,7 @@ def block_plan(n: int, threads: int) -> list[int]:
     """The kernel's block widths for ``n`` runs on ``threads`` threads (batch.cpp: wide
     blocks while every thread still gets one, then the narrowest of 8, 4, 2 or 1 lanes
     that still gives each thread one block)."""
-    core = jbr._core
-    wide, narrow, small = core.N_WIDE_LANES, core.N_LANES, core.N_SMALL_LANES
-    pair, single = core.N_PAIR_LANES, core.N_SINGLE_LANE
-    out, k = [], 0
-    while k < n:
-        per_thread = -(-(n - k) // threads)
-        w = (wide if n - k >= wide * threads else narrow if per_thread > small
-             else small if per_thread > pair else pair if per_thread > single else single)
-        out.append(w)
-        k += w
-    return out
+    return jbr._core.block_plan(n, threads)
 
 
 def test_results_bit_identical_across_thread_counts():

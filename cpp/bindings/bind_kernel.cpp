@@ -134,6 +134,8 @@ void bind_kernel(py::module_& m) {
           py::arg("gv_lower_delayed") = 0.0, py::arg("gv_upper_delayed") = 0.0,
           "Model RHS at state y=(z, v, p_L, p_U, p_s) and spool position x (m): "
           "(dz, dv, dp_L, dp_U, dp_s, G_v lower, G_v upper, feed mass flow).");
+    m.def("block_plan", &jbr::block_plan, py::arg("n"), py::arg("threads"),
+          "The block widths (lanes) run_batch integrates n runs in on `threads` threads.");
     m.def("rhs_lanes", &rhs_lanes, py::arg("params"), py::arg("y"), py::arg("x"), py::arg("gd"),
           py::arg("width"),
           "RHS of n states y (n, 5) at spool positions x (n,) with delayed valve flows gd "

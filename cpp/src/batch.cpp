@@ -78,6 +78,29 @@ BatchResult prepare_batch(const BatchSpec& spec) {
     return res;
 }
 
+std::vector<int> block_plan(long n, int threads) {
+    threads = std::max(1, threads);
+    // Wide blocks (more work per dependency chain, measured faster) while every thread
+    // still gets one; below that, the narrowest of 8, 4, 2 or 1 lanes (lanes.hpp) that
+    // still covers the remaining runs with one block per thread: small batches neither
+    // pay for 8 lanes nor leave a thread idle (5 runs on 2 threads: 4 + 1 lanes side by
+    // side). A lane's arithmetic is the same at every width, so the plan never changes
+    // a run's result.
+    std::vector<int> plan;
+    for (long k = 0; k < n;) {
+        const long left = n - k;
+        const long per_thread = (left + threads - 1) / threads;
+        const int w = left >= static_cast<long>(kWideLanes) * threads ? kWideLanes
+                      : per_thread > kSmallLanes                      ? kLanes
+                      : per_thread > kPairLanes                       ? kSmallLanes
+                      : per_thread > kSingleLane                      ? kPairLanes
+                                                                      : kSingleLane;
+        plan.push_back(w);
+        k += w;
+    }
+    return plan;
+}
+
 void run_batch(const BatchSpec& spec, BatchResult& res) {
     const long n = spec.n_runs;
     if (n == 0) return;
@@ -125,30 +148,19 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     std::vector<double*> chan(kNumChannels);
     for (int c = 0; c < kNumChannels; ++c) chan[c] = res.chan[c].data();
 
-    // Block plan: wide blocks (more work per dependency chain, measured faster) while
-    // every thread still gets one, then narrow ones. A lane's arithmetic is the same at
-    // either width, so the plan never changes a run's result.
     int n_threads =
         spec.threads > 0 ? spec.threads : static_cast<int>(std::thread::hardware_concurrency());
     n_threads = std::max(1, n_threads);
+    const std::vector<int> plan = block_plan(n, n_threads);
     struct Block {
         long start;
         int width;
     };
     std::vector<Block> blocks;
-    // Below that, the narrowest of 8, 4, 2 or 1 lanes (lanes.hpp) that still covers the
-    // remaining runs with one block per thread: small batches neither pay for 8 lanes
-    // nor leave a thread idle (5 runs on 2 threads: 4 + 1 lanes side by side).
-    for (long k = 0; k < n;) {
-        const long left = n - k;
-        const long per_thread = (left + n_threads - 1) / n_threads;
-        const int w = left >= static_cast<long>(kWideLanes) * n_threads ? kWideLanes
-                      : per_thread > kSmallLanes                        ? kLanes
-                      : per_thread > kPairLanes                         ? kSmallLanes
-                      : per_thread > kSingleLane                        ? kPairLanes
-                                                                        : kSingleLane;
-        blocks.push_back({k, w});
-        k += w;
+    long start = 0;
+    for (const int w : plan) {
+        blocks.push_back({start, w});
+        start += w;
     }
     const long n_blocks = static_cast<long>(blocks.size());
 
@@ -202,34 +214,6 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
     }
 }
 
-std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl, double gdu) {
-    const FlowTable table = FlowTable::build(
-        p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle, p[P_r_lin], p[P_iso_b]);
-    const RunConst rc = RunConst::make(p, table, 0);
-    BlockConst<1> c;
-    c.set(0, rc);
-    c.tab.data = table.y.data();
-    c.finalise();
-    std::array<Vec<1>, kNumStates> ys;
-    for (int s = 0; s < S_M; ++s) ys[s][0] = y[s];
-    ys[S_M][0] = 0.0;
-    if (rc.rt_over_vs == 0.0) ys[S_PS][0] = rc.p_reg;  // no droop: p_in is the regulator
-    ValveLanes<1> vs;
-    set_valve_lane(vs, 0, x, valve_state(x, rc.valve));
-    Vec<1> a, b;
-    a[0] = gdl;
-    b[0] = gdu;
-    Deriv<1> d;
-    rhs<1>(c, ys, vs, a, b, Vec<1>::Zero(), d);
-    // dz, dv, dp_L, dp_U, dp_s, then G_v lower, G_v upper, then dm_s (the feed's flow)
-    std::vector<double> out(kNumStates + 2);
-    for (int s = 0; s < S_M; ++s) out[s] = d.dy[s][0];
-    out[S_M] = d.gvl[0];
-    out[S_M + 1] = d.gvu[0];
-    out[S_M + 2] = d.dy[S_M][0];
-    return out;
-}
-
 namespace {
 // rhs_lanes at one block width: states packed W to a block, one state per lane.
 template <int W>
@@ -269,17 +253,25 @@ void rhs_lanes_w(const RunConst& rc, const FlowTable& table, const double* y, co
 
 std::vector<double> rhs_lanes(const double* p, const double* y, const double* x, const double* gd,
                               long n, int width) {
-    const FlowTable table = FlowTable::build(
-        p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle, p[P_r_lin], p[P_iso_b]);
-    const RunConst rc = RunConst::make(p, table, 0);
+    const auto table = FlowTable::shared(p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle,
+                                         p[P_r_lin], p[P_iso_b]);
+    const RunConst rc = RunConst::make(p, *table, 0);
     std::vector<double> out(static_cast<size_t>(n) * (kNumStates + 2 + kNumSwitches));
     const bool known = with_width(width, [&](auto w) {
-        rhs_lanes_w<decltype(w)::value>(rc, table, y, x, gd, n, out.data());
+        rhs_lanes_w<decltype(w)::value>(rc, *table, y, x, gd, n, out.data());
     });
     if (!known)
         throw std::invalid_argument("width=" + std::to_string(width) +
                                     ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
     return out;
+}
+
+std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl, double gdu) {
+    const double gd[2] = {gdl, gdu};
+    const std::vector<double> row = rhs_lanes(p, y, &x, gd, 1, kSingleLane);
+    // dz, dv, dp_L, dp_U, dp_s, then G_v lower, G_v upper, then dm_s (the feed's flow)
+    return {row[S_Z],  row[S_V],        row[S_PL],           row[S_PU],
+            row[S_PS], row[kNumStates], row[kNumStates + 1], row[S_M]};
 }
 
 }  // namespace jbr

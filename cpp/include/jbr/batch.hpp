@@ -45,6 +45,8 @@ struct BatchResult {
 
 // Validates the spec (std::invalid_argument) and allocates the result.
 BatchResult prepare_batch(const BatchSpec& spec);
+// The block widths run_batch integrates n runs in on `threads` threads, in order.
+std::vector<int> block_plan(long n, int threads);
 // Integrates every run; no Python, safe to call without the GIL.
 void run_batch(const BatchSpec& spec, BatchResult& res);
 
