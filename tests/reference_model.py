@@ -75,8 +75,12 @@ VEL_CUTS = (0.5, 0.75, 0.875, 1.0, 1.125, 1.25, 1.5, 2.0)
 #: (rate √(stop_k/M) + stop_c/2M) by at most CONTACT_THETA rad, and there are at least
 #: CONTACT_MIN_SUBSTEPS of them; where the friction
 #: turns (|v| < TURN_VEPS·v_eps at a step's start or plain end), TURN_SUBSTEPS of them
+#: except where the piston rests on the stop: on the same stop at the step's start and
+#: plain end, with the contact oscillation's speed amplitude √(v² + (a/ω)²), ω =
+#: √(stop_k/M), below REST_SPEED (m/s) at the start and |v| below it at the end
 CONTACT_THETA = 0.07
 CONTACT_MIN_SUBSTEPS = 4
+REST_SPEED = 1e-3
 TURN_VEPS = 8.0
 TURN_SUBSTEPS = 8
 
@@ -932,7 +936,10 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
       when it is the friction's reversal or a valve flow's, the step is cut into eight
       sub-steps graded by halves toward θ from both sides (``VEL_CUTS``).
     * Equal sub-steps: a grid step that starts on an end stop or whose plain RK4 step
-      ends on one is taken as m = max(ceil(dt·(√(k/M) + c/2M)/CONTACT_THETA),
+      ends on one, unless the piston rests there (on the same stop at both ends, with
+      √(v² + (a/ω)²) < REST_SPEED at the start, a = dv/dt and ω = √(stop_k/M), and
+      |v| < REST_SPEED at the end; then the step is plain), is taken as
+      m = max(ceil(dt·(√(k/M) + c/2M)/CONTACT_THETA),
       CONTACT_MIN_SUBSTEPS) equal sub-steps (m ≤ 64) on the grid t + i·dt/m; one where the friction turns (a
       Coulomb force or fric_alpha ≠ 1, and min(|v| at the start, |v| at the plain end)
       < TURN_VEPS·v_eps) as at least TURN_SUBSTEPS. The landing instants of that step
@@ -1037,6 +1044,7 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
     contact_m = int(min(max(math.ceil(dt * rate / CONTACT_THETA - 1e-9),
                             CONTACT_MIN_SUBSTEPS), 64))
     turns = m.fc > 0.0 or m.alpha != 1.0
+    omega = math.sqrt(m.stop_k / m.M)  # the contact's undamped rate, rad/s
     for i in range(n):
         t, tn = i * dt, (i + 1) * dt
         if m.delay:
@@ -1051,7 +1059,10 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
         m.contact = (None, None)
         y_plain = step(t, dt, y, tn)
         on_stop = any(not 0.0 <= zz <= m.stroke for zz in (y[0], y_plain[0]))
-        fine = contact_m if on_stop and contact_m > 1 else 1
+        a0 = f(t, y)[1] / omega
+        rest = ((y[0] < 0.0 and y_plain[0] < 0.0) or (y[0] > m.stroke and y_plain[0] > m.stroke)) \
+            and y[1] ** 2 + a0 ** 2 < REST_SPEED ** 2 and abs(y_plain[1]) < REST_SPEED
+        fine = contact_m if on_stop and not rest and contact_m > 1 else 1
         if turns and min(abs(y[1]), abs(y_plain[1])) / m.v_eps < TURN_VEPS:
             fine = max(fine, TURN_SUBSTEPS)
         if fine > 1:

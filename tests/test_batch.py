@@ -195,18 +195,28 @@ def test_trajectory_reports_dt_and_step_plan():
     # ~10 breakpoint and tube-cap crossings (73 instants in these 3 cycles)
     n_kinks = len(jbr._core.valve_kink_times(pack_params([tr.params]), tr.t[-1]))
     assert n_kinks > 6 * 10
-    # equal sub-steps while the piston is on a stop: m = max(4, ceil(dt·rate/0.07)), rate =
-    # √(k/M) + c/2M; the grid steps that start or end on a stop, counted from the
-    # samples (1 ms apart), within a sample's worth of steps per contact phase
+    # equal sub-steps while the piston is on a stop and not resting there (resting: the
+    # contact oscillation's speed amplitude √(v² + (a/ω)²) under 1 mm/s): m = max(4,
+    # ceil(dt·rate/0.07)), rate = √(k/M) + c/2M; the grid steps that start or end on a
+    # stop while it moves, counted from the samples (1 ms apart), within a sample's worth
+    # of steps per such phase (measured 87 against 70 from |v| at the samples; 165 on a
+    # stop)
     p = tr.params
     mass = p.m_piston + p.m_load
     rate = math.sqrt(p.stop_k / mass) + p.stop_c / (2 * mass)
     m = max(4, math.ceil(DEFAULT_DT * rate / 0.07 - 1e-9))
     assert m >= 2
-    on_stop = int(np.count_nonzero((tr.z < 0) | (tr.z > p.stroke)))
+    on = (tr.z < 0) | (tr.z > p.stroke)
+    moving = on & (np.abs(tr.v) >= 1e-3)
     per_sample = round(tr.sample_dt / DEFAULT_DT)
-    n_phases = int(np.count_nonzero(np.diff(((tr.z < 0) | (tr.z > p.stroke)).astype(int)) == 1))
-    assert abs(plan["fine_steps"] - on_stop * per_sample) <= (n_phases + 1) * per_sample
+    n_phases = int(np.count_nonzero(np.diff(moving.astype(int)) == 1))
+    assert abs(plan["fine_steps"] - moving.sum() * per_sample) <= (n_phases + 1) * per_sample
+    assert plan["fine_steps"] < on.sum() * per_sample - 10 * per_sample
+    # a piston that never lifts (5 psig, 8 kg) rests on the stop: plain steps but for its
+    # first settling (measured 262 of 2835 in these cycles; all 2835 before the rest rule)
+    tl = jbr.simulate(jbr.Params(p_feed=jbr.psig(5), m_load=8.0), n_cycles=2)
+    assert tl.z.max() <= 0.0
+    assert tl.step_plan["fine_steps"] < 0.1 * tl.step_plan["grid_steps"]
     # every one of those steps is m sub-steps, and every kink adds one more: measured
     # 796 = 4 x 166 + 132
     assert plan["kink_substeps"] >= m * plan["fine_steps"] + n_kinks // 2

@@ -22,13 +22,14 @@ before stop entries were split.
 ``test_same_scheme`` is a second, much sharper check: the kernel against the same
 RK4 step plan applied to the reference RHS (reference_model.rk4_kink_solve, written
 from the plan's description: sub-steps on the valve kinks and on the tube delay's
-instants, equal sub-steps on a stop and where the friction turns, stop entries split
-on the Hermite interpolant of a free-flight step, steps and sub-steps cut where a
-switch of the RHS changes sign, Re switches refined by Illinois, the friction's and
-the valve flow's reversals graded, the delayed flow from the pressures' cubic history
-and its left limit in a step's last stage). The only allowed difference is then the
-flow table of MODEL.md §4.3 (|Δψ| ≤ 1e-6·C1): measured ≤ 2.2e-9 m, 0.0084 Pa, 5.7e-4
-m/s² (``MEASURED_SAME``), and the step plans agree step for step
+instants, equal sub-steps on a stop (unless the piston rests there) and where the
+friction turns, stop entries split on the Hermite interpolant of a free-flight step,
+steps and sub-steps cut where a switch of the RHS changes sign, Re switches refined
+by Illinois, the friction's and the valve flow's reversals graded, the delayed flow
+from the pressures' cubic history and its left limit in a step's last stage). The
+only allowed difference is then the flow table of MODEL.md §4.3 (|Δψ| ≤ 1e-6·C1):
+measured ≤ 2.2e-9 m, 0.0084 Pa, 5.7e-4 m/s² (``MEASURED_SAME``), and the step plans
+agree step for step
 (``test_step_plan_matches_the_reference``). That needs both sides to read the switches
 alike where their sign is rounding: at a passage's opening, an instant landed on, the
 valve's switches and a net inflow of exactly 0 do not count (with them, kernel and
@@ -66,53 +67,54 @@ N_CYCLES = 3
 
 #: Measured max |kernel − reference| over the N_CYCLES cycles of each case, at
 #: DEFAULT_DT = 2e-4 s in the step plan of the kernel with equal sub-steps on a stop
-#: and where the friction turns, and the cut at the valve flow's reversal
+#: (plain steps where the piston rests on it) and where the friction turns, and the
+#: cut at the valve flow's reversal
 #: (tests/measure_tolerances.py prints these tables): z (m),
 #: v (m/s), chamber/supply p (Pa), a off the stops and a in stop contact (m/s²). The
 #: tolerances are 3x these (TOL_FACTOR), floored at TOL_FLOOR where the measured value
 #: is at rounding level.
 MEASURED = {
-    "default": (1.84e-07, 0.000105, 2.29, 0.00109, 0.0745),
-    "8Hz-2kg": (2.31e-07, 6.51e-06, 0.984, 0.000802, 1.32e-06),
-    "10psig-8kg": (8.05e-08, 5.16e-05, 0.446, 8.87e-05, 0.0313),
-    "iso6358-b0.3": (1.55e-08, 5.95e-06, 0.357, 0.00017, 0.00632),
-    "cross_leakage": (3.21e-07, 0.000214, 2.75, 0.00143, 0.166),
-    "rod_leakage": (2.15e-07, 6.68e-05, 1.34, 0.000726, 0.0592),
-    "valve_dead_time": (2.14e-07, 9.91e-05, 1.94, 0.000945, 0.0708),
+    "default": (1.82e-07, 0.000105, 2.28, 0.00108, 0.0742),
+    "8Hz-2kg": (2.32e-07, 6.44e-06, 0.977, 0.000797, 6.38e-05),
+    "10psig-8kg": (6.47e-08, 4.15e-05, 0.346, 7.11e-05, 0.0251),
+    "iso6358-b0.3": (1.54e-08, 3.45e-06, 0.322, 0.00015, 0.00401),
+    "cross_leakage": (3.17e-07, 0.000212, 2.73, 0.00142, 0.165),
+    "rod_leakage": (2.17e-07, 6.75e-05, 1.35, 0.000734, 0.0599),
+    "valve_dead_time": (2.17e-07, 0.000102, 1.96, 0.000955, 0.0729),
     "coulomb_friction": (1.11e-07, 6.53e-05, 1, 0.000513, 0.0479),
-    "supply_droop": (7.5e-08, 2.14e-05, 0.386, 0.000204, 0.0193),
-    "tube_delay": (1.43e-07, 1.65e-05, 0.416, 0.000184, 0.0114),
+    "supply_droop": (7.43e-08, 2.1e-05, 0.38, 0.0002, 0.019),
+    "tube_delay": (1.54e-07, 2.95e-05, 0.419, 0.000187, 0.0204),
     "all_effects": (1.85e-07, 4.84e-05, 0.478, 0.00685, 0.0502),
-    "duty0.65": (4.94e-08, 1.06e-06, 0.187, 8.41e-05, 8.53e-06),
-    "18Hz-restart": (2.75e-08, 1.13e-06, 0.119, 0.000121, 4.87e-06),
+    "duty0.65": (5.13e-08, 1.16e-06, 0.186, 8.41e-05, 2.66e-05),
+    "18Hz-restart": (2.84e-08, 1.15e-06, 0.127, 0.000115, 0.000256),
     "fric_alpha0.7": (2.48e-07, 0.000119, 1.92, 0.000916, 0.0883),
-    "r_lin1": (2.25e-07, 0.000119, 1.84, 0.000903, 0.0848),
-    "iso6358-leaks": (2.26e-07, 5.89e-05, 1.21, 0.000671, 0.0375),
-    "geometry": (2.09e-08, 8.77e-07, 0.266, 0.000189, 3.69e-06),
-    "polytropic": (7.7e-08, 5.13e-06, 0.588, 0.00026, 0.00434),
+    "r_lin1": (2.23e-07, 0.000119, 1.83, 0.000899, 0.0844),
+    "iso6358-leaks": (2.19e-07, 5.7e-05, 1.17, 0.00065, 0.0363),
+    "geometry": (2.32e-08, 8.85e-07, 0.266, 0.00019, 3.61e-05),
+    "polytropic": (7.7e-08, 5.75e-06, 0.584, 0.000258, 0.00488),
 }
 #: The same against reference_model.rk4_kink_solve (the kernel's step plan on the
 #: reference RHS), same dt and kernel: z, v, p, a. What is left is the flow table of
 #: §4.3 (|Δψ| ≤ 1e-6·C1).
 MEASURED_SAME = {
-    "default": (8.31e-10, 2.08e-08, 0.00114, 1.64e-05),
+    "default": (8.31e-10, 2.09e-08, 0.00114, 1.64e-05),
     "8Hz-2kg": (6.86e-10, 1.75e-08, 0.00115, 8.94e-07),
-    "10psig-8kg": (1.49e-09, 9.5e-07, 0.00835, 0.000572),
-    "iso6358-b0.3": (6.11e-10, 1.97e-07, 0.00282, 0.00019),
-    "cross_leakage": (7.96e-10, 1.29e-07, 0.00173, 9.76e-05),
-    "rod_leakage": (9.38e-10, 8.89e-08, 0.00185, 7.66e-05),
-    "valve_dead_time": (8.31e-10, 2.19e-08, 0.00113, 1.65e-05),
+    "10psig-8kg": (1.5e-09, 9.51e-07, 0.00835, 0.000572),
+    "iso6358-b0.3": (6.07e-10, 2e-07, 0.00286, 0.000192),
+    "cross_leakage": (7.95e-10, 1.3e-07, 0.00174, 9.79e-05),
+    "rod_leakage": (9.38e-10, 8.88e-08, 0.00185, 7.64e-05),
+    "valve_dead_time": (8.31e-10, 2.22e-08, 0.00113, 1.66e-05),
     "coulomb_friction": (7.95e-10, 1.84e-07, 0.0024, 0.000135),
-    "supply_droop": (6.65e-10, 6.51e-08, 0.00133, 6.28e-05),
+    "supply_droop": (7.36e-10, 8.05e-08, 0.00151, 6.81e-05),
     "tube_delay": (8e-10, 4.64e-07, 0.0021, 0.000318),
     "all_effects": (5.35e-10, 6.97e-08, 0.000724, 5.07e-05),
     "duty0.65": (2.13e-09, 1.58e-08, 0.00155, 7.06e-07),
-    "18Hz-restart": (6.09e-11, 5.5e-09, 0.000408, 4.73e-07),
+    "18Hz-restart": (6.12e-11, 5.51e-09, 0.000409, 4.73e-07),
     "fric_alpha0.7": (8.8e-10, 1.74e-08, 0.00121, 1.58e-05),
-    "r_lin1": (9.3e-10, 1.72e-08, 0.00129, 1.5e-05),
-    "iso6358-leaks": (8.04e-10, 1.66e-07, 0.00339, 0.000113),
+    "r_lin1": (9.3e-10, 2.12e-08, 0.00212, 2.04e-05),
+    "iso6358-leaks": (8.17e-10, 1.71e-07, 0.0035, 0.000117),
     "geometry": (1.04e-09, 1.78e-08, 0.0019, 1.19e-06),
-    "polytropic": (8.55e-10, 5.48e-08, 0.00119, 5.37e-05),
+    "polytropic": (8.55e-10, 5.46e-08, 0.00119, 5.36e-05),
 }
 TOL_FACTOR = 3.0
 TOL_FLOOR = dict(z=1e-9, v=1e-6, p=0.01, a_free=1e-4, a_contact=1e-4)
@@ -316,7 +318,7 @@ def test_step_plan_matches_the_reference(name):
 
 #: max |Δz| (m) against the reference over the 3 cycles, step_plan="grid" at dt/4 and
 #: the default plan at dt (measured at DEFAULT_DT = 2e-4 by tests/measure_tolerances.py)
-GRID_MEASURED = {"default": (5.71e-07, 1.84e-07), "all_effects": (1.52e-05, 1.85e-07)}
+GRID_MEASURED = {"default": (5.71e-07, 1.82e-07), "all_effects": (1.52e-05, 1.85e-07)}
 
 
 @pytest.mark.parametrize("name", list(GRID_MEASURED))
@@ -401,24 +403,24 @@ def _stop_events(ev: list) -> Any:
 METRIC_FIELDS = ("a_up", "a_down", "a_mix", "amplitude", "z_mean", "impact_speed_bottom",
                  "impact_speed_top", "spread")
 METRIC_MEASURED = {
-    "default": (0.000177, 9.06e-06, 9.06e-06, 3.3e-10, 4e-09, 5.44e-07, 0, 5.92e-07, 2.9e-07),
-    "8Hz-2kg": (0.000206, 1.01e-05, 1.01e-05, 1.02e-08, 1.51e-08, 4.25e-06, 0, 4.21e-06, 8.64e-07),
-    "10psig-8kg": (7.16e-08, 3.8e-08, 3.8e-08, 2.64e-13, 5.26e-14, 0, 0, 6.73e-08, 8.46e-09),
-    "iso6358-b0.3": (3.8e-05, 5.02e-06, 5.02e-06, 1.31e-08, 8.3e-09, 3.51e-07, 0, 3.07e-07, 5.43e-07),
-    "cross_leakage": (0.000698, 8.49e-05, 8.49e-05, 9.77e-08, 6.19e-08, 6.05e-07, 0, 1.01e-06, 2.26e-07),
-    "rod_leakage": (0.00045, 9.62e-06, 9.62e-06, 2.03e-08, 8.08e-09, 6.76e-06, 0, 7.14e-07, 8.14e-08),
-    "valve_dead_time": (0.000108, 6.41e-06, 6.41e-06, 7.57e-10, 4.84e-10, 3.21e-07, 0, 1.84e-07, 5.54e-07),
+    "default": (0.000177, 9.06e-06, 9.06e-06, 3.21e-10, 4e-09, 5.43e-07, 0, 5.91e-07, 2.9e-07),
+    "8Hz-2kg": (0.000208, 1.03e-05, 1.03e-05, 1.01e-08, 1.52e-08, 4.31e-06, 0, 4.26e-06, 8.68e-07),
+    "10psig-8kg": (1.58e-06, 9.47e-07, 9.47e-07, 1.88e-12, 7.17e-13, 0, 0, 3.02e-06, 6.09e-08),
+    "iso6358-b0.3": (3.78e-05, 5.02e-06, 5.02e-06, 1.3e-08, 8.26e-09, 3.5e-07, 0, 3.07e-07, 5.44e-07),
+    "cross_leakage": (0.0007, 8.5e-05, 8.5e-05, 9.8e-08, 6.21e-08, 6.11e-07, 0, 1.02e-06, 2.26e-07),
+    "rod_leakage": (0.000454, 9.73e-06, 9.73e-06, 2.02e-08, 7.99e-09, 6.85e-06, 0, 7.26e-07, 8.64e-08),
+    "valve_dead_time": (0.000108, 6.39e-06, 6.39e-06, 8.3e-10, 5.23e-10, 3.2e-07, 0, 1.89e-07, 5.54e-07),
     "coulomb_friction": (0.000138, 6.03e-05, 6.03e-05, 4e-08, 2.98e-08, 2.99e-07, 0, 2.25e-06, 2.09e-08),
-    "supply_droop": (0.000176, 4.91e-06, 4.91e-06, 2.18e-09, 2.62e-09, 2.19e-06, 0, 9.45e-07, 3.1e-07),
-    "tube_delay": (2.56e-05, 1.53e-05, 1.53e-05, 3.35e-08, 2.39e-08, 2.27e-06, 0, 3.9e-06, 1.02e-06),
+    "supply_droop": (0.000176, 4.9e-06, 4.9e-06, 2.14e-09, 2.64e-09, 2.19e-06, 0, 9.45e-07, 3.1e-07),
+    "tube_delay": (3.31e-05, 1.51e-05, 1.51e-05, 3.45e-08, 2.46e-08, 2.27e-06, 0, 3.9e-06, 1.03e-06),
     "all_effects": (0.000657, 3.8e-06, 3.8e-06, 1.77e-08, 9.57e-09, 8.33e-06, 0, 4.15e-06, 1.91e-07),
-    "duty0.65": (1.55e-05, 0.000242, 0.000242, 4.97e-08, 2.07e-08, 0, 3.28e-07, 8.71e-06, 4.77e-07),
-    "18Hz-restart": (9.09e-05, 0.000283, 9.09e-05, 3.04e-08, 5.97e-09, 1.63e-05, 0, 2.11e-05, 3.44e-07),
+    "duty0.65": (1.19e-05, 0.000241, 0.000241, 5.15e-08, 2.14e-08, 0, 3.25e-07, 8.68e-06, 5.02e-07),
+    "18Hz-restart": (8e-05, 0.000272, 8e-05, 3.04e-08, 7.25e-09, 1.72e-05, 0, 1.93e-05, 3.54e-07),
     "fric_alpha0.7": (2.16e-05, 7.93e-06, 7.93e-06, 3.38e-09, 2.04e-09, 1.99e-06, 0, 4.84e-06, 5.6e-08),
-    "r_lin1": (0.000386, 5.87e-06, 5.87e-06, 1.71e-09, 5.62e-09, 2.49e-06, 0, 2.91e-06, 1.28e-07),
-    "iso6358-leaks": (0.000244, 9.94e-06, 9.94e-06, 2.52e-08, 1.24e-08, 3.51e-06, 0, 4.01e-08, 8.31e-08),
-    "geometry": (0.000121, 7.44e-06, 7.44e-06, 1.29e-08, 1.66e-09, 5.08e-06, 0, 8.89e-06, 1.47e-07),
-    "polytropic": (0.000237, 2.05e-05, 2.05e-05, 8.95e-09, 1.66e-08, 2.23e-07, 0, 1.58e-06, 3.33e-07),
+    "r_lin1": (0.000386, 5.86e-06, 5.86e-06, 1.72e-09, 5.61e-09, 2.49e-06, 0, 2.91e-06, 1.29e-07),
+    "iso6358-leaks": (0.000253, 9.79e-06, 9.79e-06, 2.51e-08, 1.26e-08, 3.31e-06, 0, 4.34e-07, 9.35e-08),
+    "geometry": (0.000131, 8.51e-06, 8.51e-06, 1.4e-08, 1.62e-09, 5.62e-06, 0, 9.71e-06, 1.64e-07),
+    "polytropic": (0.000237, 2.05e-05, 2.05e-05, 8.93e-09, 1.66e-08, 2.23e-07, 0, 1.58e-06, 3.33e-07),
 }
 METRIC_FLOOR = dict(a_up=1e-7, a_down=1e-7, a_mix=1e-7, amplitude=1e-12, z_mean=1e-12,
                     impact_speed_bottom=1e-9, impact_speed_top=1e-9, spread=1e-9,

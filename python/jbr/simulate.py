@@ -40,8 +40,9 @@ __all__ = [
 #: valve flow's reversal, the stop's release, and the friction's reversal; the two
 #: reversals graded toward them, since ψ turns as √(1 − r) and tanh(v/v_eps) turns
 #: over in tens of µs) or where the piston enters a stop. A step on an end stop is
-#: taken as equal sub-steps that resolve the contact's oscillation, and so is a step
-#: where the friction turns. The default was 1e-4 before the contact sub-steps and the
+#: taken as equal sub-steps that resolve the contact's oscillation (unless the piston
+#: rests there: on the stop at both ends, its oscillation's speed amplitude under 1 mm/s),
+#: and so is a step where the friction turns. The default was 1e-4 before the contact sub-steps and the
 #: flow-reversal cut (at 2e-4 then: 18.6 µm worst), 5e-5 before the switch cuts.
 DEFAULT_DT = 2e-4
 
@@ -153,8 +154,8 @@ class Trajectory:
     #: "grid_steps", "kink_substeps" (sub-steps of the steps cut at the valve law's known
     #: kinks, MODEL.md §7, or taken as equal sub-steps), "contact_splits" (steps split at a
     #: stop entry), "switch_splits" (steps cut where a switch of the RHS changes sign),
-    #: "fine_steps" (grid steps taken as equal sub-steps: on an end stop, and where the
-    #: friction turns)};
+    #: "fine_steps" (grid steps taken as equal sub-steps: on an end stop unless the
+    #: piston rests there, and where the friction turns)};
     #: ``status`` 0 ok, 1 numerical blow-up (simulated runs only).
     n_steps: int = 0
     step_plan: dict | None = None

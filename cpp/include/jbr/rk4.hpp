@@ -5,7 +5,8 @@
 // known in advance (RunKinks: valve kinks and the tube delay's instants), where the
 // piston enters a stop (split_contacts), and where a switch of the RHS changes sign
 // across a step (split_switches; graded toward a flow reversal or the friction's); a
-// step on an end stop, or where the friction turns, taken as equal sub-steps (fine_).
+// step on an end stop (unless the piston rests on it), or where the friction turns,
+// taken as equal sub-steps (fine_).
 #pragma once
 #include <algorithm>
 #include <array>
@@ -90,17 +91,19 @@ class BlockIntegrator {
         // damper (rate ≈ √(k/M) + c/2M, 1.3e3 rad/s on the default rig) are far stiffer
         // than the free motion, and a grid step resolves them poorly (at dt = 2e-4, 0.26
         // rad per step: 1.4 µm in z over 13 cycles of the default rig, 0.26 µm with
-        // sub-steps). A step that starts on a stop or ends on one is taken as m equal
-        // sub-steps, m chosen so that each turns the contact's oscillation by at most
-        // kContactTheta radians, and at least kContactMinSubsteps: the sub-step then
-        // shrinks with dt (bounded by the angle alone it would stay at θ/rate until dt
-        // fell below it, and the error would stop falling with dt).
+        // sub-steps). A step that starts on a stop or ends on one, unless the piston
+        // rests on it (kRestSpeed), is taken as m equal sub-steps, m chosen so that each
+        // turns the contact's oscillation by at most kContactTheta radians, and at least
+        // kContactMinSubsteps: the sub-step then shrinks with dt (bounded by the angle
+        // alone it would stay at θ/rate until dt fell below it, and the error would stop
+        // falling with dt).
         for (int l = 0; l < W; ++l) {
             const RunConst& r = *runs[l];
             const double rate = std::sqrt(r.stop_k * r.inv_m) + 0.5 * r.stop_c * r.inv_m;
             const double m =
                 std::max(kContactMinSubsteps, std::ceil(dt_ * rate / kContactTheta - 1e-9));
             contact_m_[l] = land_kinks_ ? static_cast<int>(std::clamp(m, 1.0, 64.0)) : 1;
+            inv_omega_[l] = 1.0 / std::sqrt(r.stop_k * r.inv_m);
             turns_[l] = land_kinks_ && (r.fc > 0.0 || r.alpha_is_one == 0.0);
         }
         // lanes with the same command timing and valve geometry share one valve law
@@ -190,10 +193,17 @@ class BlockIntegrator {
             for (int l = 0; l < W; ++l) {
                 RunKinks& ks = kinks_[l];
                 while (ks.peek() <= t + eps) ks.pop();
-                // in contact at the step's start, or entering a stop by its plain end
+                // in contact at the step's start, or entering a stop by its plain end, and
+                // not resting on it: on the same stop at both ends, with the contact
+                // oscillation's speed amplitude √(v² + (a/ω)²) at the start and |v| at
+                // the end below kRestSpeed
                 const double z0 = y[S_Z][l], z1 = yt[S_Z][l], top = c_.stroke[l];
                 const bool contact = z0 < 0.0 || z0 > top || z1 < 0.0 || z1 > top;
-                fine_[l] = contact && contact_m_[l] > 1 ? contact_m_[l] : 1;
+                const double v0 = y[S_V][l], v1 = yt[S_V][l], a0 = k1.dy[S_V][l] * inv_omega_[l];
+                const bool rest = ((z0 < 0.0 && z1 < 0.0) || (z0 > top && z1 > top)) &&
+                                  v0 * v0 + a0 * a0 < kRestSpeed * kRestSpeed &&
+                                  std::abs(v1) < kRestSpeed;
+                fine_[l] = contact && !rest && contact_m_[l] > 1 ? contact_m_[l] : 1;
                 // the friction's turn (|v| within a few v_eps, where tanh(v/v_eps) turns)
                 // outlasts the step in which v crosses 0, which split_switches grades
                 // toward the crossing: the steps it spans are taken as sub-steps too (at
@@ -844,6 +854,21 @@ class BlockIntegrator {
     std::array<bool, W> turns_{};     // the step plan takes friction turns as sub-steps
     bool land_kinks_;  // the §7 step plan; false: the plain grid (stop entries still split)
     std::array<int, W> leader_{};  // first lane with the same valve law
+    // A piston resting on a stop (on it at both ends of the plain step, the contact
+    // oscillation's speed amplitude √(v² + (a/ω)²) below this at the start and |v| at
+    // the end) takes plain steps: its oscillation has died out, and the sub-steps were
+    // most of the work at the map's low-pressure end, where the piston never lifts (5
+    // psig, 8 kg, 5 Hz: all 13,000 grid steps as 4 sub-steps, 72 ms of CPU; 780 with
+    // it). A piston creeping faster, as a chamber fills before lift-off, keeps them: with
+    // |v| < 3 mm/s as the test, iso6358-leaks went from 0.23 to 0.72 µm in z over 13
+    // cycles (its lift-off moved by 0.2 µs). |v| alone also passes the turning points of
+    // an undamped contact oscillation (stop_c = 0), and the plan then flipped between
+    // plain and sub-steps at instants that differ with dt (test_convergence: the error
+    // fell 3.6× from 2e-4 to 1e-4); a/ω sees the oscillation there. At 1 mm/s no case of
+    // test_independent moved by more than 0.015 µm, and the worst stayed at 0.45 µm
+    // (bench/RESULTS.md, engine).
+    static constexpr double kRestSpeed = 1e-3;  // m/s
+    std::array<double, W> inv_omega_{};         // 1/√(k/M), the contact's period / 2π, s
 };
 
 }  // namespace jbr
