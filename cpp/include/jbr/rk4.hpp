@@ -354,44 +354,28 @@ class BlockIntegrator {
     }
 
     // Lanes whose plain step (no valve kink, no stop entry) saw a switch of the RHS change
-    // sign between its start (sw0) and end (sw1); true if there is any.
+    // sign between its start (sw0) and end (sw1); true if there is any. One branch-free
+    // pass over the signs of all switches (on raw pointers: through Eigen's operator[]
+    // GCC compared lane by lane); the rules of changed() are read only for the lanes
+    // where some switch changed sign, which are few.
     bool crossings(const std::array<bool, W>& plain, const std::array<bool, W>& entered,
                    const SwitchValues<W>& sw0, const SwitchValues<W>& sw1,
                    std::array<bool, W>& crossed) const {
-        // one branch-free pass over the signs of all switches (GCC vectorises the lane
-        // loop); the valve's rules (changed) need a sign change too, so they are read
-        // only for lanes where a valve switch changed sign, and lanes are visited only
-        // if any lane crossed
-        // (on raw pointers: through Eigen's operator[] GCC compared lane by lane)
-        std::array<double, W> hits{}, valve_hits{};
+        std::array<double, W> flips{};
         for (int j = 0; j < kNumSwitches; ++j) {
             const double* a = sw0[j].data();
             const double* b = sw1[j].data();
-            double* to = valve_switch(j) ? valve_hits.data() : hits.data();
             for (int l = 0; l < W; ++l) {
                 const double x = a[l] > 0.0 ? 1.0 : 0.0, y = b[l] > 0.0 ? 1.0 : 0.0;
-                to[l] += x != y ? 1.0 : 0.0;
+                flips[l] += x != y ? 1.0 : 0.0;
             }
         }
-        double total = 0.0, valve_total = 0.0;
-        for (int l = 0; l < W; ++l) {
-            total += hits[l];
-            valve_total += valve_hits[l];
-        }
-        if (valve_total > 0.0) {
-            for (int l = 0; l < W; ++l) {
-                if (!(valve_hits[l] > 0.0)) continue;
-                double counted = 0.0;
-                for (int j = 0; j < kNumSwitches; ++j)
-                    if (valve_switch(j) && changed(j, l, sw0, sw1)) counted += 1.0;
-                hits[l] += counted;
-                total += counted;
-            }
-        }
-        if (!(total > 0.0)) return false;
         bool any = false;
         for (int l = 0; l < W; ++l) {
-            crossed[l] = hits[l] > 0.0 && plain[l] && !entered[l];
+            crossed[l] = false;
+            if (!(flips[l] > 0.0) || !plain[l] || entered[l]) continue;
+            for (int j = 0; j < kNumSwitches && !crossed[l]; ++j)
+                crossed[l] = changed(j, l, sw0, sw1);
             any = any || crossed[l];
         }
         return any;
