@@ -33,7 +33,7 @@ __all__ = [
 #: The default RK4 step, s: every function that integrates takes its ``dt`` from here.
 #: Chosen from the measured error against the independent reference (SciPy at rtol
 #: 1e-11, 13 cycles of every tests/test_independent.py case): at 2e-4 s every case is
-#: within 1 µm and 50 Pa (worst 0.44 µm, 4.2 Pa; bench/RESULTS.md, engine; at 2.5e-4 s,
+#: within 1 µm and 50 Pa (worst 0.45 µm, 4.3 Pa; bench/RESULTS.md, engine; at 2.5e-4 s,
 #: measured while choosing, five cases were over 1 µm, up to 1.3 µm). The step plan (MODEL.md §7) lands on the valve
 #: law's kinks and cuts a step, or a sub-step between kinks, where a switch of the RHS
 #: changes sign (Re = 2300, the k_in/k_out flow reversal, the r_lin tail, choking, the
