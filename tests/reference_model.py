@@ -1059,9 +1059,11 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
         m.contact = (None, None)
         y_plain = step(t, dt, y, tn)
         on_stop = any(not 0.0 <= zz <= m.stroke for zz in (y[0], y_plain[0]))
-        a0 = f(t, y)[1] / omega
-        rest = ((y[0] < 0.0 and y_plain[0] < 0.0) or (y[0] > m.stroke and y_plain[0] > m.stroke)) \
-            and y[1] ** 2 + a0 ** 2 < REST_SPEED ** 2 and abs(y_plain[1]) < REST_SPEED
+        same_stop = (y[0] < 0.0 and y_plain[0] < 0.0) or (y[0] > m.stroke and y_plain[0] > m.stroke)
+        rest = False
+        if same_stop and abs(y_plain[1]) < REST_SPEED:  # the RHS only where it can matter
+            a0 = f(t, y)[1] / omega
+            rest = y[1] ** 2 + a0 ** 2 < REST_SPEED ** 2
         fine = contact_m if on_stop and not rest and contact_m > 1 else 1
         if turns and min(abs(y[1]), abs(y_plain[1])) / m.v_eps < TURN_VEPS:
             fine = max(fine, TURN_SUBSTEPS)
