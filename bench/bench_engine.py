@@ -401,8 +401,8 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
         f"standard run = {N_CYCLES_STD}+1 cycles at {P0.frequency:g} Hz "
         f"({R['std']['steps']:,} grid steps at the default dt; {R['std']['kink']:,} sub-steps "
         f"at valve kinks and in the {R['std']['fine']:,} steps taken as equal sub-steps on "
-        f"an end stop the piston is not resting on; {R['std']['switch']} steps cut where a switch of the RHS changes "
-        f"sign; {R['std']['contact']} split at stop entries). "
+        f"an end stop the piston is not resting on; {R['std']['switch']} steps cut where a "
+        f"switch of the RHS changes sign; {R['std']['contact']} split at stop entries). "
         f"Load average {load[0]:.2f} at start, "
         f"{load[1]:.2f} at end, 2 cores shared with other jobs; medians of the repeats "
         f"(best in brackets).\n")

@@ -101,11 +101,10 @@ def test_empty_batch():
     assert len(jbr.simulate_batch([])) == 0
 
 
-def block_plan(n: int, threads: int) -> list[int]:
-    """The kernel's block widths for ``n`` runs on ``threads`` threads (batch.cpp: wide
-    blocks while every thread still gets one, then the narrowest of 8, 4, 2 or 1 lanes
-    that still gives each thread one block)."""
-    return jbr._core.block_plan(n, threads)
+#: The kernel's block widths for n runs on t threads (batch.cpp: wide blocks while every
+#: thread still gets one, then the narrowest of 8, 4, 2 or 1 lanes that still gives each
+#: thread one block).
+block_plan = jbr._core.block_plan
 
 
 def test_results_bit_identical_across_thread_counts():

@@ -8,34 +8,23 @@
 #include <stdexcept>
 #include <thread>
 #include <type_traits>
+#include <utility>
 
 namespace jbr {
 
 namespace {
 
-// Calls f(std::integral_constant<int, W>{}) for the block width w, one of the kernel's
-// widths (lanes.hpp); false for any other w.
+// Calls f(std::integral_constant<int, W>{}) for the block width w if it is one of Ws;
+// false for any other w.
+template <int... Ws, class F>
+bool with_width_of(int w, F&& f) {
+    return ((w == Ws ? (f(std::integral_constant<int, Ws>{}), true) : false) || ...);
+}
+// ... for the kernel's block widths (lanes.hpp)
 template <class F>
 bool with_width(int w, F&& f) {
-    switch (w) {
-        case kWideLanes:
-            f(std::integral_constant<int, kWideLanes>{});
-            return true;
-        case kLanes:
-            f(std::integral_constant<int, kLanes>{});
-            return true;
-        case kSmallLanes:
-            f(std::integral_constant<int, kSmallLanes>{});
-            return true;
-        case kPairLanes:
-            f(std::integral_constant<int, kPairLanes>{});
-            return true;
-        case kSingleLane:
-            f(std::integral_constant<int, kSingleLane>{});
-            return true;
-        default:
-            return false;
-    }
+    return with_width_of<kWideLanes, kLanes, kSmallLanes, kPairLanes, kSingleLane>(
+        w, std::forward<F>(f));
 }
 
 // Index of the run's flow table in ``tables`` (one per distinct law, r_lin and critical

@@ -194,16 +194,11 @@ class BlockIntegrator {
                 RunKinks& ks = kinks_[l];
                 while (ks.peek() <= t + eps) ks.pop();
                 // in contact at the step's start, or entering a stop by its plain end, and
-                // not resting on it: on the same stop at both ends, with the contact
-                // oscillation's speed amplitude √(v² + (a/ω)²) at the start and |v| at
-                // the end below kRestSpeed
+                // not resting on it
                 const double z0 = y[S_Z][l], z1 = yt[S_Z][l], top = c_.stroke[l];
                 const bool contact = z0 < 0.0 || z0 > top || z1 < 0.0 || z1 > top;
-                const double v0 = y[S_V][l], v1 = yt[S_V][l], a0 = k1.dy[S_V][l] * inv_omega_[l];
-                const bool rest = ((z0 < 0.0 && z1 < 0.0) || (z0 > top && z1 > top)) &&
-                                  v0 * v0 + a0 * a0 < kRestSpeed * kRestSpeed &&
-                                  std::abs(v1) < kRestSpeed;
-                fine_[l] = contact && !rest && contact_m_[l] > 1 ? contact_m_[l] : 1;
+                fine_[l] =
+                    contact && contact_m_[l] > 1 && !resting(l, y, yt, k1) ? contact_m_[l] : 1;
                 // the friction's turn (|v| within a few v_eps, where tanh(v/v_eps) turns)
                 // outlasts the step in which v crosses 0, which split_switches grades
                 // toward the crossing: the steps it spans are taken as sub-steps too (at
@@ -318,6 +313,17 @@ class BlockIntegrator {
                     {tm[l], std::abs(ya[S_V][l]),
                      mode2[l] == kContactBottom ? kBottomEntry : kTopEntry});
         }
+    }
+
+    // Whether lane l's piston rests on a stop over its plain step y → yt (k1: the RHS at
+    // y): on the same stop at both ends, with the contact oscillation's speed amplitude
+    // √(v² + (a/ω)²) at the start and |v| at the end below kRestSpeed.
+    bool resting(int l, const std::array<Vec<W>, kNumStates>& y,
+                 const std::array<Vec<W>, kNumStates>& yt, const Deriv<W>& k1) const {
+        const double z0 = y[S_Z][l], z1 = yt[S_Z][l], top = c_.stroke[l];
+        const double v0 = y[S_V][l], a0 = k1.dy[S_V][l] * inv_omega_[l];
+        return ((z0 < 0.0 && z1 < 0.0) || (z0 > top && z1 > top)) &&
+               v0 * v0 + a0 * a0 < kRestSpeed * kRestSpeed && std::abs(yt[S_V][l]) < kRestSpeed;
     }
 
     // Where the cubic Hermite interpolant of z over a step (ends z0, z1; slopes times the
