@@ -386,6 +386,18 @@ def issue11_timings(quick: bool) -> dict:
                                         per_core_med=big * steps / (t[1] * th),
                                         per_cpu=big * steps / t[2],
                                         plan=dict(res[0].step_plan))
+    # (4) a sweep of feed pressure x frequency (8 x 16 runs of 1 s, equal lengths) in its
+    # two orders: the kernel puts runs with the same valve law side by side, so with the
+    # feed outermost a block still holds one or two frequencies, not sixteen
+    sweep = {"feed outermost": [P0.replace(p_feed=jbr.psig(10.0 + 5.0 * i), frequency=2.0 + 0.5 * j)
+                                for i in range(8) for j in range(16)]}
+    sweep["frequency outermost"] = [P0.replace(p_feed=jbr.psig(10.0 + 5.0 * i),
+                                               frequency=2.0 + 0.5 * j)
+                                    for j in range(16) for i in range(8)]
+    R["sweep"] = {}
+    for name, ps in sweep.items():
+        t = timeit(lambda: jbr.simulate_batch(ps, t_end=1.0), 2 if quick else 5)
+        R["sweep"][name] = t[2] / len(ps) * 1e3  # CPU ms per run
     return R
 
 
@@ -476,6 +488,13 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
         f"[{fmt_e(k1['per_cpu'])} per CPU-s]; 2 threads {fmt_e(k2['per_core'])} per core "
         f"[{fmt_e(k2['per_cpu'])} per CPU-s]; the plan costs "
         f"{f1['per_cpu'] / k1['per_cpu'] - 1:+.0%} of CPU per grid step.\n")
+    sw = R["sweep"]
+    a, b = sw["feed outermost"], sw["frequency outermost"]
+    add(f"**Sweep order**: feed 10-45 psig × 2-9.5 Hz (8 × 16 runs of 1 s, default threads), "
+        f"CPU per run {a:.2f} ms with the feed outermost, {b:.2f} ms with the frequency "
+        f"outermost ({a / b:.2f}×): the kernel orders runs of one length by valve law, so "
+        f"the order a sweep is written in does not decide how many valve laws share a "
+        f"block.\n")
     return "\n".join(L)
 
 

@@ -61,6 +61,25 @@ def test_order_of_runs_does_not_change_results(params64, batch64):
         assert same(shuffled[k], batch64[i])
 
 
+def test_runs_sharing_a_valve_law_are_grouped_with_the_same_bits():
+    # runs of one length are put side by side by valve law inside the kernel (here a
+    # feed x frequency sweep with the feed outermost, dead time on every other feed):
+    # the blocks then differ from the input order's, and every run must come out as it
+    # does alone and as in the opposite order
+    ps = [jbr.Params(p_feed=jbr.psig(12.0 + 4.0 * i), frequency=3.0 + 0.5 * j,
+                     valve_dead_time=0.004 if i % 2 else 0.0)
+          for i in range(3) for j in range(12)]
+    res = jbr.simulate_batch(ps, t_end=0.6, threads=2)
+    flipped = [ps[i * 12 + j] for j in range(12) for i in range(3)]
+    res_flipped = jbr.simulate_batch(flipped, t_end=0.6, threads=2)
+    for k, p in enumerate(ps):
+        assert res[k].success
+        solo = jbr.simulate(p, t_end=0.6)
+        assert same(solo, res[k]), f"run {k} differs from its run alone"
+        i, j = divmod(k, 12)  # feed i, frequency j
+        assert same(res_flipped[j * 3 + i], res[k]), f"run {k} differs in the other order"
+
+
 def test_runs_have_their_own_lengths(params64, batch64):
     for p, tr in zip(params64, batch64):
         assert tr.success

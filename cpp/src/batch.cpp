@@ -129,11 +129,16 @@ void run_batch(const BatchSpec& spec, BatchResult& res) {
         sinks[i].offset = res.offset[i];
         sinks[i].n_samples = spec.n_samples[i];
     }
-    // longest runs first, so the runs of a block end together
+    // longest runs first, so the runs of a block end together; among runs of one length,
+    // those with the same valve law side by side, so a block shares its valve and its
+    // kinks (a sweep over p_feed x frequency with p_feed outermost would otherwise put
+    // 16 frequencies in every block, and each lane's kinks would cut all 16 lanes' steps)
     std::vector<long> order(n);
     std::iota(order.begin(), order.end(), 0L);
-    std::stable_sort(order.begin(), order.end(),
-                     [&](long a, long b) { return spec.n_samples[a] > spec.n_samples[b]; });
+    std::stable_sort(order.begin(), order.end(), [&](long a, long b) {
+        if (spec.n_samples[a] != spec.n_samples[b]) return spec.n_samples[a] > spec.n_samples[b];
+        return valve_law(consts[a]) < valve_law(consts[b]);
+    });
     std::vector<double*> chan(kNumChannels);
     for (int c = 0; c < kNumChannels; ++c) chan[c] = res.chan[c].data();
 

@@ -92,6 +92,14 @@ struct RunConst {
     }
 };
 
+// What fixes a run's valve law: the command and spool timing and the valve geometry.
+// Runs with equal keys see the same valve at every instant, with the same kinks: a block
+// computes it once for them (rk4.hpp), and run_batch puts them side by side.
+inline std::array<double, 10> valve_law(const RunConst& c) {
+    return {c.period,   c.duty,         c.dead,         c.travel,       c.spool_time,
+            c.valve.rh, c.valve.a_tube, c.valve.a_eq_l, c.valve.a_eq_u, c.valve.cf};
+}
+
 // The same constants as lane arrays for a block.
 template <int W>
 struct BlockConst {
@@ -270,11 +278,14 @@ inline void valve_flows(const BlockConst<W>& c, const Vec<W>& pl, const Vec<W>& 
 
 // RHS of the model. gdl/gdu: the delayed valve flows G_v(t − τ) (used by lanes with the
 // tube_delay effect on; ignored elsewhere). contact: the end-stop branch per lane
-// (ContactMode, piston.hpp; 0 = decided by z).
+// (ContactMode, piston.hpp; 0 = decided by z). Flattened: the flow table's look-up and
+// Eigen's exp are inlined into it (a 1-lane block called them, and its chain of
+// divisions, roots and look-ups is latency-bound: 2-5 % of a small batch's time).
 template <int W>
-inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
-                const ValveLanes<W>& vs, const Vec<W>& gdl, const Vec<W>& gdu,
-                const Vec<W>& contact, Deriv<W>& out, SwitchValues<W>* sw = nullptr) {
+[[gnu::flatten]] inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
+                                 const ValveLanes<W>& vs, const Vec<W>& gdl, const Vec<W>& gdu,
+                                 const Vec<W>& contact, Deriv<W>& out,
+                                 SwitchValues<W>* sw = nullptr) {
     const Vec<W>& z = y[S_Z];
     const Vec<W>& v = y[S_V];
     const Vec<W>& pl = y[S_PL];

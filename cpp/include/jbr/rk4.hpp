@@ -790,10 +790,7 @@ class BlockIntegrator {
     }
 
     static bool same_valve(const RunConst& a, const RunConst& b) {
-        return a.period == b.period && a.duty == b.duty && a.dead == b.dead &&
-               a.travel == b.travel && a.spool_time == b.spool_time && a.valve.rh == b.valve.rh &&
-               a.valve.a_tube == b.valve.a_tube && a.valve.a_eq_l == b.valve.a_eq_l &&
-               a.valve.a_eq_u == b.valve.a_eq_u && a.valve.cf == b.valve.cf;
+        return valve_law(a) == valve_law(b);
     }
 
     void valve_lane(int l, double t, ValveLanes<W>& out) {
