@@ -26,8 +26,9 @@ Timings are wall-clock and CPU (``time.process_time``, all threads), medians and
 of several repeats (the machine is shared). The kernel integrates blocks of
 ``jbr._core.N_WIDE_LANES`` = 16 runs while every thread still gets one, then the
 narrowest of 8, 4, 2 or 1 lanes that still gives each thread a block; a single run is a
-1-lane block (its exp and log evaluated in a 2-lane packet, and the build without FMA
-contraction, so that every width gives the same bits: lanes.hpp, CMakeLists.txt).
+1-lane block (the kernel's own exp lane by lane with explicit fused multiply-adds, Eigen's
+log in a 2-lane packet, and the build without FMA contraction, so that every width gives
+the same bits: lanes.hpp, CMakeLists.txt).
 """
 
 from __future__ import annotations

@@ -198,6 +198,34 @@ def test_rhs_has_the_same_bits_at_every_block_width():
         core.rhs_lanes(pack_params([jbr.Params()]), y[:2], x[:2], gd[:2], 3)
 
 
+def test_kernel_exp_is_faithful_and_the_same_at_every_width():
+    # the kernel's own exp (lanes.hpp: shifter range reduction, Estrin polynomial), used
+    # by the tube attenuation and the friction's tanh: within 1 ulp of libm's over the
+    # whole range it accepts and the ranges the model feeds it (attenuation exponents of
+    # -3..0, tanh arguments of ±50, near 0), the same bits in every block width
+    import math
+
+    rng = np.random.default_rng(7)
+    x = np.concatenate([rng.uniform(-708, 708, 40000), rng.uniform(-3, 0, 40000),
+                        rng.uniform(-50, 50, 20000), rng.uniform(-1e-3, 1e-3, 20000),
+                        np.ldexp(rng.uniform(-1, 1, 2000), -rng.integers(20, 1000, 2000)),
+                        [0.0, -0.0, 1.0, -1.0, 0.5 * math.log(2), -0.5 * math.log(2), 708.0,
+                         -708.0]])
+    ref = np.array([math.exp(v) for v in x])
+    e1 = jbr._core.exp_lanes(x, 1)
+    assert np.max(np.abs(e1 - ref) / np.spacing(ref)) <= 1.0
+    assert e1[x == 0.0].tolist() == [1.0, 1.0]  # exp(±0) is exactly 1
+    for w in (2, 4, 8, 16):
+        assert np.array_equal(jbr._core.exp_lanes(x, w), e1), w
+    # beyond ±708 the argument is clamped (e^-708 stands for 0, as in Eigen's exp), and
+    # NaN stays NaN, so the health check still sees a broken state
+    edge = jbr._core.exp_lanes(np.array([-np.inf, -1e4, -708.0, np.inf, 1e4, 708.0, np.nan]), 1)
+    assert edge[0] == edge[1] == edge[2] < 3.4e-308 and edge[3] == edge[4] == edge[5]
+    assert math.isnan(edge[6])
+    with pytest.raises(ValueError, match="width=3"):
+        jbr._core.exp_lanes(x[:4], 3)
+
+
 def test_trajectory_reports_dt_and_step_plan():
     from jbr.simulate import DEFAULT_DT, pack_params
 

@@ -96,6 +96,14 @@ py::array_t<double> rhs_lanes(const Params2D& params, const Params2D& y, const P
     return arr;
 }
 
+// The kernel's exp at one block width (tests of its accuracy and width independence).
+py::array_t<double> exp_lanes(
+    const py::array_t<double, py::array::c_style | py::array::forcecast>& x, int width) {
+    if (x.ndim() != 1) throw std::invalid_argument("x must be 1-D");
+    const long n = static_cast<long>(x.shape(0));
+    return to_numpy(jbr::exp_lanes(x.data(), n, width));
+}
+
 // The valve-law kink instants in [0, t_end] that the kernel lands steps on (§7).
 py::array_t<double> valve_kink_times(const Params2D& params, double t_end) {
     check_params(params);
@@ -141,6 +149,8 @@ void bind_kernel(py::module_& m) {
           "RHS of n states y (n, 5) at spool positions x (n,) with delayed valve flows gd "
           "(n, 2), packed `width` to a kernel block: (n, 6 + 2 + switches) rows of dy, "
           "G_v lower/upper and the step plan's switch values.");
+    m.def("exp_lanes", &exp_lanes, py::arg("x"), py::arg("width"),
+          "The kernel's exp (lanes.hpp) of the 1-D array x, packed `width` to a block.");
     m.def("valve_kink_times", &valve_kink_times, py::arg("params"), py::arg("t_end"),
           "Instants (s) in [0, t_end] where the valve law has a kink; steps land on them.");
 }

@@ -260,6 +260,23 @@ std::vector<double> rhs_lanes(const double* p, const double* y, const double* x,
     return out;
 }
 
+std::vector<double> exp_lanes(const double* x, long n, int width) {
+    std::vector<double> out(static_cast<size_t>(n));
+    const bool known = with_width(width, [&](auto w) {
+        constexpr int W = decltype(w)::value;
+        for (long k0 = 0; k0 < n; k0 += W) {
+            Vec<W> v;
+            for (int l = 0; l < W; ++l) v[l] = x[std::min(k0 + l, n - 1)];
+            const Vec<W> e = vexp<W>(v);
+            for (int l = 0; l < W && k0 + l < n; ++l) out[k0 + l] = e[l];
+        }
+    });
+    if (!known)
+        throw std::invalid_argument("width=" + std::to_string(width) +
+                                    ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
+    return out;
+}
+
 std::vector<double> rhs_single(const double* p, const double* y, double x, double gdl, double gdu) {
     const double gd[2] = {gdl, gdu};
     const std::vector<double> row = rhs_lanes(p, y, &x, gd, 1, kSingleLane);

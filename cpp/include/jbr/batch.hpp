@@ -63,4 +63,7 @@ std::vector<double> rhs_single(const double* p, const double* y, double x, doubl
 std::vector<double> rhs_lanes(const double* p, const double* y, const double* x, const double* gd,
                               long n, int width);
 
+// The kernel's exp (lanes.hpp vexp) of n values packed `width` to a block (tests).
+std::vector<double> exp_lanes(const double* x, long n, int width);
+
 }  // namespace jbr

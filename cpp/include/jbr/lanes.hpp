@@ -2,6 +2,10 @@
 // variable (struct-of-arrays), so arithmetic vectorises across the batch.
 #pragma once
 #include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
 
 namespace jbr {
 
@@ -18,36 +22,66 @@ constexpr int kWideLanes = 16;
 template <int W>
 using Vec = Eigen::Array<double, W, 1>;
 
-// exp and log of a block (one place to change if the vector math ever needs care).
+// exp of a block, within about one ulp (tests/test_flow_properties.py), written for a
+// short dependency chain: a 1-lane block's RHS is one serial chain of divisions, roots,
+// look-ups and exps, and Eigen's exp (a rational approximation with a division, about 95
+// cycles) lay on it. x = n·ln2 + r, n rounded by the 1.5·2^52 shifter; e^r = 1 + r +
+// r²·Q(r), Q the Taylor polynomial of degree 11 (truncation below 5e-18 on |r| ≤ ln2/2)
+// by Estrin's scheme; 2^n put into the exponent bits. Arguments are clamped to ±708
+// (below, e^-708 ≈ 3e-308 stands for 0, as in Eigen's); NaN stays NaN. Lane by lane
+// with explicit fused multiply-adds, so every lane has the same bits at every width.
 template <int W>
 inline Vec<W> vexp(const Vec<W>& x) {
-    return x.exp();
+    constexpr double kShift = 6755399441055744.0;  // 1.5·2^52
+    constexpr double kLog2e = 1.4426950408889634;
+    constexpr double kLn2Hi = 0.6931471805599453, kLn2Lo = 2.3190468138462996e-17;
+    constexpr double c0 = 1.0 / 2, c1 = 1.0 / 6, c2 = 1.0 / 24, c3 = 1.0 / 120, c4 = 1.0 / 720,
+                     c5 = 1.0 / 5040, c6 = 1.0 / 40320, c7 = 1.0 / 362880, c8 = 1.0 / 3628800,
+                     c9 = 1.0 / 39916800, c10 = 1.0 / 479001600, c11 = 1.0 / 6227020800;
+    std::int64_t shift_bits;
+    std::memcpy(&shift_bits, &kShift, sizeof shift_bits);
+    Vec<W> out;
+    for (int l = 0; l < W; ++l) {
+        const double xc = std::min(std::max(x[l], -708.0), 708.0);
+        const double t = std::fma(xc, kLog2e, kShift);  // n in the low bits of t
+        const double n = t - kShift;
+        const double r = std::fma(-n, kLn2Lo, std::fma(-n, kLn2Hi, xc));
+        const double r2 = r * r, r4 = r2 * r2, r8 = r4 * r4;
+        const double a0 = std::fma(c1, r, c0), a1 = std::fma(c3, r, c2);
+        const double a2 = std::fma(c5, r, c4), a3 = std::fma(c7, r, c6);
+        const double a4 = std::fma(c9, r, c8), a5 = std::fma(c11, r, c10);
+        const double b0 = std::fma(a1, r2, a0), b1 = std::fma(a3, r2, a2);
+        const double b2 = std::fma(a5, r2, a4);
+        const double q = std::fma(b2, r8, std::fma(b1, r4, b0));
+        std::int64_t bits;
+        std::memcpy(&bits, &t, sizeof bits);
+        const std::int64_t e = (bits - shift_bits + 1023) << 52;  // 2^n
+        double scale;
+        std::memcpy(&scale, &e, sizeof scale);
+        out[l] = (1.0 + std::fma(r2, q, r)) * scale;
+    }
+    return out;
 }
+// log of a block (Eigen's; the friction's |v|^α only, off the common path).
 template <int W>
 inline Vec<W> vlog(const Vec<W>& x) {
     return x.log();
 }
-// exp of two blocks in one 2W-lane array (two independent exps of a 1-lane block share
-// one 2-lane packet; elementwise, so the same bits as two calls).
+// exp of two blocks in one 2W-lane array (two independent exps of a 1-lane block in one
+// 2-lane pass; elementwise, so the same bits as two calls).
 template <int W>
 inline void vexp2(const Vec<W>& a, const Vec<W>& b, Vec<W>& ea, Vec<W>& eb) {
-    Eigen::Array<double, 2 * W, 1> t;
+    Vec<2 * W> t;
     t.template head<W>() = a;
     t.template tail<W>() = b;
-    const Eigen::Array<double, 2 * W, 1> e = t.exp();
+    const Vec<2 * W> e = vexp<2 * W>(t);
     ea = e.template head<W>();
     eb = e.template tail<W>();
 }
-// A 1-lane array would go to the scalar libm (std::exp), which rounds differently from
-// Eigen's vectorised polynomial, and a run's result must be the same bits at every
-// block width (measured: the scalar exp moved v in the last bit near a velocity
-// reversal). The single lane is evaluated in a 2-lane packet instead (materialised:
-// indexing the expression itself would evaluate that one coefficient with std::exp).
-template <>
-inline Vec<1> vexp<1>(const Vec<1>& x) {
-    const Vec<2> e = Vec<2>::Constant(x[0]).exp();
-    return Vec<1>::Constant(e[0]);
-}
+// A 1-lane array's log would go to the scalar libm (std::log), which rounds differently
+// from Eigen's vectorised one, and a run's result must be the same bits at every block
+// width. The single lane is evaluated in a 2-lane packet instead (materialised: indexing
+// the expression itself would evaluate that one coefficient with std::log).
 template <>
 inline Vec<1> vlog<1>(const Vec<1>& x) {
     const Vec<2> e = Vec<2>::Constant(x[0]).log();

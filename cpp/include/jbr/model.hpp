@@ -279,7 +279,7 @@ inline void valve_flows(const BlockConst<W>& c, const Vec<W>& pl, const Vec<W>& 
 // RHS of the model. gdl/gdu: the delayed valve flows G_v(t − τ) (used by lanes with the
 // tube_delay effect on; ignored elsewhere). contact: the end-stop branch per lane
 // (ContactMode, piston.hpp; 0 = decided by z). Flattened: the flow table's look-up and
-// Eigen's exp are inlined into it (a 1-lane block called them, and its chain of
+// the vector math are inlined into it (a 1-lane block called them, and its chain of
 // divisions, roots and look-ups is latency-bound: 2-5 % of a small batch's time).
 template <int W>
 [[gnu::flatten]] inline void rhs(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates>& y,
