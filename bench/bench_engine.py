@@ -361,6 +361,18 @@ def issue11_timings(quick: bool) -> dict:
     # (2) a single run, and batches of 1..8 against the numba loop (wall, default threads)
     jbr.simulate(P0)
     R["single"] = timeit(lambda: jbr.simulate(P0), 5 if quick else 21)
+    # the floor under (2): one RHS evaluation of a 1-lane block in a dependent chain (the
+    # next state needs this derivative), at a state of the lifting stroke (spool shifted,
+    # the chambers apart), times the evaluations a single run makes at the least: 4 per
+    # grid step and per sub-step (the switch cuts' re-evaluations not counted)
+    from jbr.simulate import pack_params
+
+    y0 = [P0.stroke / 2, 0.3, P0.p_atm + 0.7 * P0.p_feed, P0.p_atm + 0.2 * P0.p_feed]
+    lat = [jbr._core.rhs_chain_seconds(pack_params([P0]), y0, P0.spool_travel, 200_000, 1)
+           for _ in range(7)]
+    plan = jbr.simulate(P0).step_plan
+    R["chain"] = dict(best_ns=min(lat) * 1e9, median_ns=float(np.median(lat)) * 1e9,
+                      evals=4 * (plan["grid_steps"] + plan["kink_substeps"]))
     B.simulate_numba_batch(batch(2), n_cycles=N_CYCLES_STD + 1)
     R["small"] = {}
     for n in range(1, 9):
@@ -459,6 +471,14 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
         f"ms: **{'met' if m * 1e3 <= T11_SINGLE_MS else 'missed'}** "
         f"({m * 1e3 / T11_SINGLE_MS:.1f}× the target). Against the numba loop (dt = "
         f"{DT_OLD:g}, `prange` batch, default threads), wall per call:\n")
+    ch = R["chain"]
+    floor_ms = ch["evals"] * ch["median_ns"] * 1e-6
+    add(f"The floor under it: one RHS evaluation of a 1-lane block in a dependent chain "
+        f"takes **{ch['median_ns']:.0f} ns** [{ch['best_ns']:.0f}] "
+        f"(`_core.rhs_chain_seconds`), and the run makes at least {ch['evals']:,} of them "
+        f"(4 per grid step and per sub-step), one after the other: **{floor_ms:.1f} ms** of "
+        f"RHS latency before any step logic ({floor_ms / T11_SINGLE_MS:.1f}× the target). "
+        f"The target needs a shorter chain per evaluation or fewer evaluations.\n")
     add("| runs | jbr | numba | numba / jbr |")
     add("|---:|---:|---:|---:|")
     never_slower = True

@@ -226,6 +226,23 @@ def test_kernel_exp_is_faithful_and_the_same_at_every_width():
         jbr._core.exp_lanes(x[:4], 3)
 
 
+def test_rhs_chain_benchmark_hook_checks_its_input():
+    # bench_engine's floor under the single run: positive seconds, clear errors
+    from jbr.simulate import pack_params
+
+    p = jbr.Params()
+    pk = pack_params([p])
+    y0 = [p.stroke / 2, 0.3, p.p_atm + 0.7 * p.p_feed, p.p_atm + 0.2 * p.p_feed]
+    for w in (1, 16):
+        assert 0.0 < jbr._core.rhs_chain_seconds(pk, y0, p.spool_travel, 1000, w) < 1e-3
+    with pytest.raises(ValueError, match="width=3"):
+        jbr._core.rhs_chain_seconds(pk, y0, p.spool_travel, 10, 3)
+    with pytest.raises(ValueError, match="n=0"):
+        jbr._core.rhs_chain_seconds(pk, y0, p.spool_travel, 0, 1)
+    with pytest.raises(ValueError, match="y0 must be"):
+        jbr._core.rhs_chain_seconds(pk, y0[:3], p.spool_travel, 10, 1)
+
+
 def test_trajectory_reports_dt_and_step_plan():
     from jbr.simulate import DEFAULT_DT, pack_params
 

@@ -104,6 +104,15 @@ py::array_t<double> exp_lanes(
     return to_numpy(jbr::exp_lanes(x.data(), n, width));
 }
 
+// Seconds per RHS evaluation in a dependent chain (benchmarks: the single run's floor).
+double rhs_chain_seconds(const Params2D& params, const std::vector<double>& y0, double x, long n,
+                         int width) {
+    check_params(params);
+    if (params.shape(0) != 1) throw std::invalid_argument("rhs_chain_seconds takes one row");
+    if (y0.size() != 4) throw std::invalid_argument("y0 must be (z, v, p_lower, p_upper)");
+    return jbr::rhs_chain_seconds(params.data(), y0.data(), x, n, width);
+}
+
 // The valve-law kink instants in [0, t_end] that the kernel lands steps on (§7).
 py::array_t<double> valve_kink_times(const Params2D& params, double t_end) {
     check_params(params);
@@ -151,6 +160,10 @@ void bind_kernel(py::module_& m) {
           "G_v lower/upper and the step plan's switch values.");
     m.def("exp_lanes", &exp_lanes, py::arg("x"), py::arg("width"),
           "The kernel's exp (lanes.hpp) of the 1-D array x, packed `width` to a block.");
+    m.def("rhs_chain_seconds", &rhs_chain_seconds, py::arg("params"), py::arg("y0"), py::arg("x"),
+          py::arg("n"), py::arg("width"),
+          "Seconds per RHS evaluation of a block of `width` copies of one run in a dependent "
+          "chain of n evaluations from y0 = (z, v, p_lower, p_upper) at spool position x.");
     m.def("valve_kink_times", &valve_kink_times, py::arg("params"), py::arg("t_end"),
           "Instants (s) in [0, t_end] where the valve law has a kink; steps land on them.");
 }

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <numeric>
 #include <stdexcept>
@@ -258,6 +259,43 @@ std::vector<double> rhs_lanes(const double* p, const double* y, const double* x,
         throw std::invalid_argument("width=" + std::to_string(width) +
                                     ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
     return out;
+}
+
+double rhs_chain_seconds(const double* p, const double* y0, double x, long n, int width) {
+    if (n < 1) throw std::invalid_argument("n=" + std::to_string(n) + ": must be >= 1");
+    const auto table = FlowTable::shared(p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle,
+                                         p[P_r_lin], p[P_iso_b]);
+    const RunConst rc = RunConst::make(p, *table, 0);
+    double seconds = 0.0;
+    const bool known = with_width(width, [&](auto w) {
+        constexpr int W = decltype(w)::value;
+        BlockConst<W> c;
+        for (int l = 0; l < W; ++l) c.set(l, rc);
+        c.tab.data = table->y.data();
+        c.finalise();
+        std::array<Vec<W>, kNumStates> y;
+        for (int s = 0; s < 4; ++s) y[s] = y0[s];
+        y[S_PS] = rc.p_reg;
+        y[S_M].setZero();
+        ValveLanes<W> vs;
+        const ValveState state = valve_state(x, rc.valve);
+        for (int l = 0; l < W; ++l) set_valve_lane(vs, l, x, state);
+        const Vec<W> zero = Vec<W>::Zero();
+        Deriv<W> d;
+        const double h = 1e-12;  // s: the state moves by rounding only, the branches stay put
+        const auto t0 = std::chrono::steady_clock::now();
+        for (long k = 0; k < n; ++k) {
+            rhs<W>(c, y, vs, zero, zero, zero, d);
+            for (int s = 0; s < kNumStates; ++s) y[s] = y[s] + h * d.dy[s];
+        }
+        const auto t1 = std::chrono::steady_clock::now();
+        if (!std::isfinite(y[S_PL][0])) throw std::runtime_error("rhs_chain: the state blew up");
+        seconds = std::chrono::duration<double>(t1 - t0).count() / static_cast<double>(n);
+    });
+    if (!known)
+        throw std::invalid_argument("width=" + std::to_string(width) +
+                                    ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
+    return seconds;
 }
 
 std::vector<double> exp_lanes(const double* x, long n, int width) {

@@ -63,6 +63,13 @@ std::vector<double> rhs_single(const double* p, const double* y, double x, doubl
 std::vector<double> rhs_lanes(const double* p, const double* y, const double* x, const double* gd,
                               long n, int width);
 
+// Benchmarks (bench/bench_engine.py): seconds per RHS evaluation of one block of
+// `width` copies of the run p, in a dependent chain of n evaluations (each state a tiny
+// Euler step from the last, so no evaluation can start before the one before ends) from
+// the state y0 (z, v, p_L, p_U) at spool position x: the latency a single run's
+// integration cannot go below, per RHS.
+double rhs_chain_seconds(const double* p, const double* y0, double x, long n, int width);
+
 // The kernel's exp (lanes.hpp vexp) of n values packed `width` to a block (tests).
 std::vector<double> exp_lanes(const double* x, long n, int width);
 
