@@ -28,6 +28,12 @@ bool with_width(int w, F&& f) {
         w, std::forward<F>(f));
 }
 
+// The error for a block width the kernel has no instantiation for (test hooks).
+[[noreturn]] void unknown_width(int width) {
+    throw std::invalid_argument("width=" + std::to_string(width) +
+                                ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
+}
+
 // Index of the run's flow table in ``tables`` (one per distinct law, r_lin and critical
 // ratio), taken from the process-wide cache the first time it is needed.
 size_t table_index(std::vector<std::shared_ptr<const FlowTable>>& tables, const double* p) {
@@ -255,9 +261,7 @@ std::vector<double> rhs_lanes(const double* p, const double* y, const double* x,
     const bool known = with_width(width, [&](auto w) {
         rhs_lanes_w<decltype(w)::value>(rc, *table, y, x, gd, n, out.data());
     });
-    if (!known)
-        throw std::invalid_argument("width=" + std::to_string(width) +
-                                    ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
+    if (!known) unknown_width(width);
     return out;
 }
 
@@ -292,9 +296,7 @@ double rhs_chain_seconds(const double* p, const double* y0, double x, long n, in
         if (!std::isfinite(y[S_PL][0])) throw std::runtime_error("rhs_chain: the state blew up");
         seconds = std::chrono::duration<double>(t1 - t0).count() / static_cast<double>(n);
     });
-    if (!known)
-        throw std::invalid_argument("width=" + std::to_string(width) +
-                                    ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
+    if (!known) unknown_width(width);
     return seconds;
 }
 
@@ -309,9 +311,7 @@ std::vector<double> exp_lanes(const double* x, long n, int width) {
             for (int l = 0; l < W && k0 + l < n; ++l) out[k0 + l] = e[l];
         }
     });
-    if (!known)
-        throw std::invalid_argument("width=" + std::to_string(width) +
-                                    ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
+    if (!known) unknown_width(width);
     return out;
 }
 

@@ -38,7 +38,7 @@ inline Vec<W> vexp(const Vec<W>& x) {
     constexpr double c0 = 1.0 / 2, c1 = 1.0 / 6, c2 = 1.0 / 24, c3 = 1.0 / 120, c4 = 1.0 / 720,
                      c5 = 1.0 / 5040, c6 = 1.0 / 40320, c7 = 1.0 / 362880, c8 = 1.0 / 3628800,
                      c9 = 1.0 / 39916800, c10 = 1.0 / 479001600, c11 = 1.0 / 6227020800;
-    std::int64_t shift_bits;
+    std::uint64_t shift_bits;  // unsigned: the bit arithmetic below wraps, never overflows
     std::memcpy(&shift_bits, &kShift, sizeof shift_bits);
     Vec<W> out;
     for (int l = 0; l < W; ++l) {
@@ -53,9 +53,9 @@ inline Vec<W> vexp(const Vec<W>& x) {
         const double b0 = std::fma(a1, r2, a0), b1 = std::fma(a3, r2, a2);
         const double b2 = std::fma(a5, r2, a4);
         const double q = std::fma(b2, r8, std::fma(b1, r4, b0));
-        std::int64_t bits;
+        std::uint64_t bits;
         std::memcpy(&bits, &t, sizeof bits);
-        const std::int64_t e = (bits - shift_bits + 1023) << 52;  // 2^n
+        const std::uint64_t e = (bits - shift_bits + 1023) << 52;  // 2^n (n + 1023 in 1..2045)
         double scale;
         std::memcpy(&scale, &e, sizeof scale);
         out[l] = (1.0 + std::fma(r2, q, r)) * scale;
