@@ -34,15 +34,34 @@ bool with_width(int w, F&& f) {
                                 ": allowed: the kernel's block widths 1, 2, 4, 8, 16");
 }
 
+FlowLaw flow_law_of(const double* p) {
+    return p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle;
+}
+
+// The ψ table of the run with parameter row p, from the process-wide cache.
+std::shared_ptr<const FlowTable> run_table(const double* p) {
+    return FlowTable::shared(flow_law_of(p), p[P_r_lin], p[P_iso_b]);
+}
+
 // Index of the run's flow table in ``tables`` (one per distinct law, r_lin and critical
 // ratio), taken from the process-wide cache the first time it is needed.
 size_t table_index(std::vector<std::shared_ptr<const FlowTable>>& tables, const double* p) {
-    const FlowLaw law = p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle;
+    const FlowLaw law = flow_law_of(p);
     const double b = critical_ratio(law, p[P_iso_b]);
     for (size_t k = 0; k < tables.size(); ++k)
         if (tables[k]->law == law && tables[k]->r_lin == p[P_r_lin] && tables[k]->b == b) return k;
-    tables.push_back(FlowTable::shared(law, p[P_r_lin], p[P_iso_b]));
+    tables.push_back(run_table(p));
     return tables.size() - 1;
+}
+
+// A block of W copies of one run, its table in ``table`` (the test and benchmark hooks).
+template <int W>
+BlockConst<W> copies_of(const RunConst& rc, const FlowTable& table) {
+    BlockConst<W> c;
+    for (int l = 0; l < W; ++l) c.set(l, rc);
+    c.tab.data = table.y.data();
+    c.finalise();
+    return c;
 }
 
 }  // namespace
@@ -220,10 +239,7 @@ namespace {
 template <int W>
 void rhs_lanes_w(const RunConst& rc, const FlowTable& table, const double* y, const double* x,
                  const double* gd, long n, double* out) {
-    BlockConst<W> c;
-    for (int l = 0; l < W; ++l) c.set(l, rc);
-    c.tab.data = table.y.data();
-    c.finalise();
+    const BlockConst<W> c = copies_of<W>(rc, table);
     constexpr int kOut = kNumStates + 2 + kNumSwitches;
     for (long k0 = 0; k0 < n; k0 += W) {
         std::array<Vec<W>, kNumStates> ys;
@@ -254,8 +270,7 @@ void rhs_lanes_w(const RunConst& rc, const FlowTable& table, const double* y, co
 
 std::vector<double> rhs_lanes(const double* p, const double* y, const double* x, const double* gd,
                               long n, int width) {
-    const auto table = FlowTable::shared(p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle,
-                                         p[P_r_lin], p[P_iso_b]);
+    const auto table = run_table(p);
     const RunConst rc = RunConst::make(p, *table, 0);
     std::vector<double> out(static_cast<size_t>(n) * (kNumStates + 2 + kNumSwitches));
     const bool known = with_width(width, [&](auto w) {
@@ -267,16 +282,12 @@ std::vector<double> rhs_lanes(const double* p, const double* y, const double* x,
 
 double rhs_chain_seconds(const double* p, const double* y0, double x, long n, int width) {
     if (n < 1) throw std::invalid_argument("n=" + std::to_string(n) + ": must be >= 1");
-    const auto table = FlowTable::shared(p[P_flow_law] != 0.0 ? FlowLaw::Iso6358 : FlowLaw::Nozzle,
-                                         p[P_r_lin], p[P_iso_b]);
+    const auto table = run_table(p);
     const RunConst rc = RunConst::make(p, *table, 0);
     double seconds = 0.0;
     const bool known = with_width(width, [&](auto w) {
         constexpr int W = decltype(w)::value;
-        BlockConst<W> c;
-        for (int l = 0; l < W; ++l) c.set(l, rc);
-        c.tab.data = table->y.data();
-        c.finalise();
+        const BlockConst<W> c = copies_of<W>(rc, *table);
         std::array<Vec<W>, kNumStates> y;
         for (int s = 0; s < 4; ++s) y[s] = y0[s];
         y[S_PS] = rc.p_reg;

@@ -22,7 +22,7 @@ constexpr int kWideLanes = 16;
 template <int W>
 using Vec = Eigen::Array<double, W, 1>;
 
-// exp of a block, within about one ulp (tests/test_flow_properties.py), written for a
+// exp of a block, within one ulp of libm (tests/test_batch.py), written for a
 // short dependency chain: a 1-lane block's RHS is one serial chain of divisions, roots,
 // look-ups and exps, and Eigen's exp (a rational approximation with a division, about 95
 // cycles) lay on it. x = n·ln2 + r, n rounded by the 1.5·2^52 shifter; e^r = 1 + r +
