@@ -29,6 +29,7 @@ pybind11_add_module(_core MODULE
   cpp/bindings/module.cpp
   cpp/bindings/bind_kernel.cpp
   cpp/bindings/bind_flow.cpp
+  cpp/bindings/bind_observe.cpp
   cpp/src/flow.cpp
   cpp/src/batch.cpp)
 target_include_directories(_core PRIVATE cpp/include)

@@ -204,6 +204,28 @@ def test_observation_model():
         Observation(lag=-1.0)
 
 
+@pytest.mark.parametrize(("dt", "tau"), [(2e-4, 1e-4), (2e-4, 3.7e-3), (1e-3, 2.5e-3)])
+def test_transducer_lag_is_the_exact_first_order_response(dt, tau):
+    """The lag filter (the kernel's loop) against two other routes: SciPy's lfilter with
+    the same coefficients on noise, and the closed-form response of tau·y' = p − y to a
+    ramp from rest, y = t − tau·(1 − e^(−t/tau)), which the first-order hold makes exact."""
+    from scipy.signal import lfilter
+
+    from jbr.observe import _lag, _lag_filter
+
+    rng = np.random.default_rng(7)
+    x = 3e5 + 1e5 * rng.normal(size=2000)
+    b, a, zi = _lag_filter(dt, tau)
+    ref, _ = lfilter(b, a, x, zi=np.array([zi]) * x[0])
+    np.testing.assert_allclose(_lag(x, dt, tau), ref, rtol=1e-13)
+    t = np.arange(400) * dt
+    ramp = np.concatenate([np.zeros(5), t[:-5]])  # at rest, then rising 1 Pa/s
+    exact = np.where(ramp > 0, ramp - tau * (1 - np.exp(-ramp / tau)), 0.0)
+    np.testing.assert_allclose(_lag(ramp, dt, tau), exact, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="x must be one-dimensional, got 2 dimensions"):
+        jbr._core.first_order_filter(np.zeros((2, 2)), *b, a[1], 0.0)
+
+
 @pytest.mark.parametrize(("kw", "exc", "match"), [
     (dict(measurements=[]), ValueError, "measurements is empty"),
     (dict(free=()), ValueError, "free is empty"),

@@ -8,4 +8,5 @@ PYBIND11_MODULE(_core, m) {
     m.attr("__version__") = JBR_VERSION;
     jbr_py::bind_kernel(m);
     jbr_py::bind_flow(m);
+    jbr_py::bind_observe(m);
 }

@@ -22,5 +22,6 @@ py::array_t<T> to_numpy(std::vector<T>&& v) {
 
 void bind_kernel(py::module_& m);
 void bind_flow(py::module_& m);
+void bind_observe(py::module_& m);
 
 }  // namespace jbr_py

@@ -14,7 +14,9 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter, lfilter_zi, savgol_filter
+from scipy.signal import lfilter_zi, savgol_filter
+
+from . import _core
 
 __all__ = ["Observation", "observe", "OBSERVATION_FIELDS", "noise_level", "CHANNELS"]
 
@@ -81,9 +83,11 @@ def _lag(p: np.ndarray, dt: float, tau: float) -> np.ndarray:
     (first-order hold): smooth in tau down to 0, where it tends to p(t − tau)."""
     if tau <= 0:
         return p
-    b, a, zi = _lag_filter(float(dt), float(tau))
-    y, _ = lfilter(b, a, p, zi=np.array([zi]) * p[0])
-    return y
+    (b0, b1), (_, a1), zi = _lag_filter(float(dt), float(tau))
+    # scipy.signal.lfilter(b, a, p, zi=zi·p[0]) in the kernel: a fit filters every
+    # pressure channel of every run at each residual evaluation, and SciPy's generic
+    # filter cost 50 times the loop on a run's 1,000-3,000 samples
+    return _core.first_order_filter(p, b0, b1, a1, zi * p[0])
 
 
 def observe(traj: Any, t: np.ndarray, obs: Observation | None = None) -> dict[str, np.ndarray]:
@@ -93,13 +97,19 @@ def observe(traj: Any, t: np.ndarray, obs: Observation | None = None) -> dict[st
     (the fitter uses 0.2 ms); returns channel -> values at ``t``.
     """
     obs = obs or Observation()
+    out = {"z": np.interp(np.asarray(t) - obs.time_offset, traj.t, traj.z)}
+    out.update(observed_pressures(traj, t, obs.lag, obs.p_offset))
+    return out
+
+
+def observed_pressures(traj: Any, t: np.ndarray, lag: float,
+                       p_offset: float = 0.0) -> dict[str, np.ndarray]:
+    """The pressure channels of :func:`observe` alone: each transducer's lagged signal
+    at ``t``, plus ``p_offset``."""
     ts = np.asarray(traj.t)
     dt = ts[1] - ts[0]
-    out = {"z": np.interp(np.asarray(t) - obs.time_offset, ts, traj.z)}
-    for c in ("p_lower", "p_upper"):
-        p = _lag(np.asarray(getattr(traj, c)), dt, obs.lag)
-        out[c] = np.interp(t, ts, p) + obs.p_offset
-    return out
+    return {c: np.interp(t, ts, _lag(np.asarray(getattr(traj, c)), dt, lag)) + p_offset
+            for c in ("p_lower", "p_upper")}
 
 
 def noise_level(t: np.ndarray, y: np.ndarray) -> float:

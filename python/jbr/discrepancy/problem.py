@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .._estimation import Problem
-from ..observe import Observation, observe
+from ..observe import Observation, observed_pressures
 
 __all__ = ["NuisanceProblem", "MAX_TIME_OFFSET", "MAX_P_OFFSET", "LAG_PRIOR", "LAG_START"]
 
@@ -46,6 +46,12 @@ class NuisanceProblem(Problem):
         self.fixed_p_offsets = p_offsets
         self.last_time_offsets = np.zeros(len(self.ms))
         self.last_p_offsets: dict[str, float] = {}
+        # per run, the samples with a position and their times and positions: the time
+        # offset's Gauss-Newton fits those at every residual evaluation
+        self._z_ok = []
+        for m in self.ms:
+            ok = np.isfinite(m.z)
+            self._z_ok.append((np.asarray(m.t)[ok], np.asarray(m.z)[ok]))
 
     def predictions(self, runs: list[Any], obs: Observation) -> list[dict[str, np.ndarray]]:
         """Per run: the observed channels as the instruments would show them, with the
@@ -54,18 +60,19 @@ class NuisanceProblem(Problem):
         for i, (m, tr) in enumerate(zip(self.ms, runs)):
             if not tr.success:
                 raise FloatingPointError(tr.message)
-            pred = observe(tr, m.t, obs.replace(time_offset=0.0, p_offset=0.0))
+            pred = observed_pressures(tr, m.t, obs.lag)
             # time offset: Gauss-Newton on z(t - d) ~ z_meas, d in [-MAX, MAX]
-            ok = np.isfinite(m.z)
+            t_ok, z_ok = self._z_ok[i]
             d = 0.0
             for _ in range(3):
-                zs = np.interp(m.t[ok] - d, tr.t, tr.z)
-                vs = np.interp(m.t[ok] - d, tr.t, tr.v)
+                tq = t_ok - d
+                zs = np.interp(tq, tr.t, tr.z)
+                vs = np.interp(tq, tr.t, tr.v)
                 den = float(vs @ vs)
                 if den <= 0:
                     break
-                d = float(np.clip(d + ((zs - m.z[ok]) @ vs) / den, -MAX_TIME_OFFSET,
-                                  MAX_TIME_OFFSET))
+                d = min(max(d + float((zs - z_ok) @ vs) / den, -MAX_TIME_OFFSET),
+                        MAX_TIME_OFFSET)
             pred["z"] = np.interp(m.t - d, tr.t, tr.z)
             pred["v"] = np.interp(m.t - d, tr.t, tr.v)
             self.last_time_offsets[i] = d
