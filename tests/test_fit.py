@@ -159,6 +159,25 @@ def test_result_api(result):
     fig = result.plot(runs=[0, 1])
     assert len(fig.axes) == 4
     assert len(result.start_costs) == 2
+    # an interior optimum: no estimate on a bound, and nothing said about bounds
+    assert result.at_bound == () and "bound" not in text
+    assert set(result.bounds) == set(result.free)
+    assert list(result.table()["at_bound"]) == [""] * k
+
+
+def test_an_estimate_on_its_bound_is_reported(runs):
+    """lv's range cut to end 20 % below the generator's value: the fit must stop on the
+    upper end and say so (the row, a note, the table, the HTML), and not flag the
+    parameters the data fix inside their ranges."""
+    hi = 0.8 * TRUE_RIG.lv
+    res = _fit(runs, free=EMPIRICAL, bounds={"lv": (0.1, hi)})
+    assert "lv" in res.at_bound, repr(res)
+    assert res.bound_of("lv") == "upper" and res.values["lv"] == pytest.approx(hi, rel=1e-6)
+    assert "cf" not in res.at_bound and "fric_alpha" not in res.at_bound, repr(res)
+    text = repr(res)
+    assert "at upper bound" in text and f"lv (upper {hi:.5g})" in text, text
+    assert res.table().loc["lv", "at_bound"] == "upper"
+    assert "on a bound: lv" in res._repr_html_()
 
 
 def test_one_batched_kernel_call_per_residual_and_jacobian(runs, monkeypatch):

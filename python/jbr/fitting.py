@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -39,6 +39,8 @@ class FitResult:
     ``rmse_before``/``rmse_after`` are per (run, channel) in SI units. With
     ``per_run`` nuisances, ``free`` names them ``time_offset[i]`` (run i) and
     ``run_observations`` holds each run's observation (``observation`` the shared part).
+    ``bounds`` holds the range each free name was searched in; :attr:`at_bound` names
+    the estimates that ended on an end of it.
     """
 
     params: Params
@@ -58,6 +60,40 @@ class FitResult:
     base: Params = field(default_factory=Params)
     start_costs: tuple[float, ...] = ()
     run_observations: tuple[Observation, ...] = ()
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    #: an estimate within this fraction of its range from an end counts as on it
+    BOUND_TOL: ClassVar[float] = 1e-6
+
+    def bound_of(self, name: str) -> str | None:
+        """``"lower"`` or ``"upper"`` when the estimate of ``name`` ended on that end of
+        its search range, else None."""
+        if name not in self.bounds:
+            return None
+        lo, hi = self.bounds[name]
+        tol = self.BOUND_TOL * (hi - lo)
+        v = self.values[name]
+        return "lower" if v <= lo + tol else "upper" if v >= hi - tol else None
+
+    @property
+    def at_bound(self) -> tuple[str, ...]:
+        """Free names whose estimate ended on a bound. The data pull such a parameter
+        beyond its range, most often because the model lacks something and the fit
+        bends what it may move to make up for it (jbr.diagnose looks for what), or
+        because a bound is too tight; its standard error assumes an interior optimum
+        and does not hold there."""
+        return tuple(n for n in self.free if self.bound_of(n) is not None)
+
+    def _bound_note(self) -> str:
+        ends = []
+        for n in self.at_bound:
+            side = self.bound_of(n)
+            lo, hi = self.bounds[n]
+            ends.append(f"{n} ({side} {hi if side == 'upper' else lo:.5g})")
+        names = ", ".join(ends)
+        return (f"on a bound: {names}: the data pull them beyond their range (a missing "
+                "effect, see jbr.diagnose, or a bound set too tight); their standard "
+                "errors do not hold there")
 
     def __repr__(self) -> str:
         lines = [f"FitResult({'converged' if self.success else 'NOT converged'}: "
@@ -66,7 +102,12 @@ class FitResult:
                  f"  {'parameter':16s} {'start':>12s} {'fitted':>12s} {'std err':>12s}"]
         for n in self.free:
             start = (getattr(self.base, n) if n in FIELDS else 0.0)
-            lines.append(f"  {n:16s} {start:12.5g} {self.values[n]:12.5g} {self.stderr[n]:12.3g}")
+            side = self.bound_of(n)
+            mark = f"  at {side} bound" if side else ""
+            lines.append(f"  {n:16s} {start:12.5g} {self.values[n]:12.5g} "
+                         f"{self.stderr[n]:12.3g}{mark}")
+        if self.at_bound:
+            lines.append(f"  {self._bound_note()}")
         lines.append("  RMSE per run and channel (before -> after):")
         for (i, c), b in self.rmse_before.items():
             a = self.rmse_after[(i, c)]
@@ -86,10 +127,11 @@ class FitResult:
             name = getattr(self.measurements[i], "name", "") or f"run {i}"
             rmse.append((f"{name} {c} ({unit})", b * f, self.rmse_after[(i, c)] * f))
         state = "converged" if self.success else "NOT converged"
+        bound = f"; {self._bound_note()}" if self.at_bound else ""
         return (table(f"FitResult: {state}", rows,
                       header=("parameter", "start", "fitted", "std err"),
                       note=f"{len(self.measurements)} runs, {self.n_starts} starts, "
-                           f"{self.n_simulations} simulations; {self.message}")
+                           f"{self.n_simulations} simulations; {self.message}{bound}")
                 + table("RMSE per run and channel", rmse,
                         header=("run, channel", "before", "after")))
 
@@ -99,7 +141,8 @@ class FitResult:
 
         return pd.DataFrame({"fitted": self.values, "stderr": self.stderr,
                              "rel_stderr": {n: self.stderr[n] / abs(self.values[n])
-                                            if self.values[n] else np.inf for n in self.free}})
+                                            if self.values[n] else np.inf for n in self.free},
+                             "at_bound": {n: self.bound_of(n) or "" for n in self.free}})
 
     def rmse_table(self):
         import pandas as pd
@@ -219,4 +262,5 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
         cost=cost, rmse_before=before, rmse_after=after,
         n_simulations=prob.n_sims, n_starts=len(start_list), success=ok,
         message=msg, measurements=tuple(prob.ms), base=base,
-        start_costs=tuple(costs), run_observations=prob.observations(theta))
+        start_costs=tuple(costs), run_observations=prob.observations(theta),
+        bounds={n: (float(a), float(b)) for n, a, b in zip(prob.free, prob.lo, prob.hi)})
