@@ -130,3 +130,19 @@ def test_no_import_cycles(imports):
 
 def test_the_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_importing_jbr_leaves_the_heavy_libraries_for_when_they_are_used():
+    """``import jbr`` does not load scipy.signal, scipy.stats, scipy.optimize, matplotlib,
+    pandas, xarray, dask or OpenCV (scipy.signal alone was 2.4 s of its 3.1 s): each is
+    imported by the function that needs it. Checked in a fresh interpreter, whose
+    modules this test session's imports cannot have loaded already."""
+    import subprocess
+    import sys
+
+    heavy = ("scipy.signal", "scipy.stats", "scipy.optimize", "matplotlib", "pandas",
+             "xarray", "dask", "cv2")
+    code = f"import sys, jbr; print(' '.join(m for m in {heavy!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    assert out == [], f"import jbr loads {out}"

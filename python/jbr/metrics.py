@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 __all__ = ["Metrics", "metrics", "camera_acceleration", "metrics_arrays", "METRIC_NAMES",
            "A_MIX_GOOD", "STEADY_CLASSES", "min_trace_end", "RHO_ANR"]
@@ -161,6 +160,8 @@ def camera_acceleration(t: np.ndarray, z: np.ndarray, fps: float = 1000.0
     t = np.asarray(t, dtype=float)
     z = np.asarray(z, dtype=float)
     tc, zc = _resample(t, z, fps)
+    from scipy.signal import savgol_filter  # here: a second of `import jbr` otherwise
+
     return tc, savgol_filter(zc, SG_WINDOW, SG_ORDER, deriv=2, delta=1.0 / fps, axis=-1)
 
 

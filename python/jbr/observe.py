@@ -14,9 +14,10 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter_zi, savgol_filter
 
 from . import _core
+
+# scipy.signal is imported where it is used: it was 2.4 s of `import jbr`'s 3.1 s
 
 __all__ = ["Observation", "observe", "OBSERVATION_FIELDS", "noise_level", "CHANNELS"]
 
@@ -71,6 +72,8 @@ def _lag_filter(dt: float, tau: float) -> tuple[tuple[float, float], tuple[float
     """The lag's discrete filter (b, a) and its steady-state initial condition per unit
     input. Cached: a fit evaluates every run and channel at the same few lags, and
     scipy's lfilter_zi (a companion matrix and a solve) cost more than the filtering."""
+    from scipy.signal import lfilter_zi
+
     a = np.exp(-dt / tau)
     q = tau / dt * (1.0 - a)
     b = (1.0 - q, q - a)
@@ -120,9 +123,10 @@ def noise_level(t: np.ndarray, y: np.ndarray) -> float:
     y = np.asarray(y, float)[ok]
     if y.size < 25:
         raise ValueError(f"need at least 25 finite samples to estimate noise, got {y.size}")
+    from scipy.signal import savgol_coeffs, savgol_filter
+
     smooth = savgol_filter(y, 11, 3)
     r = y - smooth
-    from scipy.signal import savgol_coeffs
 
     c0 = savgol_coeffs(11, 3)[5]
     mad = np.median(np.abs(r - np.median(r))) / 0.6745
