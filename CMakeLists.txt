@@ -25,13 +25,16 @@ find_package(Eigen3 3.4 CONFIG REQUIRED)
 set(PYBIND11_FINDPYTHON ON)
 find_package(pybind11 CONFIG REQUIRED)
 
+# batch.cpp first: it is most of the build (the kernel at five block widths), and ninja
+# starts the sources in this order, so the other core compiles the rest beside it
+# (a wheel build 95-96 s with it last, 81-84 s first, on this 2-core machine)
 pybind11_add_module(_core MODULE
-  cpp/bindings/module.cpp
+  cpp/src/batch.cpp
   cpp/bindings/bind_kernel.cpp
+  cpp/bindings/module.cpp
   cpp/bindings/bind_flow.cpp
   cpp/bindings/bind_observe.cpp
-  cpp/src/flow.cpp
-  cpp/src/batch.cpp)
+  cpp/src/flow.cpp)
 target_include_directories(_core PRIVATE cpp/include)
 target_link_libraries(_core PRIVATE Eigen3::Eigen)
 
