@@ -282,6 +282,9 @@ def time_scipy(quick: bool) -> dict:
 # ----------------------------------------------------------------------------- issue 11
 N_CYCLES_STD = 12  # a standard run: 12 measured-from cycles + 1 (MODEL.md §9)
 DT_OLD = 2e-5  # the old default, and the fixed dt of target 3
+#: larger steps (sample_dt = 1 ms must stay a whole multiple): what fewer evaluations per
+#: run would cost in accuracy, the other way to target 2 than a shorter RHS
+DT_LARGER = (2.5e-4, 5e-4)
 T11_RUN_CPU_MS = 1.5
 T11_X_NUMBA = 20.0
 T11_SINGLE_MS = 5.0
@@ -319,7 +322,7 @@ def equal_accuracy(workers: int = 2) -> dict:
     for r in refs:
         p = ti._params(r["name"])
         row = {"ref_cpu": r["cpu"]}
-        for dt in (DEFAULT_DT, DT_OLD):
+        for dt in (DEFAULT_DT, DT_OLD, *DT_LARGER):
             k = jbr.simulate(p, t_end=r["t_end"], dt=dt)
             dp = max(np.abs(k.p_lower - r["p_lower"]).max(),
                      np.abs(k.p_upper - r["p_upper"]).max(),
@@ -361,6 +364,9 @@ def issue11_timings(quick: bool) -> dict:
     # (2) a single run, and batches of 1..8 against the numba loop (wall, default threads)
     jbr.simulate(P0)
     R["single"] = timeit(lambda: jbr.simulate(P0), 5 if quick else 21)
+    # and at the larger steps of the accuracy table (what fewer evaluations would buy)
+    R["single_larger"] = {dt: timeit(lambda dt=dt: jbr.simulate(P0, dt=dt), 5 if quick else 11)
+                          for dt in DT_LARGER}
     # the floor under (2): one RHS evaluation of a 1-lane block in a dependent chain (the
     # next state needs this derivative), at a state of the lifting stroke (spool shifted,
     # the chambers apart), times the evaluations a single run makes at the least: 4 per
@@ -454,6 +460,16 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
     add(f"\n{n_ok}/{len(A)} cases meet it at {DEFAULT_DT:g} s (worst {worst[0] * 1e6:.2f} µm, "
         f"{worst[1]:.1f} Pa), {n_ok2}/{len(A)} at {DT_OLD:g} s (worst {worst2[0] * 1e6:.2f} µm, "
         f"{worst2[1]:.1f} Pa).\n")
+    larger = []
+    for dt in DT_LARGER:
+        bad = [(n, r[dt][0]) for n, r in A.items() if not (r[dt][0] <= T11_DZ and r[dt][1] <= T11_DP)]
+        w = max(A.items(), key=lambda kv: kv[1][dt][0])
+        failing = ", ".join(f"{n} {dz * 1e6:.2f} µm" for n, dz in bad) or "none"
+        larger.append(f"at {dt:g} s {len(A) - len(bad)}/{len(A)} meet it (worst {w[0]} "
+                      f"{w[1][dt][0] * 1e6:.2f} µm, the default rig {A['default'][dt][0] * 1e6:.2f} "
+                      f"µm; failing: {failing})")
+    add("A larger default dt, the way to fewer evaluations per run: " + "; ".join(larger)
+        + ".\n")
     # (1)
     s = R["std"]
     x = R["numba_run_ms"] / s["cpu_ms"]
@@ -478,7 +494,11 @@ def render_issue11(R: dict, A: dict, load: tuple) -> str:
         f"(`_core.rhs_chain_seconds`), and the run makes at least {ch['evals']:,} of them "
         f"(4 per grid step and per sub-step), one after the other: **{floor_ms:.1f} ms** of "
         f"RHS latency before any step logic ({floor_ms / T11_SINGLE_MS:.1f}× the target). "
-        f"The target needs a shorter chain per evaluation or fewer evaluations.\n")
+        f"The target needs a shorter chain per evaluation or fewer evaluations. Fewer: the "
+        f"same single run at the larger steps of the accuracy paragraph above takes "
+        + ", ".join(f"{t[1] * 1e3:.1f} ms [{t[0] * 1e3:.1f}] at {dt:g} s"
+                    for dt, t in R["single_larger"].items())
+        + ".\n")
     add("| runs | jbr | numba | numba / jbr |")
     add("|---:|---:|---:|---:|")
     never_slower = True
