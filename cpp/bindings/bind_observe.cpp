@@ -9,8 +9,8 @@ namespace {
 // y = lfilter([b0, b1], [1, a1], x, zi=[z0]) for one first-order section, in the
 // transposed direct form SciPy uses (y_n = b0·x_n + s, s ← b1·x_n − a1·y_n). The
 // transducer lag of jbr.observe runs it on every channel of every run at each residual
-// evaluation of a fit: SciPy's generic filter took 40 µs for 1,000 samples plus 70 µs
-// of argument handling, this loop about 2 µs.
+// evaluation of a fit: SciPy's call took 18 µs on 1,000 samples and 33 µs on 3,000,
+// this one 8 and 22 µs (the loop is one dependent chain of two multiply-adds a sample).
 py::array_t<double> first_order_filter(
     const py::array_t<double, py::array::forcecast | py::array::c_style>& x, double b0, double b1,
     double a1, double z0) {

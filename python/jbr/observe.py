@@ -88,8 +88,8 @@ def _lag(p: np.ndarray, dt: float, tau: float) -> np.ndarray:
         return p
     (b0, b1), (_, a1), zi = _lag_filter(float(dt), float(tau))
     # scipy.signal.lfilter(b, a, p, zi=zi·p[0]) in the kernel: a fit filters every
-    # pressure channel of every run at each residual evaluation, and SciPy's generic
-    # filter cost 50 times the loop on a run's 1,000-3,000 samples
+    # pressure channel of every run at each residual evaluation, and SciPy's call took
+    # 18 µs on 1,000 samples and 33 µs on 3,000 against 8 and 22 µs (timeit, this machine)
     return _core.first_order_filter(p, b0, b1, a1, zi * p[0])
 
 
