@@ -160,7 +160,7 @@ def camera_acceleration(t: np.ndarray, z: np.ndarray, fps: float = 1000.0
     t = np.asarray(t, dtype=float)
     z = np.asarray(z, dtype=float)
     tc, zc = _resample(t, z, fps)
-    from scipy.signal import savgol_filter  # here: a second of `import jbr` otherwise
+    from scipy.signal import savgol_filter  # here, not at import: observe.py says why
 
     return tc, savgol_filter(zc, SG_WINDOW, SG_ORDER, deriv=2, delta=1.0 / fps, axis=-1)
 

@@ -67,17 +67,6 @@ template <int W>
 inline Vec<W> vlog(const Vec<W>& x) {
     return x.log();
 }
-// exp of two blocks in one 2W-lane array (two independent exps of a 1-lane block in one
-// 2-lane pass; elementwise, so the same bits as two calls).
-template <int W>
-inline void vexp2(const Vec<W>& a, const Vec<W>& b, Vec<W>& ea, Vec<W>& eb) {
-    Vec<2 * W> t;
-    t.template head<W>() = a;
-    t.template tail<W>() = b;
-    const Vec<2 * W> e = vexp<2 * W>(t);
-    ea = e.template head<W>();
-    eb = e.template tail<W>();
-}
 // A 1-lane array's log would go to the scalar libm (std::log), which rounds differently
 // from Eigen's vectorised one, and a run's result must be the same bits at every block
 // width. The single lane is evaluated in a 2-lane packet instead (materialised: indexing

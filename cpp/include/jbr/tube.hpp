@@ -24,7 +24,6 @@ struct TubeConst {
 };
 
 // Flows reaching the two chambers, φ·g, across a block of lanes (kg/s); inv_p = 1/p_ch.
-// Both chambers' exponentials in one call (vexp2): a 1-lane block's two share a packet.
 template <int W>
 inline void attenuate(const Vec<W>& g_lo, const Vec<W>& g_up, const Vec<W>& inv_p_lo,
                       const Vec<W>& inv_p_up, const Vec<W>& ka, const Vec<W>& lam,
@@ -37,10 +36,8 @@ inline void attenuate(const Vec<W>& g_lo, const Vec<W>& g_up, const Vec<W>& inv_
         rt_lo[l] = re_lo < 2300.0 ? lam[l] : turb[l] * q_lo * std::sqrt(q_lo);
         rt_up[l] = re_up < 2300.0 ? lam[l] : turb[l] * q_up * std::sqrt(q_up);
     }
-    Vec<W> e_lo, e_up;
-    vexp2<W>(-(rt_lo * ka) * inv_p_lo, -(rt_up * ka) * inv_p_up, e_lo, e_up);
-    out_lo = e_lo * g_lo;
-    out_up = e_up * g_up;
+    out_lo = vexp<W>(-(rt_lo * ka) * inv_p_lo) * g_lo;
+    out_up = vexp<W>(-(rt_up * ka) * inv_p_up) * g_up;
 }
 
 // History of one smooth state (a chamber or the supply pressure) at step starts, per
