@@ -78,4 +78,4 @@ def _workflow(runs, base):
     estimated from workflow.LAG_START, 30 evaluations, 50 bootstrap draws, seed 0)."""
     free = (*jbr.fitting.DEFAULT_FREE, "lag")
     return workflow._Workflow(runs, base, jbr.Observation(lag=workflow.LAG_START), free,
-                              workflow.DEFAULT_DT, None, 30, 50, 0, False)
+                              None, None, 30, 50, 0, False)

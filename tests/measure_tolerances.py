@@ -5,7 +5,7 @@ DEFAULT_DT, and print the tables to paste there (issue 12: 3x the measured error
 
 MEASURED (kernel vs reference_model.solve over 3 cycles: z, v, p, a off the stops, a
 in contact), MEASURED_SAME (vs rk4_kink_solve, the kernel's step plan on the reference
-RHS: z, v, p, a), GRID_MEASURED (step_plan="grid" at dt/4 and the step plan at dt,
+RHS: z, v, p, a), GRID_MEASURED (step_plan="grid" at GRID_DT/4 and the step plan at dt,
 max |Δz| vs the reference) and METRIC_MEASURED (the §9 metrics over 13 cycles). Run it
 after a change of the kernel's numerics or of its default dt, never to loosen a test
 that fails for a physics reason.
@@ -54,7 +54,8 @@ def measure(name: str) -> tuple[str, tuple, tuple, tuple]:
     if name in ti.GRID_MEASURED:
         ref = ti._reference(name)
         t_end = ti._t_end(p)
-        g4 = jbr.simulate(p, t_end=t_end, dt=ti.DT / 4, sample_dt=ti.SAMPLE_DT, step_plan="grid")
+        g4 = jbr.simulate(p, t_end=t_end, dt=ti.GRID_DT / 4, sample_dt=ti.SAMPLE_DT,
+                          step_plan="grid")
         grid = (np.abs(g4.z - ref["z"]).max(), meas[0])
     return name, meas, same, met, grid
 

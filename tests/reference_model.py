@@ -66,11 +66,18 @@ RE_CRIT = 2300.0  # laminar/turbulent switch of the tube resistance (§5)
 #: The state-dependent switches of the RHS, in the order ``_Model.switches`` returns.
 SWITCHES = ("re_lower", "re_upper", "inflow_lower", "inflow_upper", "lin_lower",
             "lin_upper", "choke_lower", "choke_upper", "reversal_lower", "reversal_upper",
-            "stop_release", "velocity")
+            "stop_release", "velocity", "reversal_cross", "lin_cross", "choke_cross",
+            "reversal_rod", "lin_rod", "choke_rod", "reversal_dlower", "reversal_dupper",
+            "lin_dlower", "lin_dupper", "choke_dlower", "choke_dupper")
 #: Sub-step ends of a step cut at the friction's reversal (the "velocity" switch) or a
 #: valve flow's ("reversal_*"), as fractions: up to 1 of the way to the root, 1 + f of
 #: the way from it to the step's end
 VEL_CUTS = (0.5, 0.75, 0.875, 1.0, 1.125, 1.25, 1.5, 2.0)
+#: The extra sub-step ends after an instant where a passage opens, as fractions of the
+#: way to the next end (A_seg grows as (t - t_open)^1.5 there), and before one where a
+#: passage closes, of the way from the end before
+OPEN_CUTS = (0.125, 0.25, 0.5)
+OPEN_CUTS_BEFORE = (0.5, 0.75, 0.875)
 #: rk4_kink_solve's equal sub-steps: on a stop, each turns the contact's oscillation
 #: (rate √(stop_k/M) + stop_c/2M) by at most CONTACT_THETA rad, and there are at least
 #: CONTACT_MIN_SUBSTEPS of them; where the friction
@@ -332,6 +339,39 @@ class SpoolSchedule:
                         out.add(tb)
         return sorted(out)
 
+    def openings(self) -> dict[float, int]:
+        """The instants the spool crosses a position where a passage opens or closes
+        (``_open_positions``), with the side on which it is open: +1 after the instant,
+        -1 before; the same arithmetic as ``kinks``, so the instants are among those."""
+        out = {}
+        xs = _open_positions(self.travel)
+        for i, (t0, x0, sg) in enumerate(zip(self.starts, self.x0, self.sign)):
+            t_next = self.starts[i + 1] if i + 1 < len(self.starts) else math.inf
+            target = self.travel if sg > 0 else 0.0
+            if target == x0:
+                continue
+            t_arr = t0 + math.sqrt(2.0 * abs(target - x0) / self.a_s)
+            for xb, above in xs:
+                if (sg > 0 and x0 < xb < target) or (sg < 0 and target < xb < x0):
+                    tb = t0 + math.sqrt(2.0 * abs(xb - x0) / self.a_s)
+                    if tb < t_next and tb < t_arr:
+                        out[tb] = 1 if (sg > 0) == above else -1
+        return out
+
+
+def _open_positions(travel: float) -> list[tuple[float, bool]]:
+    """Spool positions in (0, travel) where a passage opens or closes (its xe = 0 at a
+    row's end), and whether it is open above the position."""
+    out = set()
+    for lo, hi, lm, (la, lb), rm, (ra, rb) in _ROWS:
+        for mode, a, b in ((lm, la, lb), (rm, ra, rb)):
+            if mode == "closed" or b == 0.0:
+                continue
+            for x in (lo, hi):
+                if a + b * x == 0.0 and 0.0 < x < travel:
+                    out.add((x, b > 0.0))
+    return sorted(out)
+
 
 def _area_kink_positions(p: Mapping[str, Any]) -> list[float]:
     """Spool positions where A_v(x) = min(A_seg(xe(x)), A_t) has a kink inside a row."""
@@ -517,7 +557,9 @@ class _Model:
         then has one sign at both ends); the end stop's release
         (§7): −k z − c v below 0, k (z − stroke) + c v above stroke, −1 off the stops;
         and v, where the friction reverses, with a Coulomb force or fric_alpha ≠ 1
-        (tanh(v/v_eps) turns inside |v| ~ v_eps). A switch that cannot change sign is
+        (tanh(v/v_eps) turns inside |v| ~ v_eps); then, where the §8 leaks are on, their
+        own reversal, r − r_lin and r − b (cross leakage: p_L − p_U, r = min/max of the
+        chamber pressures; rod leakage: p_U − p_atm). A switch that cannot change sign is
         +1.
         """
         z, v, p_l, p_u = y[0], y[1], y[2], y[3]
@@ -544,6 +586,10 @@ class _Model:
         else:
             sw.append(-1.0)
         sw.append(v if self.fc > 0.0 or self.alpha != 1.0 else 1.0)
+        for a, p1, p2 in ((self.a_cross, p_l, p_u), (self.a_rod, p_u, self.p_atm)):
+            r = min(p1, p2) / max(p1, p2)
+            sw += [p1 - p2, r - self.r_lin if self.r_lin < 1.0 else 1.0, r - self.crit] \
+                if a > 0.0 else [1.0, 1.0, 1.0]
         return tuple(sw)
 
     def f(self, t: float, y: Sequence[float],
@@ -920,7 +966,10 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
       no motion): every spool start and stop, every Table 3-2 breakpoint and
       tube-cap crossing; with the tube delay also τ and all of those instants τ later (where G_v(t - τ) has them). A grid step holding any
       (more than 1e-6·dt from its ends) is taken as RK4 sub-steps landing on each,
-      each sub-step split or cut as a grid step is (below).
+      each sub-step split or cut as a grid step is (below). Where a passage opens at
+      such an instant (``SpoolSchedule.openings``), three more sub-step ends follow it
+      at ``OPEN_CUTS`` of the way to the next end; where one closes, three precede it
+      at ``OPEN_CUTS_BEFORE`` of the way from the end before.
     * Stop entry: a (sub-)step in which z enters an end stop is redone as two
       sub-steps, free before and in contact after the instant where the cubic Hermite
       interpolant of z crosses the stop. The interpolant is taken on a free-flight
@@ -928,13 +977,16 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
       force in its later stages), or on that step if the free one does not cross.
     * Switches: a grid step or sub-step without stop entry across which one of
       the switches of the RHS (``_Model.switches``: Re − 2300, net inflow, r − r_lin,
-      r − b, p_ch − p_far per chamber, the stop's release) changes sign between the step's start
+      r − b, p_ch − p_far per chamber, the stop's release, the leaks', and with the tube
+      delay the delayed valve flow's p_ch − p_far, r − r_lin, r − b of t − τ) changes sign
+      between the step's start
       and end is redone as two sub-steps cut at the smallest linear root
       θ = s0/(s0 - s1) over the switches that changed, clamped to [1e-6, 1 - 1e-6].
       When that switch is a Re one (φ jumps there), θ is refined by 3 Illinois
       (regula falsi) iterations on the switch at the end of a sub-step of length θ·h;
-      when it is the friction's reversal or a valve flow's, the step is cut into eight
-      sub-steps graded by halves toward θ from both sides (``VEL_CUTS``).
+      when it is the friction's reversal or a valve flow's or a leak's, the step is cut
+      into eight sub-steps graded by halves toward θ from both sides (``VEL_CUTS``),
+      and such a reversal is taken before any other switch that changed.
     * Equal sub-steps: a grid step that starts on an end stop or whose plain RK4 step
       ends on one, unless the piston rests there (on the same stop at both ends, with
       √(v² + (a/ω)²) < REST_SPEED at the start, a = dv/dt and ω = √(stop_k/M), and
@@ -967,6 +1019,9 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
     if m.delay:
         instants |= {k + m.tau for k in motion} | {m.tau}
     kinks = sorted(k for k in instants if 0.0 <= k <= t_end + dt)
+    opened = m.sched.openings()  # instant -> side where a passage opens (+1) or closes (-1)
+    if m.delay:
+        opened |= {k + m.tau: side for k, side in opened.items()}
     y = np.array(m.y0())
     out = np.empty((m.n, n // stride + 1))
     out[:, 0] = y
@@ -986,7 +1041,22 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
         return np.array(m.f(tt, yy, gd(tt, left)))
 
     def switches(tt: float, yy: np.ndarray, left: bool = False) -> tuple[float, ...]:
-        return m.switches(tt, yy, gd(tt, left))
+        # then the delayed valve flow's own reversal, r − r_lin and r − b per chamber,
+        # from the pressures and the valve of t − τ (the chambers see its kinks τ later)
+        extra = [1.0] * 6
+        s = tt - m.tau
+        if m.delay and s >= 0.0 and not (left and s == 0.0):
+            pd = _cubic_history(hp, s / dt)
+            lm, al, rm, au = m.areas(m.sched.position(s))
+            rs, ds = [], []
+            for mode, a, p_ch in ((lm, al, pd[0]), (rm, au, pd[1])):
+                far = pd[2] if mode == "in" else m.p_atm
+                rs.append(min(p_ch, far) / max(p_ch, far) if a > 0.0 else None)
+                ds.append(p_ch - far if a > 0.0 else None)
+            extra = [d if d is not None else 1.0 for d in ds]
+            extra += [r - m.r_lin if r is not None and m.r_lin < 1.0 else 1.0 for r in rs]
+            extra += [r - m.crit if r is not None else 1.0 for r in rs]
+        return m.switches(tt, yy, gd(tt, left)) + tuple(extra)
 
     def step(t0: float, h: float, yy: np.ndarray, t1: float) -> np.ndarray:
         k1 = f(t0, yy)
@@ -1025,7 +1095,7 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
         if SWITCHES[which].startswith("re_"):
             th = _illinois(th, s0[which], s1[which], lambda u: switches(
                 t0 + u * h, step(t0, u * h, y0, t0 + u * h), left=True)[which])
-        if SWITCHES[which] in ("velocity", "reversal_lower", "reversal_upper"):
+        if _graded(which):
             # graded by halves toward the reversal
             ends = [th * c if c <= 1.0 else th + (1.0 - th) * (c - 1.0) for c in VEL_CUTS]
         else:
@@ -1085,6 +1155,18 @@ def rk4_kink_solve(p: Mapping[str, Any], t_end: float, dt: float = 5e-5,
                 else:
                     t0 = tf
                 ends.append(t0)
+            # where a passage opens (closes) at an instant landed on, three more ends
+            # graded by halves from it toward the next end (toward it from the one before)
+            graded = []
+            for q, e in enumerate(ends):
+                side = opened.get(e, 0)
+                if side < 0:
+                    prev = ends[q - 1] if q else t
+                    graded += [prev + (e - prev) * c for c in OPEN_CUTS_BEFORE]
+                elif side > 0:
+                    nxt = ends[q + 1] if q + 1 < len(ends) else tn
+                    graded += [e + (nxt - e) * c for c in OPEN_CUTS]
+            ends = sorted(set(ends) | set(graded))
             t0 = t
             for tc in ends:
                 y_new, entered = split(t0, tc, y)
@@ -1159,10 +1241,19 @@ def _changed(s0: Sequence[float], s1: Sequence[float], tail: bool) -> list[int]:
     return out
 
 
+def _graded(i: int) -> bool:
+    """Whether a cut at switch i is graded (VEL_CUTS): the friction's and the flows'
+    reversals."""
+    return SWITCHES[i] == "velocity" or SWITCHES[i].startswith("reversal_")
+
+
 def _first_root(s0: Sequence[float], s1: Sequence[float], tail: bool) -> tuple[int, float]:
-    """The switch that changes sign first along a step (linear in between; _changed)
-    and its root as a fraction of the step, clamped to [1e-6, 1 - 1e-6]."""
-    roots = [(s0[i] / (s0[i] - s1[i]), i) for i in _changed(s0, s1, tail)]
+    """The switch that changes sign first along a step (linear in between; _changed),
+    a reversal (graded) before any other wherever it lies, and its root as a fraction
+    of the step, clamped to [1e-6, 1 - 1e-6]."""
+    changed = _changed(s0, s1, tail)
+    graded = [i for i in changed if _graded(i)]
+    roots = [(s0[i] / (s0[i] - s1[i]), i) for i in (graded or changed)]
     frac, which = min(roots)
     return which, min(max(frac, 1e-6), 1.0 - 1e-6)
 

@@ -301,13 +301,15 @@ def test_step_plan_is_checked_and_the_grid_plan_is_deterministic():
     with pytest.raises(ValueError, match=r"step_plan='adaptive': allowed: 'kinks', 'grid'"):
         jbr.simulate(jbr.Params(), n_cycles=1, step_plan="adaptive")
     ps = [jbr.Params(p_feed=p) for p in (1.4e5, 2.1e5, 2.8e5)]
-    one = jbr.simulate_batch(ps, n_cycles=2, threads=1, step_plan="grid")
-    two = jbr.simulate_batch(ps, n_cycles=2, threads=2, step_plan="grid")
+    # at 2e-4 s (the bound below was measured there; the plain grid's error grows faster
+    # with dt than the plan's: 61 µm apart at the default 1/3000 s)
+    one = jbr.simulate_batch(ps, n_cycles=2, threads=1, step_plan="grid", dt=2e-4)
+    two = jbr.simulate_batch(ps, n_cycles=2, threads=2, step_plan="grid", dt=2e-4)
     for a, b in zip(one, two):
         assert a.step_plan["plan"] == "grid" and a.step_plan["kink_substeps"] == 0
         assert np.array_equal(a.z, b.z) and np.array_equal(a.p_lower, b.p_lower)
     # the plan changes the answer (it is not ignored), but not by more than RK4's error
-    kinks = jbr.simulate_batch(ps, n_cycles=2, threads=1)
+    kinks = jbr.simulate_batch(ps, n_cycles=2, threads=1, dt=2e-4)
     d = max(np.abs(a.z - k.z).max() for a, k in zip(one, kinks))
     assert 0 < d < 1e-5
     assert jbr.simulate(ps[0], n_cycles=2, step_plan="grid").to_xarray().attrs[

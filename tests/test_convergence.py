@@ -35,26 +35,28 @@ def _default_fine() -> jbr.Trajectory:
     return jbr.simulate(jbr.Params(), dt=1e-4 / 128)
 
 
-def test_default_dt_within_0p54_um_of_dt_over_8_over_13_cycles():
-    """The step plan keeps the default step accurate: at DEFAULT_DT = 2e-4 the default
-    rig is 1.79e-7 m from the run at DEFAULT_DT/8 and 1.80e-7 m from the fine one over
-    13 cycles (measured on the kernel with contact sub-steps and the cut at the valve
-    flow's reversal; 3x allowed). At 1e-4 before those it was 1.6e-7 m; before steps
-    were cut at the RHS switches, graded toward port openings and stop entries located
-    on a free-flight step, dt = 1e-4 was 12 µm off."""
+def test_default_dt_within_0p81_um_of_dt_over_8_over_13_cycles():
+    """The step plan keeps the default step accurate: at DEFAULT_DT = 1/3000 s the
+    default rig is 2.67e-7 m from the run at DEFAULT_DT/8 and 2.69e-7 m from the fine
+    one over 13 cycles (measured on the kernel that also cuts at the leaks' and the
+    delayed flow's switches, takes a reversal before any other switch and grades the
+    sub-steps where a passage opens; 3x allowed). At 2e-4 before those it was 1.8e-7 m,
+    at 1e-4 before the contact sub-steps 1.6e-7 m; before steps were cut at the RHS
+    switches, graded toward port openings and stop entries located on a free-flight
+    step, dt = 1e-4 was 12 µm off."""
     p = jbr.Params()
     tr = jbr.simulate(p)
-    assert tr.dt == DEFAULT_DT == 2e-4
+    assert tr.dt == DEFAULT_DT == 1 / 3000
     ref = jbr.simulate(p, dt=DEFAULT_DT / 8)
     assert tr.t.shape == ref.t.shape
-    assert np.max(np.abs(tr.z - ref.z)) < 5.4e-7
-    assert np.max(np.abs(tr.z - _default_fine().z)) < 5.4e-7
+    assert np.max(np.abs(tr.z - ref.z)) < 8.1e-7
+    assert np.max(np.abs(tr.z - _default_fine().z)) < 8.1e-7
 
 
 #: RMS error of z over 13 cycles of the default rig against dt = 1e-4/128, measured at
 #: each dt of test_error_falls_with_dt_on_the_full_model
-FULL_MODEL_RMS = {2e-4: 5.73e-08, 1e-4: 1.02e-08, 5e-5: 3.58e-09, 2.5e-5: 1.52e-09,
-                  1.25e-5: 8.86e-10, 6.25e-6: 7.69e-11}
+FULL_MODEL_RMS = {2e-4: 2.07e-08, 1e-4: 9.03e-09, 5e-5: 4.10e-09, 2.5e-5: 1.55e-09,
+                  1.25e-5: 8.54e-10, 6.25e-6: 7.43e-11}
 
 
 def test_error_falls_with_dt_on_the_full_model():
@@ -63,17 +65,19 @@ def test_error_falls_with_dt_on_the_full_model():
     Re = 2300 jump and the valve's r_lin kink, microseconds apart beside a flow
     reversal, a debug trace of the cuts showed), the second is straddled. So
     fixed-step RK4 is not fourth order there. Measured (FULL_MODEL_RMS): the RMS error
-    falls 746x from 2e-4 to 6.25e-6 s, monotonically, flattest from 2.5e-5 to 1.25e-5
-    (1.7x). The kernel before the contact sub-steps and the reversal cut had the same
-    fine end (8.99e-10 at 1.25e-5, 7.60e-11 at 6.25e-6) and a coarse end 7x worse
-    (4.24e-7 at 2e-4): a least-squares order of 2.36 there against 1.70 now, the
-    steeper slope coming from the larger coarse error. Each error may be at most 3x
-    its measured value."""
+    falls 278x from 2e-4 to 6.25e-6 s, monotonically, flattest from 2.5e-5 to 1.25e-5
+    (1.8x). The kernel before the leaks' and the delayed flow's switches, the
+    reversals' precedence and the opening sub-steps fell 746x (5.73e-8 at 2e-4, the
+    same fine end): its coarse end was 2.8x worse, and now it falls 278x. The kernel
+    before the contact sub-steps and the reversal cut had the same fine end (8.99e-10
+    at 1.25e-5, 7.60e-11 at 6.25e-6) and a coarse end 20x worse (4.24e-7 at 2e-4).
+    Each error may be at most 3x its measured value, and the fall at least 2/3 of the
+    measured one."""
     ref = _default_fine()
     dts = sorted(FULL_MODEL_RMS, reverse=True)
     errs = np.array([np.sqrt(np.mean((jbr.simulate(jbr.Params(), dt=dt).z - ref.z) ** 2))
                      for dt in dts])
     assert np.all(np.diff(errs) < 0), errs
-    assert errs[0] / errs[-1] > 500, errs
+    assert errs[0] / errs[-1] > 185, errs
     for dt, e in zip(dts, errs):
         assert e <= 3 * FULL_MODEL_RMS[dt], (dt, e)

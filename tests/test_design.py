@@ -305,20 +305,27 @@ def test_settled_figures_are_those_of_one_long_run(settled):
         assert m.steady == STEADY_CLASSES[out["steady"][i]], SETTLE_POINTS[i]
         # equal to rounding, amplified by the motion: the continuation's valve clock is
         # shifted by the lead, so its spool position differs in the last bit (6e-16 m),
-        # which the default rig grows to 1e-13 m of z within 1 s; over 25-38 cycles the
-        # worst figure measured was 5.5e-8 relative ('spread', 6.5 Hz / 3 kg, kernel
-        # 9b24000, steps cut at the RHS switches), 1.1e-8 for a peak: 3x allowed
-        for k in ("a_mix", "a_up", "a_down", "amplitude", "air_nlpm", "spread"):
+        # which the default rig grows to 1e-13 m of z within 1 s, and an instant known in
+        # advance can then fall on the other side of a step's end (1.5e-10 m of z over
+        # 13 cycles at 8 Hz / 6 kg, dt = 1/3000 s); over 25-38 cycles the worst figure
+        # measured was 5.5e-8 relative ('spread', 6.5 Hz / 3 kg, kernel
+        # 9b24000, steps cut at the RHS switches), 1.1e-8 for a peak: 3x allowed. The
+        # spread is a difference of a_mix values, as close to 0 as the run is steady
+        # (2.8e-3 m/s² at 8 Hz / 6 kg): its rounding scales with a_mix (5.2e-9 m/s² there,
+        # 1.9e-6 of itself, 2.7e-10 of a_mix), so it is held to the same 2e-7 of a_mix
+        for k in ("a_mix", "a_up", "a_down", "amplitude", "air_nlpm"):
             assert out[k][i] == pytest.approx(getattr(m, k), rel=2e-7), (SETTLE_POINTS[i], k)
+        assert out["spread"][i] == pytest.approx(m.spread, rel=2e-7, abs=2e-7 * m.a_mix), (
+            SETTLE_POINTS[i], "spread")
 
 
 def test_cli_refuses_a_run_of_hours_without_yes(capsys):
     from jbr.cli import main
 
-    args = ["design", "--load", "2:10:20", "--frequency", "4:8:20", "--no-progress"]
-    est = jbr.rigdesign.design_estimate(loads=np.linspace(2, 10, 20),
-                                        frequencies=np.linspace(4, 8, 20))
-    assert est > 3600  # the built-in catalogue against 400 duty points: hours
+    args = ["design", "--load", "2:10:30", "--frequency", "4:8:30", "--no-progress"]
+    est = jbr.rigdesign.design_estimate(loads=np.linspace(2, 10, 30),
+                                        frequencies=np.linspace(4, 8, 30))
+    assert est > 3600  # the built-in catalogue against 900 duty points: hours
     assert main(args) == 2
     cap = capsys.readouterr()
     assert "estimated" in cap.out

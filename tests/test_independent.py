@@ -5,19 +5,22 @@ function, ``solve_ivp`` (DOP853, rtol 1e-10) split at every kink of the valve la
 end-stop contacts located by events, the tube delay by the method of steps. Its own
 error is up to about 1e-7 m and 1 Pa (test_reference_model.py), so what these tests
 see is the kernel's error (physics mismatches plus the discretisation error of
-fixed-step RK4 at DEFAULT_DT = 2e-4 s in the kernel's step plan, MODEL.md §7) or,
+fixed-step RK4 at DEFAULT_DT = 1/3000 s in the kernel's step plan, MODEL.md §7) or,
 where that is smaller, the reference's own.
 
 Tolerances are per case, 3x the error measured at this dt (``MEASURED``; issue 12),
-printed by tests/measure_tolerances.py. Measured at DEFAULT_DT = 2e-4 on the kernel
+printed by tests/measure_tolerances.py. Measured at DEFAULT_DT = 1/3000 s on the kernel
 that also takes steps on an end stop, and where the friction turns, as equal
-sub-steps, cuts steps at the valve flow's reversal (graded toward it) and reads the
-tube delay's flow from a history of the pressures: the worst are "cross_leakage"
-(3.2e-7 m, 2.8 Pa) and "fric_alpha0.7", "8Hz-2kg", "r_lin1", "iso6358-leaks" (2.2e-7 ..
-2.5e-7 m). At the previous 1e-4 s (without the sub-steps and the
-reversal cut) the worst was 5.2e-7 m (Coulomb friction); at 5e-5 s before that,
-2.4e-7 m; the earlier tolerances of 0.1 mm, 500 Pa, 50 m/s² in contact dated from
-before stop entries were split.
+sub-steps, cuts steps at the valve flows', the leaks' and the delayed valve flow's
+reversals (graded toward them, before any other switch), grades the sub-steps on the
+open side of an instant where a passage opens or closes, and reads the tube delay's
+flow from a history of the pressures: the worst are "rod_leakage" (6.2e-7 m, 3.8 Pa)
+and "all_effects", "8Hz-2kg", "iso6358-b0.3" (3.7e-7 .. 2.0e-7 m). At the previous 2e-4
+s (without the leaks' and the delayed flow's switches and the opening sub-steps) the
+worst was 3.2e-7 m (cross_leakage); at 1e-4 s (without the contact sub-steps and the
+reversal cut) 5.2e-7 m (Coulomb friction); at 5e-5 s before that, 2.4e-7 m; the
+earlier tolerances of 0.1 mm, 500 Pa, 50 m/s² in contact dated from before stop
+entries were split.
 
 ``test_same_scheme`` is a second, much sharper check: the kernel against the same
 RK4 step plan applied to the reference RHS (reference_model.rk4_kink_solve, written
@@ -66,7 +69,7 @@ SAMPLE_DT = 1e-3  # s
 N_CYCLES = 3
 
 #: Measured max |kernel − reference| over the N_CYCLES cycles of each case, at
-#: DEFAULT_DT = 2e-4 s in the step plan of the kernel with equal sub-steps on a stop
+#: DEFAULT_DT = 1/3000 s in the step plan of the kernel with equal sub-steps on a stop
 #: (plain steps where the piston rests on it) and where the friction turns, and the
 #: cut at the valve flow's reversal
 #: (tests/measure_tolerances.py prints these tables): z (m),
@@ -74,47 +77,47 @@ N_CYCLES = 3
 #: tolerances are 3x these (TOL_FACTOR), floored at TOL_FLOOR where the measured value
 #: is at rounding level.
 MEASURED = {
-    "default": (1.82e-07, 0.000105, 2.28, 0.00108, 0.0742),
-    "8Hz-2kg": (2.32e-07, 6.44e-06, 0.977, 0.000797, 6.38e-05),
-    "10psig-8kg": (6.47e-08, 4.15e-05, 0.346, 7.11e-05, 0.0251),
-    "iso6358-b0.3": (1.54e-08, 3.45e-06, 0.322, 0.00015, 0.00401),
-    "cross_leakage": (3.17e-07, 0.000212, 2.73, 0.00142, 0.165),
-    "rod_leakage": (2.17e-07, 6.75e-05, 1.35, 0.000734, 0.0599),
-    "valve_dead_time": (2.17e-07, 0.000102, 1.96, 0.000955, 0.0729),
-    "coulomb_friction": (1.11e-07, 6.53e-05, 1, 0.000513, 0.0479),
-    "supply_droop": (7.43e-08, 2.1e-05, 0.38, 0.0002, 0.019),
-    "tube_delay": (1.54e-07, 2.95e-05, 0.419, 0.000187, 0.0204),
-    "all_effects": (1.85e-07, 4.84e-05, 0.478, 0.00685, 0.0502),
-    "duty0.65": (5.13e-08, 1.16e-06, 0.186, 8.41e-05, 2.66e-05),
-    "18Hz-restart": (2.84e-08, 1.15e-06, 0.127, 0.000115, 0.000256),
-    "fric_alpha0.7": (2.48e-07, 0.000119, 1.92, 0.000916, 0.0883),
-    "r_lin1": (2.23e-07, 0.000119, 1.83, 0.000899, 0.0844),
-    "iso6358-leaks": (2.19e-07, 5.7e-05, 1.17, 0.00065, 0.0363),
-    "geometry": (2.32e-08, 8.85e-07, 0.266, 0.00019, 3.61e-05),
-    "polytropic": (7.7e-08, 5.75e-06, 0.584, 0.000258, 0.00488),
+    "default": (1.78e-07, 4.43e-05, 1.04, 0.000487, 0.0323),
+    "8Hz-2kg": (2.34e-07, 2.96e-06, 0.42, 0.000364, 0.000461),
+    "10psig-8kg": (5.89e-08, 3.58e-05, 1.76, 0.000412, 0.0219),
+    "iso6358-b0.3": (2.04e-07, 9.18e-05, 1.69, 0.000878, 0.0863),
+    "cross_leakage": (7.92e-08, 5.83e-05, 0.621, 0.000318, 0.0454),
+    "rod_leakage": (6.23e-07, 0.000215, 3.81, 0.00212, 0.191),
+    "valve_dead_time": (1.57e-07, 4.21e-05, 0.915, 0.000399, 0.0304),
+    "coulomb_friction": (2.26e-08, 1.25e-05, 0.495, 0.000235, 0.00927),
+    "supply_droop": (7.36e-08, 9.25e-06, 0.994, 0.000466, 0.0091),
+    "tube_delay": (1.74e-07, 2.81e-05, 0.554, 0.000258, 0.0193),
+    "all_effects": (3.72e-07, 0.000131, 1.04, 0.00717, 0.098),
+    "duty0.65": (1.99e-07, 3.2e-06, 0.455, 0.000208, 0.000216),
+    "18Hz-restart": (2.87e-08, 2.34e-06, 0.204, 0.000199, 0.00233),
+    "fric_alpha0.7": (1.9e-07, 9.9e-05, 1.08, 0.000494, 0.0741),
+    "r_lin1": (7.3e-08, 2.91e-05, 3.08, 0.00091, 0.0213),
+    "iso6358-leaks": (1.08e-07, 2.26e-05, 0.464, 0.000271, 0.0152),
+    "geometry": (1.26e-07, 4.32e-06, 1.18, 0.000849, 0.000253),
+    "polytropic": (1.26e-07, 4.48e-05, 0.824, 0.000406, 0.0384),
 }
 #: The same against reference_model.rk4_kink_solve (the kernel's step plan on the
 #: reference RHS), same dt and kernel: z, v, p, a. What is left is the flow table of
 #: §4.3 (|Δψ| ≤ 1e-6·C1).
 MEASURED_SAME = {
-    "default": (8.31e-10, 2.09e-08, 0.00114, 1.64e-05),
-    "8Hz-2kg": (6.86e-10, 1.75e-08, 0.00115, 8.94e-07),
-    "10psig-8kg": (1.5e-09, 9.51e-07, 0.00835, 0.000572),
-    "iso6358-b0.3": (6.07e-10, 2e-07, 0.00286, 0.000192),
-    "cross_leakage": (7.95e-10, 1.3e-07, 0.00174, 9.79e-05),
-    "rod_leakage": (9.38e-10, 8.88e-08, 0.00185, 7.64e-05),
-    "valve_dead_time": (8.31e-10, 2.22e-08, 0.00113, 1.66e-05),
-    "coulomb_friction": (7.95e-10, 1.84e-07, 0.0024, 0.000135),
-    "supply_droop": (7.36e-10, 8.05e-08, 0.00151, 6.81e-05),
-    "tube_delay": (8e-10, 4.64e-07, 0.0021, 0.000318),
-    "all_effects": (5.35e-10, 6.97e-08, 0.000724, 5.07e-05),
-    "duty0.65": (2.13e-09, 1.58e-08, 0.00155, 7.06e-07),
-    "18Hz-restart": (6.12e-11, 5.51e-09, 0.000409, 4.73e-07),
-    "fric_alpha0.7": (8.8e-10, 1.74e-08, 0.00121, 1.58e-05),
-    "r_lin1": (9.3e-10, 2.12e-08, 0.00212, 2.04e-05),
-    "iso6358-leaks": (8.17e-10, 1.71e-07, 0.0035, 0.000117),
-    "geometry": (1.04e-09, 1.78e-08, 0.0019, 1.19e-06),
-    "polytropic": (8.55e-10, 5.46e-08, 0.00119, 5.36e-05),
+    "default": (8.59e-10, 3.01e-08, 0.0012, 1.79e-05),
+    "8Hz-2kg": (6.68e-10, 1.66e-08, 0.00102, 7.89e-07),
+    "10psig-8kg": (5e-10, 3.21e-07, 0.00277, 0.000195),
+    "iso6358-b0.3": (6.08e-10, 1.85e-07, 0.00266, 0.000178),
+    "cross_leakage": (7.85e-10, 1.34e-07, 0.00183, 0.000101),
+    "rod_leakage": (8.95e-10, 4.9e-08, 0.00117, 4.22e-05),
+    "valve_dead_time": (8.32e-10, 1.61e-08, 0.00111, 1.37e-05),
+    "coulomb_friction": (8e-10, 1.51e-07, 0.00202, 0.00011),
+    "supply_droop": (7.69e-10, 8.41e-08, 0.00154, 7.1e-05),
+    "tube_delay": (7.95e-10, 4.66e-07, 0.00211, 0.000319),
+    "all_effects": (5.22e-10, 4.98e-08, 0.000719, 3.7e-05),
+    "duty0.65": (2.2e-09, 1.62e-08, 0.0016, 7.27e-07),
+    "18Hz-restart": (5.82e-11, 5.27e-09, 0.000391, 4.51e-07),
+    "fric_alpha0.7": (8.86e-10, 4.66e-08, 0.00124, 3.87e-05),
+    "r_lin1": (9.29e-10, 3.58e-08, 0.0013, 2.17e-05),
+    "iso6358-leaks": (7.85e-10, 1.56e-07, 0.00321, 0.000107),
+    "geometry": (1.03e-09, 1.79e-08, 0.00193, 1.2e-06),
+    "polytropic": (8.63e-10, 4.01e-08, 0.00116, 4.24e-05),
 }
 TOL_FACTOR = 3.0
 TOL_FLOOR = dict(z=1e-9, v=1e-6, p=0.01, a_free=1e-4, a_contact=1e-4)
@@ -316,9 +319,13 @@ def test_step_plan_matches_the_reference(name):
     assert got["kink_substeps"] == want["kink_substeps"]
 
 
-#: max |Δz| (m) against the reference over the 3 cycles, step_plan="grid" at dt/4 and
-#: the default plan at dt (measured at DEFAULT_DT = 2e-4 by tests/measure_tolerances.py)
-GRID_MEASURED = {"default": (5.71e-07, 1.82e-07), "all_effects": (1.52e-05, 1.85e-07)}
+#: The plain grid's ladder of steps, GRID_DT/4 … /16: fixed, since where the kinks fall
+#: between its steps sets its error at the larger ones (with all effects 9.1e-7 m at
+#: DT/4 = 1/12000 s and 2.5e-6 m at DT/8)
+GRID_DT = 2e-4
+#: max |Δz| (m) against the reference over the 3 cycles, step_plan="grid" at GRID_DT/4 and
+#: the default plan at dt (measured at DEFAULT_DT = 1/3000 by tests/measure_tolerances.py)
+GRID_MEASURED = {"default": (5.71e-07, 1.78e-07), "all_effects": (1.52e-05, 3.72e-07)}
 
 
 @pytest.mark.parametrize("name", list(GRID_MEASURED))
@@ -330,12 +337,12 @@ def test_the_plain_grid_converges_and_the_step_plan_is_what_buys_the_accuracy(na
     Monotone from DT/4 on, not from DT: at 1e-4 and 5e-5 the grid's error with all
     effects is set by where the kinks fall between its steps (measured 1.32e-5 and
     1.51e-5 m; then 1.72e-6 and 3.73e-7 at 2.5e-5 and 1.25e-5; the default rig
-    7.24e-6, 5.71e-7, 2.02e-7, 3.84e-8). The step plan at DT = 2e-4 is 1.9e-7 m off
-    in both cases."""
+    7.24e-6, 5.71e-7, 2.02e-7, 3.84e-8; measured at DT = 2e-4). The step plan at DT =
+    1/3000 is 1.8e-7 m off the default rig, 3.7e-7 m with all effects."""
     p, ref = _params(name), _reference(name)
     err = {}
-    for plan, dt in (("grid", DT), ("grid", DT / 2), ("grid", DT / 4), ("grid", DT / 8),
-                     ("grid", DT / 16), ("kinks", DT)):
+    for plan, dt in (("grid", DT), ("grid", GRID_DT / 4), ("grid", GRID_DT / 8),
+                     ("grid", GRID_DT / 16), ("kinks", DT)):
         k = jbr.simulate(p, t_end=_t_end(p), dt=dt, sample_dt=SAMPLE_DT, step_plan=plan)
         assert k.step_plan["plan"] == plan
         if plan == "grid":
@@ -343,13 +350,13 @@ def test_the_plain_grid_converges_and_the_step_plan_is_what_buys_the_accuracy(na
             assert k.step_plan["fine_steps"] == 0
             assert k.step_plan["contact_splits"] >= 1  # stop entries are still split
         err[plan, dt] = np.abs(k.z - ref["z"]).max()
-    assert err["grid", DT / 4] > err["grid", DT / 8] > err["grid", DT / 16]
+    assert err["grid", GRID_DT / 4] > err["grid", GRID_DT / 8] > err["grid", GRID_DT / 16]
     grid_quarter, kinks = GRID_MEASURED[name]
-    assert err["grid", DT / 4] <= TOL_FACTOR * grid_quarter, err
+    assert err["grid", GRID_DT / 4] <= TOL_FACTOR * grid_quarter, err
     assert err["kinks", DT] <= TOL_FACTOR * kinks, err
     assert err["grid", DT] > 10 * err["kinks", DT], err
-    # and the step plan at DT is as close as the plain grid at DT/4 or closer
-    assert err["kinks", DT] < err["grid", DT / 4], err
+    # and the step plan at DT is as close as the plain grid at GRID_DT/4 or closer
+    assert err["kinks", DT] < err["grid", GRID_DT / 4], err
 
 
 @pytest.mark.parametrize("name", EFFECT_CASES)
@@ -393,7 +400,7 @@ def _stop_events(ev: list) -> Any:
     return StopEvents([e[0] for e in ev], [e[1] for e in ev], [_STOP_KIND[e[2]] for e in ev])
 
 
-#: §9 metrics over 12 measured-from cycles (13 simulated), kernel at DEFAULT_DT = 2e-4
+#: §9 metrics over 12 measured-from cycles (13 simulated), kernel at DEFAULT_DT = 1/3000
 #: vs the reference at rtol 1e-11, |kernel - reference| per case, measured by
 #: tests/measure_tolerances.py: a_up, a_down, a_mix (m/s²), amplitude, z_mean (m), impact speeds
 #: bottom and top (m/s), spread (m/s², the a_mix spread), air mass (relative). Impact
@@ -403,24 +410,24 @@ def _stop_events(ev: list) -> Any:
 METRIC_FIELDS = ("a_up", "a_down", "a_mix", "amplitude", "z_mean", "impact_speed_bottom",
                  "impact_speed_top", "spread")
 METRIC_MEASURED = {
-    "default": (0.000177, 9.06e-06, 9.06e-06, 3.21e-10, 4e-09, 5.43e-07, 0, 5.91e-07, 2.9e-07),
-    "8Hz-2kg": (0.000208, 1.03e-05, 1.03e-05, 1.01e-08, 1.52e-08, 4.31e-06, 0, 4.26e-06, 8.68e-07),
-    "10psig-8kg": (1.58e-06, 9.47e-07, 9.47e-07, 1.88e-12, 7.17e-13, 0, 0, 3.02e-06, 6.09e-08),
-    "iso6358-b0.3": (3.78e-05, 5.02e-06, 5.02e-06, 1.3e-08, 8.26e-09, 3.5e-07, 0, 3.07e-07, 5.44e-07),
-    "cross_leakage": (0.0007, 8.5e-05, 8.5e-05, 9.8e-08, 6.21e-08, 6.11e-07, 0, 1.02e-06, 2.26e-07),
-    "rod_leakage": (0.000454, 9.73e-06, 9.73e-06, 2.02e-08, 7.99e-09, 6.85e-06, 0, 7.26e-07, 8.64e-08),
-    "valve_dead_time": (0.000108, 6.39e-06, 6.39e-06, 8.3e-10, 5.23e-10, 3.2e-07, 0, 1.89e-07, 5.54e-07),
-    "coulomb_friction": (0.000138, 6.03e-05, 6.03e-05, 4e-08, 2.98e-08, 2.99e-07, 0, 2.25e-06, 2.09e-08),
-    "supply_droop": (0.000176, 4.9e-06, 4.9e-06, 2.14e-09, 2.64e-09, 2.19e-06, 0, 9.45e-07, 3.1e-07),
-    "tube_delay": (3.31e-05, 1.51e-05, 1.51e-05, 3.45e-08, 2.46e-08, 2.27e-06, 0, 3.9e-06, 1.03e-06),
-    "all_effects": (0.000657, 3.8e-06, 3.8e-06, 1.77e-08, 9.57e-09, 8.33e-06, 0, 4.15e-06, 1.91e-07),
-    "duty0.65": (1.19e-05, 0.000241, 0.000241, 5.15e-08, 2.14e-08, 0, 3.25e-07, 8.68e-06, 5.02e-07),
-    "18Hz-restart": (8e-05, 0.000272, 8e-05, 3.04e-08, 7.25e-09, 1.72e-05, 0, 1.93e-05, 3.54e-07),
-    "fric_alpha0.7": (2.16e-05, 7.93e-06, 7.93e-06, 3.38e-09, 2.04e-09, 1.99e-06, 0, 4.84e-06, 5.6e-08),
-    "r_lin1": (0.000386, 5.86e-06, 5.86e-06, 1.72e-09, 5.61e-09, 2.49e-06, 0, 2.91e-06, 1.29e-07),
-    "iso6358-leaks": (0.000253, 9.79e-06, 9.79e-06, 2.51e-08, 1.26e-08, 3.31e-06, 0, 4.34e-07, 9.35e-08),
-    "geometry": (0.000131, 8.51e-06, 8.51e-06, 1.4e-08, 1.62e-09, 5.62e-06, 0, 9.71e-06, 1.64e-07),
-    "polytropic": (0.000237, 2.05e-05, 2.05e-05, 8.93e-09, 1.66e-08, 2.23e-07, 0, 1.58e-06, 3.33e-07),
+    "default": (9.42e-05, 5.12e-06, 5.12e-06, 5e-09, 4.32e-09, 1.51e-06, 0, 1.36e-07, 2.02e-07),
+    "8Hz-2kg": (0.000257, 3.27e-05, 3.27e-05, 5.77e-08, 2.92e-08, 1.09e-07, 0, 1.25e-07, 1.12e-06),
+    "10psig-8kg": (3.1e-06, 1.87e-06, 1.87e-06, 5.26e-12, 2.4e-12, 0, 0, 2.07e-06, 2.63e-07),
+    "iso6358-b0.3": (3.55e-05, 2.72e-06, 2.72e-06, 8.46e-09, 5.04e-09, 4.49e-07, 0, 4e-07, 1.84e-07),
+    "cross_leakage": (0.000154, 6.49e-05, 6.49e-05, 6.51e-08, 3.89e-08, 9.36e-07, 0, 1.95e-06, 6.57e-07),
+    "rod_leakage": (0.000502, 2.86e-05, 2.86e-05, 2.74e-08, 7.66e-09, 1.31e-05, 0, 1.97e-06, 5.73e-07),
+    "valve_dead_time": (0.000146, 2.56e-06, 2.56e-06, 1.1e-08, 1.13e-08, 9.97e-07, 0, 9.96e-08, 1.91e-07),
+    "coulomb_friction": (0.000302, 0.000247, 0.000247, 1.65e-07, 1.27e-07, 1.09e-06, 0, 9.88e-06, 7.3e-07),
+    "supply_droop": (0.000131, 1.34e-05, 1.34e-05, 2.63e-08, 1.19e-08, 1.21e-06, 0, 2.7e-07, 5.36e-07),
+    "tube_delay": (0.000353, 1.93e-06, 1.93e-06, 2.48e-08, 1.36e-08, 1.32e-06, 0, 6.55e-08, 5.22e-07),
+    "all_effects": (6.23e-05, 7.75e-05, 7.75e-05, 1.21e-07, 7.77e-08, 5.33e-06, 0, 1.44e-05, 9.61e-07),
+    "duty0.65": (1.34e-05, 0.000197, 0.000197, 3.37e-08, 1.27e-08, 0, 6.81e-07, 8.31e-06, 2.42e-07),
+    "18Hz-restart": (0.000321, 0.000159, 0.000321, 9.88e-09, 2.58e-08, 1.88e-05, 0, 6.51e-05, 1.22e-07),
+    "fric_alpha0.7": (6.91e-05, 3.51e-06, 3.51e-06, 9.41e-09, 8.48e-09, 5.84e-07, 0, 2.07e-06, 9.95e-08),
+    "r_lin1": (0.000123, 6.83e-06, 6.83e-06, 4.54e-09, 4.52e-09, 1.41e-06, 0, 1.78e-07, 1.07e-07),
+    "iso6358-leaks": (0.000526, 2.2e-07, 2.2e-07, 1.57e-09, 5.92e-09, 6.03e-06, 0, 1.54e-05, 3.55e-07),
+    "geometry": (0.000145, 2.61e-05, 2.61e-05, 3e-08, 8e-09, 1.19e-05, 0, 1.25e-05, 1.22e-06),
+    "polytropic": (5.33e-05, 1.1e-05, 1.1e-05, 1.01e-08, 1.24e-08, 2.34e-06, 0, 3.81e-07, 1.69e-07),
 }
 METRIC_FLOOR = dict(a_up=1e-7, a_down=1e-7, a_mix=1e-7, amplitude=1e-12, z_mean=1e-12,
                     impact_speed_bottom=1e-9, impact_speed_top=1e-9, spread=1e-9,

@@ -7,7 +7,7 @@ import pytest
 
 import jbr
 from jbr.metrics import camera_acceleration, metrics_arrays
-from jbr.simulate import DEFAULT_DT
+from jbr.simulate import DEFAULT_DT, default_dt
 
 
 @pytest.fixture(scope="module")
@@ -84,16 +84,30 @@ def test_explicit_t_end_and_sample_dt():
     assert len(tr.t) == 501 and tr.t[-1] == pytest.approx(0.1)
 
 
+@pytest.mark.parametrize(("sample_dt", "dt"), [(1e-3, DEFAULT_DT), (2e-4, 2e-4), (5e-4, 2.5e-4),
+                                               (1e-4, 1e-4), (2e-3, DEFAULT_DT)])
+def test_default_step_divides_the_output_interval(sample_dt, dt):
+    # without a dt, the default step or the largest one below it that divides sample_dt
+    assert default_dt(sample_dt) == pytest.approx(dt, rel=1e-12)
+    assert default_dt(sample_dt) <= DEFAULT_DT * (1 + 1e-12)
+    tr = jbr.simulate(t_end=0.02, sample_dt=sample_dt)
+    assert tr.dt == default_dt(sample_dt) and tr.step_plan["dt"] == tr.dt
+    assert np.allclose(np.diff(tr.t), sample_dt, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"dt": -1.0}, r"dt=-1.0: must be a finite positive number"),
     ({"dt": 2e-3}, r"dt=0.002: must be at most 1e-3 s"),
-    ({"sample_dt": 1.5e-5}, rf"sample_dt=1.5e-05: must be a whole multiple of dt={DEFAULT_DT!r}"),
+    ({"sample_dt": 1.5e-5, "dt": DEFAULT_DT},
+     rf"sample_dt=1.5e-05: must be a whole multiple of dt={DEFAULT_DT!r}"),
+    ({"sample_dt": -1e-3}, r"sample_dt=-0.001: must be a finite positive number"),
     ({"t_end": -0.1}, r"t_end=-0.1: must be a finite positive time"),
     ({"t_end": math.nan}, r"t_end=nan"),
     ({"n_cycles": 0}, r"n_cycles=0: must be a finite positive number"),
     ({"dt": 5e-4, "params": jbr.Params(stop_k=1e9)},
      r"dt=0.0005 s cannot be stable for these parameters: end-stop contact .* needs dt < 0.000"),
-], ids=["dt<0", "dt-huge", "sample_dt", "t_end<0", "t_end-nan", "n_cycles-0", "unstable-dt"])
+], ids=["dt<0", "dt-huge", "sample_dt", "sample_dt<0", "t_end<0", "t_end-nan", "n_cycles-0",
+        "unstable-dt"])
 def test_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         jbr.simulate(**kwargs)

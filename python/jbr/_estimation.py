@@ -21,7 +21,7 @@ from .observe import (
     observe,
 )
 from .params import FIELDS, Params
-from .simulate import DEFAULT_DT, simulate_batch
+from .simulate import simulate_batch
 
 __all__ = ["Problem", "Optimum", "optimise", "uncertainty", "random_starts", "staged",
            "hac_cov", "jtj_inv", "unit_columns", "horizons", "truncate", "as_list", "field_of", "quantum",
@@ -118,7 +118,7 @@ class Problem:
     def __init__(self, measurements: Any, free: Sequence[str], base: Params,
                  bounds: Mapping[str, tuple[float, float]] | None = None,
                  weights: Mapping[str, float] | None = None,
-                 observation: Observation | None = None, dt: float = DEFAULT_DT,
+                 observation: Observation | None = None, dt: float | None = None,
                  threads: int | None = None, channels: Sequence[str] = CHANNELS,
                  per_run: Sequence[str] = ()):
         self.ms = as_list(measurements)

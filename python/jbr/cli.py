@@ -145,8 +145,9 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     add_params_options(p)
     p.add_argument("--cycles", type=int, default=12, help="cycles to simulate (default 12)")
     p.add_argument("--measure", type=int, default=5, help="cycles averaged (default last 5)")
-    p.add_argument("--dt", type=float, default=DEFAULT_DT,
-                   help=f"RK4 step, s (default {DEFAULT_DT:g})")
+    p.add_argument("--dt", type=float, default=None,
+                   help=f"RK4 step, s (default {DEFAULT_DT:g}, or the largest step below it "
+                        "that divides --sample-dt)")
     p.add_argument("--sample-dt", type=float, default=1e-3, help="output interval, s")
     p.add_argument("--csv", metavar="PATH", help="write the trajectory as CSV")
     p.add_argument("--plot", metavar="PATH", help="write a PNG plot of the trajectory")

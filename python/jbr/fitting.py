@@ -23,7 +23,7 @@ from ._estimation import (
 from ._util import progress_bar
 from .observe import Observation, observe
 from .params import FIELDS, Params
-from .simulate import DEFAULT_DT, simulate_batch
+from .simulate import simulate_batch
 
 __all__ = ["fit", "FitResult"]
 
@@ -174,7 +174,7 @@ class FitResult:
 def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params | None = None,
         bounds: Mapping[str, tuple[float, float]] | None = None,
         weights: Mapping[str, float] | None = None, observation: Observation | None = None,
-        n_starts: int = 3, seed: int = 0, dt: float = DEFAULT_DT, threads: int | None = None,
+        n_starts: int = 3, seed: int = 0, dt: float | None = None, threads: int | None = None,
         max_nfev: int = 60, starts: Iterable[Mapping[str, float]] | None = None,
         progress: bool | None = None, per_run: Sequence[str] = ()) -> FitResult:
     """Fit parameters of the model to measured runs by output-error least squares.
@@ -207,7 +207,8 @@ def fit(measurements: Any, *, free: Sequence[str] = DEFAULT_FREE, base: Params |
     n_starts, seed, starts
         Number of starts, the random seed of the extra starts, or explicit start points.
     dt, threads, max_nfev
-        RK4 step (s), kernel threads, evaluations per start.
+        RK4 step (s; default that of the fit's 2e-4 s output grid, 2e-4:
+        :func:`jbr.simulate.default_dt`), kernel threads, evaluations per start.
     per_run : sequence of str
         Observation nuisances fitted once per run (:data:`PER_RUN_FIELDS`): e.g.
         ``("time_offset",)`` when each run's video was synchronised on its own (a

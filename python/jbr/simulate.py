@@ -28,31 +28,54 @@ __all__ = [
     "stable_dt_limit",
     "rhs",
     "DEFAULT_DT",
+    "default_dt",
 ]
 
-#: The default RK4 step, s: every function that integrates takes its ``dt`` from here.
-#: Chosen from the measured error against the independent reference (SciPy at rtol
-#: 1e-11, 13 cycles of every tests/test_independent.py case): at 2e-4 s every case is
-#: within 1 µm and 50 Pa (worst 0.45 µm, 4.3 Pa; bench/RESULTS.md, engine; at 2.5e-4 s,
-#: measured while choosing, five cases were over 1 µm, up to 1.3 µm). The step plan (MODEL.md §7) lands on the valve
-#: law's kinks and cuts a step, or a sub-step between kinks, where a switch of the RHS
-#: changes sign (Re = 2300, the k_in/k_out flow reversal, the r_lin tail, choking, the
-#: valve flow's reversal, the stop's release, and the friction's reversal; the two
-#: reversals graded toward them, since ψ turns as √(1 − r) and tanh(v/v_eps) turns
-#: over in tens of µs) or where the piston enters a stop. A step on an end stop is
-#: taken as equal sub-steps that resolve the contact's oscillation (unless the piston
-#: rests there: on the stop at both ends, its oscillation's speed amplitude under 1 mm/s),
-#: and so is a step where the friction turns. The default was 1e-4 before the contact sub-steps and the
-#: flow-reversal cut (at 2e-4 then: 18.6 µm worst), 5e-5 before the switch cuts.
-DEFAULT_DT = 2e-4
+#: The default RK4 step, s: every function that integrates takes its ``dt`` from here
+#: (``dt=None``: this step, or where it does not divide ``sample_dt`` the largest step
+#: below it that does, :func:`default_dt`). Chosen from the measured error against the
+#: independent reference (SciPy at rtol 1e-11, 13 cycles of every
+#: tests/test_independent.py case): at 1/3000 s every case is within 1 µm and 50 Pa
+#: (bench/RESULTS.md, engine; measured while choosing: worst 0.74 µm, coulomb_friction;
+#: at 5e-4 s three cases were over 1 µm, up to 1.7 µm). The step plan (MODEL.md §7) lands
+#: on the valve law's kinks (with three more sub-steps on the open side of each instant
+#: a passage opens or closes, where its area grows as t^1.5) and cuts a step, or a
+#: sub-step between kinks, where a switch of the RHS changes sign (Re = 2300, the
+#: k_in/k_out flow reversal, the r_lin tail, choking, the valve flows', the leaks' and the
+#: delayed valve flow's reversals, the stop's release, and the friction's reversal; the
+#: reversals graded toward them and taken before any other switch, since ψ turns as
+#: √(1 − r) and tanh(v/v_eps) turns over in tens of µs) or where the piston enters a stop.
+#: A step on an end stop is taken as equal sub-steps that resolve the contact's
+#: oscillation (unless the piston rests there: on the stop at both ends, its
+#: oscillation's speed amplitude under 1 mm/s), and so is a step where the friction
+#: turns. The default was 2e-4 before the leaks' and the delayed flow's switches, the
+#: reversals' precedence and the opening sub-steps (at 1/3000 then: 3.4 µm worst), 1e-4
+#: before the contact sub-steps and the flow-reversal cut, 5e-5 before the switch cuts.
+DEFAULT_DT = 1 / 3000
 
 #: Where the kernel cuts steps (``step_plan`` of :func:`simulate_batch`): MODEL.md §7's
 #: plan, or the plain grid of dt (split only at stop entries).
 STEP_PLANS = ("kinks", "grid")
 
+def default_dt(sample_dt: float = 1e-3) -> float:
+    """The RK4 step (s) used when ``dt`` is not given: ``DEFAULT_DT``, or where it does
+    not divide ``sample_dt`` the largest step below it that does (``sample_dt`` = 2e-4 s
+    gives 2e-4, 5e-4 gives 2.5e-4), so that every output interval is reachable and no
+    run takes a longer step than the default's."""
+    if not (isinstance(sample_dt, (int, float, np.floating, np.integer))
+            and math.isfinite(sample_dt) and sample_dt > 0):
+        return DEFAULT_DT  # _check_common names the bad sample_dt
+    n = round(sample_dt / DEFAULT_DT)
+    if n >= 1 and abs(sample_dt / DEFAULT_DT - n) <= 1e-6 * n:
+        return DEFAULT_DT
+    return float(sample_dt) / math.ceil(sample_dt / DEFAULT_DT)
+
+
 class SimulationError(RuntimeError):
-    """A run blew up numerically: its state became non-finite or a pressure
-    non-positive. The message names the run, the time and the state."""
+    """A run blew up numerically: its state became non-finite, or a pressure
+    non-positive or above 1000 times the regulated supply pressure (a step beyond a
+    stiff mode's stability can overshoot to a huge, finite, positive pressure). The
+    message names the run, the time and the state."""
 
 CHANNELS = ("t", "z", "v", "a", "p_lower", "p_upper", "spool", "command", "p_supply",
             "m_supply")
@@ -355,7 +378,7 @@ def simulate_batch(
     params: Iterable[Params],
     *,
     t_end: float | Sequence[float] | None = None,
-    dt: float = DEFAULT_DT,
+    dt: float | None = None,
     sample_dt: float = 1e-3,
     n_cycles: float = 12,
     threads: int | None = None,
@@ -374,9 +397,10 @@ def simulate_batch(
         Simulated time per run, s; default ``(n_cycles + 1) / frequency`` of each run:
         one cycle past the ``n_cycles`` whose metrics are taken, so the acceleration
         filter's edge fit never touches a measured cycle (MODEL.md §9).
-    dt : float
-        RK4 step, s (default ``DEFAULT_DT`` = 2e-4; steps are cut at the valve law's
-        known kinks, MODEL.md §7).
+    dt : float, optional
+        RK4 step, s (default :func:`default_dt` of ``sample_dt``: ``DEFAULT_DT`` = 1/3000
+        s at the default output interval; steps are cut at the valve law's known kinks,
+        MODEL.md §7).
     sample_dt : float
         Output interval, s; a whole multiple of ``dt`` (default 1e-3 = 1000 fps).
     n_cycles : float
@@ -410,6 +434,8 @@ def simulate_batch(
         Trajectories in input order.
     """
     plist = list(params)
+    if dt is None:
+        dt = default_dt(sample_dt)
     every = _check_common(dt, sample_dt, n_cycles)
     if step_plan not in STEP_PLANS:
         raise ValueError(f"step_plan={step_plan!r}: allowed: {', '.join(map(repr, STEP_PLANS))}")
@@ -514,7 +540,7 @@ def _unpack(raw: dict, plist: list[Params], dt: float, sample_dt: float, throw: 
 def simulate(
     params: Params | None = None,
     t_end: float | None = None,
-    dt: float = DEFAULT_DT,
+    dt: float | None = None,
     sample_dt: float = 1e-3,
     n_cycles: float = 12,
     *,
@@ -531,9 +557,9 @@ def simulate(
     t_end : float, optional
         Simulated time, s; default ``(n_cycles + 1) / params.frequency``: the cycles
         the metrics take and one more, unmeasured (MODEL.md §9).
-    dt : float
-        RK4 step, s (default ``DEFAULT_DT`` = 2e-4; checked against a stability
-        estimate).
+    dt : float, optional
+        RK4 step, s (default :func:`default_dt` of ``sample_dt``: 1/3000 s at 1 ms
+        samples; checked against a stability estimate).
     sample_dt : float
         Output interval, s (a whole multiple of dt; default 1e-3).
     n_cycles : float

@@ -21,6 +21,37 @@ namespace jbr {
 constexpr int kNumStates = 6;
 enum State : int { S_Z = 0, S_V, S_PL, S_PU, S_PS, S_M };
 
+// §7 state-dependent switches of the RHS: where one of these changes sign, the RHS or
+// its derivative jumps, and a step across it loses RK4's order (rk4.hpp cuts the step
+// there). A switch that cannot change sign for a lane is held at +1.
+enum Switch : int {
+    kSwReL = 0,  // tube Re − 2300, lower / upper (R_t laminar → Blasius: φ jumps)
+    kSwReU,      //
+    kSwGL,       // net chamber inflow, lower / upper (k_in ↔ k_out, where they differ)
+    kSwGU,       //
+    kSwLinL,     // valve r − r_lin, lower / upper (ψ's linear tail begins)
+    kSwLinU,     //
+    kSwChokeL,   // valve r − b, lower / upper (choked ↔ subsonic)
+    kSwChokeU,   //
+    kSwRevL,     // valve p_ch − p_far, lower / upper (the flow reverses: ψ turns as
+    kSwRevU,     //   √(1 − r) on both sides of the linear tail, in tens of µs)
+    kSwStop,     // the stop force's clamp at 0 while in contact (leaving the stop)
+    kSwVel,      // v, where friction reverses: tanh(v/v_eps) turns within |v| ~ v_eps
+    kSwRevX,     // §8 leaks, where on: the cross leakage's p_L − p_U, r − r_lin, r − b
+    kSwLinX,     //   (r = min/max of the chamber pressures) and the rod leakage's
+    kSwChokeX,   //   p_U − p_atm, r − r_lin, r − b: the same kinks of ψ as the valve's,
+    kSwRevR,     //   and the same √(1 − r) turn at a reversal
+    kSwLinR,     //
+    kSwChokeR,   //
+    kSwDRevL,    // §8 tube_delay, where on: the delayed valve flow G_v(t − τ)'s own
+    kSwDRevU,    //   p_ch − p_far, r − r_lin and r − b per chamber, from the pressures
+    kSwDLinL,    //   and the valve of t − τ (rk4.hpp's delayed_lanes fills them): the
+    kSwDLinU,    //   chambers see that flow's kinks and reversals τ later
+    kSwDChokeL,  //
+    kSwDChokeU,  //
+    kNumSwitches
+};
+
 // Per-run constants, derived once from the parameter row and hoisted out of the step.
 struct RunConst {
     double p_reg, p_atm, inv_sqrt_t, rt, a_l, a_u, a_r, inv_m, vd_l, vd_u, stroke;
@@ -110,6 +141,7 @@ struct BlockConst {
     TableLanes<W> tab;
     bool any_pow = false, any_leak_x = false, any_leak_r = false, any_droop = false,
          any_delay = false;
+    int n_switches = kNumSwitches;  // the switches the step plan evaluates (finalise)
 
     void set(int l, const RunConst& c) {
         // per-run constants copied lane by lane, one field each
@@ -166,6 +198,7 @@ struct BlockConst {
         any_leak_r = (leak_r > 0.0).any();
         any_droop = (rt_over_vs > 0.0).any();
         any_delay = (delay > 0.0).any();
+        n_switches = any_delay ? kNumSwitches : (any_leak_x || any_leak_r ? kSwDRevL : kSwRevX);
     }
 };
 
@@ -186,24 +219,6 @@ inline void set_valve_lane(ValveLanes<W>& vl, int l, double x, const ValveState&
     vl.x[l] = x;
 }
 
-// §7 state-dependent switches of the RHS: where one of these changes sign, the RHS or
-// its derivative jumps, and a step across it loses RK4's order (rk4.hpp cuts the step
-// there). A switch that cannot change sign for a lane is held at +1.
-enum Switch : int {
-    kSwReL = 0,  // tube Re − 2300, lower / upper (R_t laminar → Blasius: φ jumps)
-    kSwReU,      //
-    kSwGL,       // net chamber inflow, lower / upper (k_in ↔ k_out, where they differ)
-    kSwGU,       //
-    kSwLinL,     // valve r − r_lin, lower / upper (ψ's linear tail begins)
-    kSwLinU,     //
-    kSwChokeL,   // valve r − b, lower / upper (choked ↔ subsonic)
-    kSwChokeU,   //
-    kSwRevL,     // valve p_ch − p_far, lower / upper (the flow reverses: ψ turns as
-    kSwRevU,     //   √(1 − r) on both sides of the linear tail, in tens of µs)
-    kSwStop,     // the stop force's clamp at 0 while in contact (leaving the stop)
-    kSwVel,      // v, where friction reverses: tanh(v/v_eps) turns within |v| ~ v_eps
-    kNumSwitches
-};
 template <int W>
 using SwitchValues = std::array<Vec<W>, kNumSwitches>;
 
@@ -248,6 +263,26 @@ inline void switches(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates
         // 2·F_c (or with |v|^α's infinite slope) inside |v| ~ v_eps, a few µs of the step
         const bool turns = c.fc[l] > 0.0 || c.alpha_is_one[l] == 0.0;
         sw[kSwVel][l] = turns ? v[l] : 1.0;
+    }
+    // the leaks' switches (the block's later ones), only where some lane has a leak
+    // (BlockConst::n_switches: the step plan looks at no others)
+    if (c.n_switches <= kSwRevX) {
+        for (int j = kSwRevX; j < kSwDRevL; ++j) sw[j].setOnes();
+        return;
+    }
+    for (int l = 0; l < W; ++l) {
+        const bool tail = c.tab.r_lin[l] < 1.0;
+        const bool lx = c.leak_x[l] > 0.0, lr = c.leak_r[l] > 0.0;
+        const double pl = y[S_PL][l], pu = y[S_PU][l];
+        // r = min/max of the two pressures either side of each leak
+        const double r_x = pl >= pu ? pu / pl : pl / pu;
+        const double r_r = pu >= c.p_atm[l] ? c.p_atm[l] / pu : pu * c.inv_p_atm[l];
+        sw[kSwRevX][l] = lx ? pl - pu : 1.0;
+        sw[kSwLinX][l] = lx && tail ? r_x - c.tab.r_lin[l] : 1.0;
+        sw[kSwChokeX][l] = lx ? r_x - c.tab.b[l] : 1.0;
+        sw[kSwRevR][l] = lr ? pu - c.p_atm[l] : 1.0;
+        sw[kSwLinR][l] = lr && tail ? r_r - c.tab.r_lin[l] : 1.0;
+        sw[kSwChokeR][l] = lr ? r_r - c.tab.b[l] : 1.0;
     }
 }
 

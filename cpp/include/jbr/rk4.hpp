@@ -121,6 +121,8 @@ class BlockIntegrator {
             const RunConst& r = *runs[l];
             kinks_[l] = RunKinks(spool_[l], valve_kink_positions(r.valve, r.travel),
                                  r.delay != 0.0 ? r.tau : 0.0);
+            openings_[l] = RunOpenings(spool_[l], valve_open_positions(r.travel),
+                                       r.delay != 0.0 ? r.tau : 0.0);
         }
     }
 
@@ -159,8 +161,8 @@ class BlockIntegrator {
         valve_at(0.0, *v0p);
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
         const Vec<W> auto_mode = Vec<W>::Zero();
-        delayed_lanes(Vec<W>::Zero(), gdl, gdu);
         // the switches are evaluated only for the step plan that cuts at them
+        delayed_lanes(Vec<W>::Zero(), gdl, gdu, false, land_kinks_ ? sw0p : nullptr);
         rhs<W>(c_, y, *v0p, gdl, gdu, auto_mode, *k1p, land_kinks_ ? sw0p : nullptr);
         for (long n = 0;; ++n) {
             const ValveLanes<W>& v0 = *v0p;
@@ -193,6 +195,7 @@ class BlockIntegrator {
             for (int l = 0; l < W; ++l) {
                 RunKinks& ks = kinks_[l];
                 while (ks.peek() <= t + eps) ks.pop();
+                while (openings_[l].peek() <= t + eps) openings_[l].pop();
                 // in contact at the step's start, or entering a stop by its plain end, and
                 // not resting on it
                 const double z0 = y[S_Z][l], z1 = yt[S_Z][l], top = c_.stroke[l];
@@ -219,7 +222,7 @@ class BlockIntegrator {
             if (any_kink) segmented_step(t, tn, y, yt, spool_at_t, kinked, k1, sw0);
             // the RHS at the step's end is the next step's first stage; where one of its
             // switches changed sign across a plain step, the step is redone, cut there
-            delayed_lanes(Vec<W>::Constant(tn), gdl, gdu);
+            delayed_lanes(Vec<W>::Constant(tn), gdl, gdu, false, land_kinks_ ? &sw1 : nullptr);
             rhs<W>(c_, yt, vn, gdl, gdu, auto_mode, kn, land_kinks_ ? &sw1 : nullptr);
             std::array<bool, W> crossed{};
             if (land_kinks_ && crossings(plain, entered, sw0, sw1, crossed)) {
@@ -232,10 +235,15 @@ class BlockIntegrator {
             // x·0 is 0 for a finite x and NaN otherwise: one vector pass for all states
             Vec<W> nonfinite = yt[0] * 0.0;
             for (int s = 1; s < kNumStates; ++s) nonfinite += yt[s] * 0.0;
+            // a pressure at or below 0, or above kBlowUpRatio times the supply's (no
+            // compression of the rig's chambers comes near it; a step beyond a stiff
+            // mode's stability can overshoot to 1e177 Pa and stay finite and positive)
             const Vec<W> p_min = yt[S_PL].min(yt[S_PU]).min(yt[S_PS]);
+            const Vec<W> p_max = yt[S_PL].max(yt[S_PU]).max(yt[S_PS]);
+            const Vec<W> p_cap = kBlowUpRatio * c_.p_reg;
             bool all_alive = true;
             for (int l = 0; l < W; ++l) {
-                if (alive[l] && !(nonfinite[l] == 0.0 && p_min[l] > 0.0)) {
+                if (alive[l] && !(nonfinite[l] == 0.0 && p_min[l] > 0.0 && p_max[l] < p_cap[l])) {
                     alive[l] = false;
                     fail(l, tn, y, yt);
                 }
@@ -368,7 +376,7 @@ class BlockIntegrator {
                    const SwitchValues<W>& sw0, const SwitchValues<W>& sw1,
                    std::array<bool, W>& crossed) const {
         std::array<double, W> flips{};
-        for (int j = 0; j < kNumSwitches; ++j) {
+        for (int j = 0; j < c_.n_switches; ++j) {
             const double* a = sw0[j].data();
             const double* b = sw1[j].data();
             for (int l = 0; l < W; ++l) {
@@ -380,7 +388,7 @@ class BlockIntegrator {
         for (int l = 0; l < W; ++l) {
             crossed[l] = false;
             if (!(flips[l] > 0.0) || !plain[l] || entered[l]) continue;
-            for (int j = 0; j < kNumSwitches && !crossed[l]; ++j)
+            for (int j = 0; j < c_.n_switches && !crossed[l]; ++j)
                 crossed[l] = changed(j, l, sw0, sw1);
             any = any || crossed[l];
         }
@@ -403,8 +411,36 @@ class BlockIntegrator {
         return j == kSwGL || j == kSwGU || j == kSwLinL || j == kSwLinU || j == kSwChokeL ||
                j == kSwChokeU || j == kSwRevL || j == kSwRevU;
     }
+    static bool leak_switch(int j) { return j >= kSwRevX && j <= kSwChokeR; }
+    static bool delayed_switch(int j) { return j >= kSwDRevL && j <= kSwDChokeU; }
+    static bool graded_switch(int j) {
+        return j == kSwVel || j == kSwRevL || j == kSwRevU || j == kSwRevX || j == kSwRevR ||
+               j == kSwDRevL || j == kSwDRevU;
+    }
     bool changed(int j, int l, const SwitchValues<W>& sw0, const SwitchValues<W>& sw1) const {
         const bool sign = (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0);
+        if (leak_switch(j) && sign) {  // a leak is open throughout: the reversal and tail rules
+            const bool cross = j <= kSwChokeX;
+            const int rev = cross ? kSwRevX : kSwRevR, lin = cross ? kSwLinX : kSwLinR;
+            const bool tail = c_.tab.r_lin[l] < 1.0;
+            const bool in_tail = tail && sw0[lin][l] > 0.0 && sw1[lin][l] > 0.0;
+            const bool reversal = (sw0[rev][l] > 0.0) != (sw1[rev][l] > 0.0) && !in_tail;
+            if (j == rev) return reversal;
+            if (j == lin) return !reversal;
+            return true;
+        }
+        if (delayed_switch(j) && sign) {  // the delayed valve flow: the valve's rules
+            const bool lower = j == kSwDRevL || j == kSwDLinL || j == kSwDChokeL;
+            const int lin = lower ? kSwDLinL : kSwDLinU, choke = lower ? kSwDChokeL : kSwDChokeU;
+            const int rev = lower ? kSwDRevL : kSwDRevU;
+            if (!(sw0[choke][l] < 1.0 && sw1[choke][l] < 1.0)) return false;  // not open
+            const bool tail = c_.tab.r_lin[l] < 1.0;
+            const bool in_tail = tail && sw0[lin][l] > 0.0 && sw1[lin][l] > 0.0;
+            const bool reversal = (sw0[rev][l] > 0.0) != (sw1[rev][l] > 0.0) && !in_tail;
+            if (j == rev) return reversal;
+            if (j == lin) return !reversal;
+            return true;
+        }
         if (!valve_switch(j) || !sign) return sign;
         const bool lower = j == kSwGL || j == kSwLinL || j == kSwChokeL || j == kSwRevL;
         const int lin = lower ? kSwLinL : kSwLinU, choke = lower ? kSwChokeL : kSwChokeU;
@@ -420,10 +456,15 @@ class BlockIntegrator {
     }
 
     // Redo the step of each crossed lane as two RK4 sub-steps cut where its first switch
-    // changes sign. The instant is the root of the switch along the step: linear
-    // interpolation between the ends for a kink of the RHS (an error of O(h²) in the
-    // instant costs O(h⁴) there), refined by Illinois regula falsi on sub-steps for the
-    // tube's Re switch, where the RHS itself jumps. Other lanes keep their step.
+    // changes sign, or graded sub-steps around a reversal (a flow's or the friction's),
+    // which comes first whatever its place in the step: its √(1 − r) turn inside one
+    // sub-step costs far more than a kink or the Re jump does (a cut at the Re switch
+    // just before a valve flow's reversal left the reversal to one sub-step: rod_leakage
+    // 8.8 Pa in p_L in that step at dt = 2.5e-4, 1.04 µm in z over 13 cycles; 0.37 µm
+    // with the reversal graded). The instant is the root of the switch along the step:
+    // linear interpolation between the ends for a kink of the RHS (an error of O(h²) in
+    // the instant costs O(h⁴) there), refined by Illinois regula falsi on sub-steps for
+    // the tube's Re switch, where the RHS itself jumps. Other lanes keep their step.
     void split_switches(const Vec<W>& t0, const Vec<W>& t1, const std::array<Vec<W>, kNumStates>& y,
                         std::array<Vec<W>, kNumStates>& yt, const std::array<Spool, W>& spool_at_t,
                         const std::array<bool, W>& lanes, const SwitchValues<W>& sw0,
@@ -436,13 +477,16 @@ class BlockIntegrator {
         for (int l = 0; l < W; ++l) {
             if (!lanes[l]) continue;
             double best = 2.0;
-            for (int j = 0; j < kNumSwitches; ++j) {
+            bool graded = false;
+            for (int j = 0; j < c_.n_switches; ++j) {
                 const double a = sw0[j][l], b = sw1[j][l];
                 if (!changed(j, l, sw0, sw1)) continue;
                 const double f = a / (a - b);
-                if (f < best) {
+                const bool g = graded_switch(j);
+                if ((g && !graded) || (g == graded && f < best)) {
                     best = f;
                     which[l] = j;
+                    graded = g;
                 }
             }
             th[l] = std::clamp(best, 1e-6, 1.0 - 1e-6);
@@ -469,9 +513,9 @@ class BlockIntegrator {
             ValveLanes<W> vm;
             valve_at_lanes(tm, vm);
             Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
-            delayed_lanes(tm, gdl, gdu, kLeft);
             Deriv<W> km;
             SwitchValues<W> swm;
+            delayed_lanes(tm, gdl, gdu, kLeft, &swm);
             rhs<W>(c_, ya, vm, gdl, gdu, auto_mode, km, &swm);
             for (int l = 0; l < W; ++l) {
                 if (!refine[l]) continue;
@@ -510,7 +554,7 @@ class BlockIntegrator {
         for (int l = 0; l < W; ++l) {
             if (!lanes[l]) continue;
             const double a = th[l];
-            if (which[l] == kSwVel || which[l] == kSwRevL || which[l] == kSwRevU) {
+            if (graded_switch(which[l])) {
                 for (size_t k = 0; k < kVelCuts.size(); ++k)
                     cuts[l][k] =
                         kVelCuts[k] <= 1.0 ? a * kVelCuts[k] : a + (1.0 - a) * (kVelCuts[k] - 1.0);
@@ -568,26 +612,13 @@ class BlockIntegrator {
         const double eps = 1e-6 * dt_;
         SwitchValues<W> swa = sw_start, swb;
         Deriv<W> ka = k_start, kb;
+        std::array<size_t, W> next{};
+        for (int l = 0; l < W; ++l)
+            if (todo[l]) sub_step_ends(l, t, tn, eps);
         for (bool more = true; more;) {
             Vec<W> t1 = Vec<W>::Constant(tn);
-            for (int l = 0; l < W; ++l) {
-                if (!todo[l]) continue;
-                // the next equal sub-step's end (fine_), on the step's grid of dt / m
-                double tf = tn;
-                if (fine_[l] > 1) {
-                    const double hf = dt_ / fine_[l];
-                    const double k = std::floor((t0[l] - t) / hf + 1e-6) + 1.0;
-                    tf = t + k * hf;
-                    if (tf > tn - eps) tf = tn;
-                }
-                RunKinks& ks = kinks_[l];  // the kinks inside the step are used up here
-                if (ks.peek() < tn - eps && ks.peek() <= tf + eps) {
-                    t1[l] = ks.peek();
-                    ks.pop();
-                } else {
-                    t1[l] = tf;
-                }
-            }
+            for (int l = 0; l < W; ++l)
+                if (todo[l]) t1[l] = ends_[l][next[l]++];
             // lanes already done take a dummy full step that is thrown away
             for (int l = 0; l < W; ++l)
                 if (!todo[l]) t0[l] = t;
@@ -628,6 +659,62 @@ class BlockIntegrator {
         }
     }
 
+    // The ends of lane l's sub-steps over the step from t to tn (ends_[l]): each instant
+    // known in advance inside it (the kinks inside the step are used up here) and, with
+    // equal sub-steps (fine_), the step's grid of dt / m, whichever comes first; then
+    // where a passage opens (closes) at one of those instants, three more ends graded by
+    // halves from it toward the next end (from the one before toward it), kOpenCuts: the
+    // passage's area grows as (t − t_open)^1.5 and RK4 keeps its order only on a
+    // sub-step that holds little of that (coulomb_friction at dt = 1/3000 s: 1.25 µm in z
+    // over 13 cycles with the instant landed on alone, 0.75 graded).
+    void sub_step_ends(int l, double t, double tn, double eps) {
+        std::vector<double>& ends = ends_[l];
+        ends.clear();
+        std::array<std::pair<double, int>, 8> graded{};  // (end, side) where a passage turns
+        int n_graded = 0;
+        RunKinks& ks = kinks_[l];
+        RunOpenings& op = openings_[l];
+        for (double c0 = t; c0 < tn;) {
+            double tf = tn;  // the next equal sub-step's end (fine_), on the grid of dt / m
+            if (fine_[l] > 1) {
+                const double hf = dt_ / fine_[l];
+                const double k = std::floor((c0 - t) / hf + 1e-6) + 1.0;
+                tf = t + k * hf;
+                if (tf > tn - eps) tf = tn;
+            }
+            if (ks.peek() < tn - eps && ks.peek() <= tf + eps) {
+                c0 = ks.peek();
+                ks.pop();
+                while (op.peek() < c0 - eps) op.pop();
+                if (std::abs(op.peek() - c0) <= eps) {
+                    if (n_graded < static_cast<int>(graded.size()))
+                        graded[n_graded++] = {c0, op.side()};
+                    op.pop();
+                }
+            } else {
+                c0 = tf;
+            }
+            ends.push_back(c0);
+        }
+        if (n_graded == 0) return;
+        const size_t n = ends.size();
+        for (size_t q = 0; q < n; ++q) {
+            int side = 0;
+            for (int g = 0; g < n_graded; ++g)
+                if (graded[g].first == ends[q]) side = graded[g].second;
+            if (side < 0) {
+                const double prev = q > 0 ? ends[q - 1] : t;
+                for (auto it = kOpenCuts.rbegin(); it != kOpenCuts.rend(); ++it)
+                    ends.push_back(prev + (ends[q] - prev) * (1.0 - *it));
+            } else if (side > 0) {
+                const double nxt = q + 1 < n ? ends[q + 1] : tn;
+                for (double c : kOpenCuts) ends.push_back(ends[q] + (nxt - ends[q]) * c);
+            }
+        }
+        std::sort(ends.begin(), ends.end());
+        ends.erase(std::unique(ends.begin(), ends.end()), ends.end());
+    }
+
     // The RHS and its switches at per-lane instants t and states y (the delayed flow
     // from the right, as at a step's start: a sub-step's first stage).
     void rhs_at(const Vec<W>& t, const std::array<Vec<W>, kNumStates>& y, Deriv<W>& d,
@@ -635,7 +722,7 @@ class BlockIntegrator {
         ValveLanes<W> v;
         valve_at_lanes(t, v);
         Vec<W> gdl = Vec<W>::Zero(), gdu = Vec<W>::Zero();
-        delayed_lanes(t, gdl, gdu);
+        delayed_lanes(t, gdl, gdu, false, &sw);
         rhs<W>(c_, y, v, gdl, gdu, Vec<W>::Zero(), d, &sw);
     }
 
@@ -727,7 +814,12 @@ class BlockIntegrator {
     // flow of t = 0 after; a step lands there): a stage at the end of a step takes the
     // value from the left (kLeft), every other stage from the right.
     static constexpr bool kLeft = true;
-    void delayed_lanes(const Vec<W>& t, Vec<W>& gdl, Vec<W>& gdu, bool left = false) {
+    // With sw, also the delayed flow's switches (kSwDRevL …, +1 where a lane has no
+    // delay, before t = τ, or where its passage at t − τ is closed).
+    void delayed_lanes(const Vec<W>& t, Vec<W>& gdl, Vec<W>& gdu, bool left = false,
+                       SwitchValues<W>* sw = nullptr) {
+        if (sw)
+            for (int j = kSwDRevL; j < kNumSwitches; ++j) (*sw)[j].setOnes();
         if (!c_.any_delay) return;
         // §8 tube delay: G_v(t − τ), the valve flow of t − τ, from the pressures of t − τ
         // (StateHistory) and the valve law at t − τ (dspool_); 0 before t = τ. Lanes
@@ -751,9 +843,25 @@ class BlockIntegrator {
             set_valve_lane(v, l, x, dvalve_[l].at(x, runs_[l]->valve));
         }
         const FarSide<W> far = far_side<W>(c_, v, p[2], p[2].inverse());
-        valve_flows<W>(c_, p[0], p[1], p[0].inverse(), p[1].inverse(), far, v, gdl, gdu);
+        const Vec<W> inv_l = p[0].inverse(), inv_u = p[1].inverse();
+        valve_flows<W>(c_, p[0], p[1], inv_l, inv_u, far, v, gdl, gdu);
         for (int l = 0; l < W; ++l)
             if (!on[l]) gdl[l] = gdu[l] = 0.0;
+        if (!sw) return;
+        for (int l = 0; l < W; ++l) {
+            if (!on[l]) continue;
+            const bool tail = c_.tab.r_lin[l] < 1.0;
+            const double pl = p[0][l], pu = p[1][l];
+            const double r_l = pl >= far.l[l] ? far.l[l] * inv_l[l] : pl * far.inv_l[l];
+            const double r_u = pu >= far.u[l] ? far.u[l] * inv_u[l] : pu * far.inv_u[l];
+            const bool open_l = v.cal[l] > 0.0, open_u = v.cau[l] > 0.0;
+            (*sw)[kSwDRevL][l] = open_l ? pl - far.l[l] : 1.0;
+            (*sw)[kSwDRevU][l] = open_u ? pu - far.u[l] : 1.0;
+            (*sw)[kSwDLinL][l] = open_l && tail ? r_l - c_.tab.r_lin[l] : 1.0;
+            (*sw)[kSwDLinU][l] = open_u && tail ? r_u - c_.tab.r_lin[l] : 1.0;
+            (*sw)[kSwDChokeL][l] = open_l ? r_l - c_.tab.b[l] : 1.0;
+            (*sw)[kSwDChokeU][l] = open_u ? r_u - c_.tab.b[l] : 1.0;
+        }
     }
 
     void fail(int l, double t, const std::array<Vec<W>, kNumStates>& y_ok,
@@ -831,7 +939,11 @@ class BlockIntegrator {
     StateHistory<W> hpl_, hpu_, hps_;
     std::array<Spool, W> dspool_{};
     std::array<ValveCache, W> dvalve_{};
-    std::array<RunKinks, W> kinks_{};                   // instants known in advance per lane, s
+    std::array<RunKinks, W> kinks_{};            // instants known in advance per lane, s
+    std::array<RunOpenings, W> openings_{};      // those where a passage opens or closes
+    std::array<std::vector<double>, W> ends_{};  // segmented_step's sub-step ends per lane
+    static constexpr std::array<double, 3> kOpenCuts = {0.125, 0.25, 0.5};
+    static constexpr double kBlowUpRatio = 1e3;         // a pressure this × p_reg is a blow-up
     static constexpr double kContactTheta = 0.07;       // rad per contact sub-step, at most
     static constexpr double kContactMinSubsteps = 4.0;  // and dt/4 at most
     static constexpr double kTurnVeps = 8.0;            // |v|/v_eps below which friction turns

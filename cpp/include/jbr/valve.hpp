@@ -144,18 +144,39 @@ inline ValveState valve_state(double x, const ValveGeometry& g) {
 // areas of valve_state have a kink in x. The Table 3-2 breakpoints, and in every row
 // the displacement at which a passage's segment area reaches its cap min(A_t, πRh²)
 // (eq. 3-11/3-12 with A_v = min(A_seg, A_t)). Sorted, in (0, travel).
+// Rows of Table 3-2 in mm: [lo, hi), and per chamber h = c0 + s·x (s = 0: closed).
+struct TableRow {
+    double lo, hi, cl, sl, cu, su;
+};
+constexpr TableRow kTableRows[] = {{0.0, 1.0, 6.35, 1.0, 6.35, -1.0},
+                                   {1.0, 6.35, 8.35, -1.0, 6.35, -1.0},
+                                   {6.35, 8.35, 8.35, -1.0, 0.0, 0.0},
+                                   {8.35, 8.65, 0.0, 0.0, 0.0, 0.0},
+                                   {8.65, 10.65, 0.0, 0.0, -8.65, 1.0},
+                                   {10.65, 16.0, -10.65, 1.0, -8.65, 1.0},
+                                   {16.0, 1e9, -10.65, 1.0, 3.0 * 6.35 + 4.3, -1.0}};
+
+// The spool positions (m) in (0, travel) where a passage opens or closes (its h = 0 at
+// a row's end: 6.35, 8.35, 8.65 and 10.65 mm), and on which side it is open: +1 above
+// the position, −1 below. There A_seg(h) ∝ h^1.5 starts from 0, a root singularity in
+// time that a step cut there alone leaves to the sub-step on the open side.
+inline std::vector<std::pair<double, int>> valve_open_positions(double travel) {
+    std::vector<std::pair<double, int>> out;
+    const double x_max = travel * 1e3;
+    for (const TableRow& r : kTableRows) {
+        for (const auto& cs : {std::make_pair(r.cl, r.sl), std::make_pair(r.cu, r.su)}) {
+            if (cs.second == 0.0) continue;
+            for (double x : {r.lo, r.hi})
+                if (cs.first + cs.second * x == 0.0 && x > 0.0 && x < x_max)
+                    out.emplace_back(x * 1e-3, cs.second > 0.0 ? 1 : -1);
+        }
+    }
+    std::sort(out.begin(), out.end());
+    return out;
+}
+
 inline std::vector<double> valve_kink_positions(const ValveGeometry& g, double travel) {
-    // rows of Table 3-2 in mm: [lo, hi), and per chamber h = c0 + s·x (s = 0: closed)
-    struct Row {
-        double lo, hi, cl, sl, cu, su;
-    };
-    static const Row rows[] = {{0.0, 1.0, 6.35, 1.0, 6.35, -1.0},
-                               {1.0, 6.35, 8.35, -1.0, 6.35, -1.0},
-                               {6.35, 8.35, 8.35, -1.0, 0.0, 0.0},
-                               {8.35, 8.65, 0.0, 0.0, 0.0, 0.0},
-                               {8.65, 10.65, 0.0, 0.0, -8.65, 1.0},
-                               {10.65, 16.0, -10.65, 1.0, -8.65, 1.0},
-                               {16.0, 1e9, -10.65, 1.0, 3.0 * 6.35 + 4.3, -1.0}};
+    const auto& rows = kTableRows;
     // the displacement (mm) at which A_seg reaches its cap, by bisection on A_seg
     const double cap = std::min(g.a_tube, kPi * g.rh * g.rh);
     double lo = 0.0, hi = 2.0 * g.rh;
@@ -169,7 +190,7 @@ inline std::vector<double> valve_kink_positions(const ValveGeometry& g, double t
     const double h_cap = hi * 1e3;  // mm
     const double x_max = travel * 1e3;
     std::vector<double> out;
-    for (const Row& r : rows) {
+    for (const TableRow& r : rows) {
         if (r.lo > 0.0 && r.lo < x_max) out.push_back(r.lo * 1e-3);
         for (const auto& cs : {std::make_pair(r.cl, r.sl), std::make_pair(r.cu, r.su)}) {
             if (cs.second == 0.0) continue;
@@ -234,6 +255,81 @@ class KinkStream {
     std::vector<double> buf_;
     size_t i_ = 0;
     long k_ = 0;
+};
+
+// The instants a run's spool crosses an opening position (valve_open_positions), with
+// the side of each where a passage is open: +1 after the instant (it opens), −1 before
+// (it closes); the same arithmetic as KinkStream, so the instants are among its own.
+class OpeningStream {
+ public:
+    OpeningStream() = default;
+    OpeningStream(const Spool& proto, std::vector<std::pair<double, int>> positions)
+        : sp_(proto), xs_(std::move(positions)) {
+        if (!(sp_.a_s > 0.0) || xs_.empty()) k_ = -1;
+        refill();
+    }
+    double peek() const { return i_ < buf_.size() ? buf_[i_].first : kInf; }
+    int side() const { return i_ < buf_.size() ? buf_[i_].second : 0; }
+    void pop() {
+        if (++i_ >= buf_.size()) refill();
+    }
+
+ private:
+    static constexpr double kInf = std::numeric_limits<double>::infinity();
+    void refill() {
+        buf_.clear();
+        i_ = 0;
+        // motions that cross no opening position (a restart at an end) hold no instant:
+        // go on to the next motion, for as long as the spool moves at all
+        for (int tries = 0; k_ >= 0 && buf_.empty() && tries < 64; ++tries) {
+            const double s0 = sp_.edge(k_);
+            sp_.at(s0);
+            const double s1 = sp_.edge(k_ + 1);
+            ++k_;
+            const double x0 = sp_.x0, target = sp_.dir > 0 ? sp_.travel : 0.0;
+            const double dist = std::abs(target - x0);
+            if (!(dist > 0.0)) continue;
+            const double t_stop = s0 + std::sqrt(2.0 * dist / sp_.a_s);
+            for (const auto& [b, above] : xs_) {
+                const bool ahead = sp_.dir > 0 ? (b > x0 && b < target) : (b < x0 && b > target);
+                if (!ahead) continue;
+                const double tb = s0 + std::sqrt(2.0 * std::abs(b - x0) / sp_.a_s);
+                if (!(tb < s1 && tb < t_stop)) continue;
+                buf_.emplace_back(tb, (sp_.dir > 0) == (above > 0) ? 1 : -1);
+            }
+        }
+        std::sort(buf_.begin(), buf_.end());
+    }
+    Spool sp_;
+    std::vector<std::pair<double, int>> xs_;
+    std::vector<std::pair<double, int>> buf_;
+    size_t i_ = 0;
+    long k_ = 0;
+};
+
+// The opening instants of a run: its spool's, and with the tube delay the same τ later.
+class RunOpenings {
+ public:
+    RunOpenings() = default;
+    RunOpenings(const Spool& proto, const std::vector<std::pair<double, int>>& xs, double tau)
+        : now_(proto, xs) {
+        if (tau > 0.0) {
+            Spool later = proto;
+            later.dead += tau;
+            late_ = OpeningStream(later, xs);
+        }
+    }
+    double peek() const { return std::min(now_.peek(), late_.peek()); }
+    int side() const { return now_.peek() <= late_.peek() ? now_.side() : late_.side(); }
+    void pop() {
+        if (now_.peek() <= late_.peek())
+            now_.pop();
+        else
+            late_.pop();
+    }
+
+ private:
+    OpeningStream now_, late_;
 };
 
 // The instants known in advance at which a run's RHS has a kink or a jump, in time

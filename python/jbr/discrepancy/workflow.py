@@ -20,7 +20,6 @@ from .._blas import one_blas_thread
 from .._estimation import DEFAULT_FREE, as_list, optimise, random_starts, staged
 from ..observe import Observation
 from ..params import PSI, Params
-from ..simulate import DEFAULT_DT
 from .candidates import CANDIDATES, FAMILIES
 from .identify import Identifiability, identifiability
 from .localise import RES_CHANNELS, Localisation, localise, quantum
@@ -290,7 +289,7 @@ class _Point:
 
 class _Workflow:
     def __init__(self, ms: list, base: Params, obs: Observation, free: tuple[str, ...],
-                 dt: float, threads: int | None, max_nfev: int, n_boot: int, seed: int,
+                 dt: float | None, threads: int | None, max_nfev: int, n_boot: int, seed: int,
                  show: bool, margin: float = 0.05):
         self.ms, self.base, self.obs, self.free0 = ms, base, obs, free
         self.dt, self.threads, self.max_nfev, self.n_boot, self.seed = dt, threads, max_nfev, n_boot, seed
@@ -826,7 +825,7 @@ def diagnose(measurements: Any, *, base: Params | None = None,
              candidates: Sequence[str] | None = None, observation: Observation | None = None,
              fit_lag: bool = True, free: Sequence[str] = DEFAULT_FREE, margin: float = 0.05,
              max_effects: int = 2, top: int | None = None, screen: float = 9.0,
-             n_boot: int = 200, seed: int = 0, dt: float = DEFAULT_DT,
+             n_boot: int = 200, seed: int = 0, dt: float | None = None,
              threads: int | None = None, max_nfev: int = 30, n_starts: int = 3,
              progress: bool | None = None) -> Diagnosis:
     """Find where the model and the measurements disagree, name the missing effect, add
