@@ -256,7 +256,7 @@ void rhs_lanes_w(const RunConst& rc, const FlowTable& table, const double* y, co
         }
         Deriv<W> d;
         SwitchValues<W> sw;
-        for (int j = kSwDRevL; j < kNumSwitches; ++j) sw[j].setOnes();  // no delay history here
+        for (int j = kSwRevX; j < kNumSwitches; ++j) sw[j].setOnes();  // filled where they apply
         rhs<W>(c, ys, vs, gdl, gdu, Vec<W>::Zero(), d, &sw);
         for (int l = 0; l < W && k0 + l < n; ++l) {
             double* o = out + (k0 + l) * kOut;

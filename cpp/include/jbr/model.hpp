@@ -266,10 +266,7 @@ inline void switches(const BlockConst<W>& c, const std::array<Vec<W>, kNumStates
     }
     // the leaks' switches (the block's later ones), only where some lane has a leak
     // (BlockConst::n_switches: the step plan looks at no others)
-    if (c.n_switches <= kSwRevX) {
-        for (int j = kSwRevX; j < kSwDRevL; ++j) sw[j].setOnes();
-        return;
-    }
+    if (c.n_switches <= kSwRevX) return;  // no lane leaks: the step plan reads none
     for (int l = 0; l < W; ++l) {
         const bool tail = c.tab.r_lin[l] < 1.0;
         const bool lx = c.leak_x[l] > 0.0, lr = c.leak_r[l] > 0.0;

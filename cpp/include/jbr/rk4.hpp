@@ -644,7 +644,7 @@ class BlockIntegrator {
                 if (!todo[l]) continue;
                 if (sinks_[l]) ++sinks_[l]->n_substeps;
                 for (int s = 0; s < kNumStates; ++s) cur[s][l] = nxt[s][l];
-                for (int j = 0; j < kNumSwitches; ++j) swa[j][l] = swb[j][l];
+                for (int j = 0; j < c_.n_switches; ++j) swa[j][l] = swb[j][l];
                 for (int s = 0; s < kNumStates; ++s) ka.dy[s][l] = kb.dy[s][l];
                 ka.gvl[l] = kb.gvl[l];
                 ka.gvu[l] = kb.gvu[l];
@@ -818,9 +818,9 @@ class BlockIntegrator {
     // delay, before t = τ, or where its passage at t − τ is closed).
     void delayed_lanes(const Vec<W>& t, Vec<W>& gdl, Vec<W>& gdu, bool left = false,
                        SwitchValues<W>* sw = nullptr) {
+        if (!c_.any_delay) return;  // the step plan reads no delayed switch (n_switches)
         if (sw)
             for (int j = kSwDRevL; j < kNumSwitches; ++j) (*sw)[j].setOnes();
-        if (!c_.any_delay) return;
         // §8 tube delay: G_v(t − τ), the valve flow of t − τ, from the pressures of t − τ
         // (StateHistory) and the valve law at t − τ (dspool_); 0 before t = τ. Lanes
         // without the delay (their value is not used) see a closed valve.
