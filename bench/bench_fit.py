@@ -14,7 +14,8 @@ sys.path.insert(0, str(HERE))
 
 import jbr  # noqa: E402
 from _results import write_section  # noqa: E402
-from jbr.simulate import DEFAULT_DT  # noqa: E402
+from jbr._estimation import FINE_DT  # noqa: E402
+from jbr.simulate import default_dt  # noqa: E402
 from synthetic import OPERATING_POINTS, TRUE_RIG, make_runs  # noqa: E402
 
 FREE = ("cf", "lv", "fric_beta", "fric_alpha")
@@ -41,7 +42,8 @@ def main() -> None:
         f"(0.8 mm position rounding, 0.5 kPa pressure noise, 2 ms transducer lag), 3 starts: "
         f"**{elapsed:.1f} s** wall (target < 60 s), {cpu:.1f} s of CPU (all threads; the "
         f"machine is shared, so the CPU time is the comparable figure), "
-        f"{res.n_simulations} simulations, default dt {DEFAULT_DT:g} s, load average "
+        f"{res.n_simulations} simulations, RK4 step {default_dt(FINE_DT):g} s (the default for "
+        f"the fit's {FINE_DT:g} s output grid), load average "
         f"{load0:.2f} at start and {load1:.2f} at end.",
         "",
         "| parameter | truth | fitted | std err | (fitted − truth)/se |",
