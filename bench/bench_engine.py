@@ -812,6 +812,14 @@ the steps 5× — worth more than (1)–(5) together. Even (1)–(3) together (�
 ISSUE2_HEADING = "## Engine: RK4 kernel throughput vs Python baselines (issue 2)"
 
 
+def _on_machine(md: str) -> str:
+    """``md`` with the machine named in its heading (a second machine's section)."""
+    from _results import machine
+
+    head, _, rest = md.partition("\n")
+    return f"{head}, on {machine().split(',')[0]}\n{rest}"
+
+
 def _kept_issue2() -> str:
     """The issue 2 part of the engine section now in RESULTS.md, for ``--issue11-only``
     to keep (with the note saying from which run it is), or "" if there is none."""
@@ -835,6 +843,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, no 512 batch")
     ap.add_argument("--no-write", action="store_true", help="print, do not write RESULTS.md")
+    ap.add_argument("--section", default="engine",
+                    help="RESULTS.md section for --issue11-only (another name, e.g. "
+                         "engine-amd, keeps a second machine's run beside the first)")
     ap.add_argument("--issue11-only", action="store_true",
                     help="only the issue 11 targets (accuracy, standard run, single, fixed dt)")
     args = ap.parse_args(argv)
@@ -852,9 +863,11 @@ def main(argv: list[str] | None = None) -> int:
         if write:
             from _results import write_section
 
-            write_section("engine", md11 + f"\n\nBenchmark wall time "
-                                           f"{time.perf_counter() - t_start:.0f} s."
-                          + _kept_issue2())
+            wall = f"\n\nBenchmark wall time {time.perf_counter() - t_start:.0f} s."
+            # the issue 2 part is kept only in the main section, not in another machine's
+            kept = _kept_issue2() if args.section == "engine" else ""
+            body = md11 if args.section == "engine" else _on_machine(md11)
+            write_section(args.section, body + wall + kept)
         return 0
     print("checking answers ...", flush=True)
     ref = jbr.simulate(P0, dt=DT, t_end=N_CYCLES / P0.frequency)

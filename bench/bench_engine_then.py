@@ -131,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, help="scratch folder (default: a temporary one)")
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds per package")
     ap.add_argument("--no-write", action="store_true", help="print, do not write RESULTS.md")
+    ap.add_argument("--section", default="engine-then",
+                    help="RESULTS.md section (another name keeps a second machine's run)")
     args = ap.parse_args(argv)
     then = git("rev-parse", "--short", args.then)
     now = git("log", "-1", "--format=%h", "--", "python/jbr", "cpp")
@@ -156,10 +158,13 @@ def main(argv: list[str] | None = None) -> int:
     t_std, n_std = best("then", "std_cpu_ms"), best("now", "std_cpu_ms")
     t_one, n_one = best("then", "single_ms"), best("now", "single_ms")
     t_map, n_map = best("then", "map_cpu_ms"), best("now", "map_cpu_ms")
+    from _results import machine, publish
+
     t_grid = best("then", "grid_steps_per_cpu_s", hi=True)
     n_grid = best("now", "grid_steps_per_cpu_s", hi=True)
     lines = [
-        "## Engine: issue 11 against the kernel it started from, on this machine",
+        "## Engine: issue 11 against the kernel it started from, on this machine"
+        + ("" if args.section == "engine-then" else f" ({machine().split(',')[0]})"),
         "",
         f"The package at `{then}` (the issue's \"today\", default dt "
         f"{runs['then'][0]['dt']:g} s) built from git and timed in this run against the "
@@ -185,9 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         f"the packages at their default dt, {dz_grid * 1e6:.3f} µm on the plain grid at "
         "2e-5 s.",
     ]
-    from _results import publish
-
-    publish("engine-then", "\n".join(lines), write=not args.no_write)
+    publish(args.section, "\n".join(lines), write=not args.no_write)
     return 0
 
 
