@@ -417,42 +417,36 @@ class BlockIntegrator {
         return j == kSwVel || j == kSwRevL || j == kSwRevU || j == kSwRevX || j == kSwRevR ||
                j == kSwDRevL || j == kSwDRevU;
     }
-    bool changed(int j, int l, const SwitchValues<W>& sw0, const SwitchValues<W>& sw1) const {
-        const bool sign = (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0);
-        if (leak_switch(j) && sign) {  // a leak is open throughout: the reversal and tail rules
-            const bool cross = j <= kSwChokeX;
-            const int rev = cross ? kSwRevX : kSwRevR, lin = cross ? kSwLinX : kSwLinR;
-            const bool tail = c_.tab.r_lin[l] < 1.0;
-            const bool in_tail = tail && sw0[lin][l] > 0.0 && sw1[lin][l] > 0.0;
-            const bool reversal = (sw0[rev][l] > 0.0) != (sw1[rev][l] > 0.0) && !in_tail;
-            if (j == rev) return reversal;
-            if (j == lin) return !reversal;
-            return true;
-        }
-        if (delayed_switch(j) && sign) {  // the delayed valve flow: the valve's rules
-            const bool lower = j == kSwDRevL || j == kSwDLinL || j == kSwDChokeL;
-            const int lin = lower ? kSwDLinL : kSwDLinU, choke = lower ? kSwDChokeL : kSwDChokeU;
-            const int rev = lower ? kSwDRevL : kSwDRevU;
-            if (!(sw0[choke][l] < 1.0 && sw1[choke][l] < 1.0)) return false;  // not open
-            const bool tail = c_.tab.r_lin[l] < 1.0;
-            const bool in_tail = tail && sw0[lin][l] > 0.0 && sw1[lin][l] > 0.0;
-            const bool reversal = (sw0[rev][l] > 0.0) != (sw1[rev][l] > 0.0) && !in_tail;
-            if (j == rev) return reversal;
-            if (j == lin) return !reversal;
-            return true;
-        }
-        if (!valve_switch(j) || !sign) return sign;
-        const bool lower = j == kSwGL || j == kSwLinL || j == kSwChokeL || j == kSwRevL;
-        const int lin = lower ? kSwLinL : kSwLinU, choke = lower ? kSwChokeL : kSwChokeU;
-        const int rev = lower ? kSwRevL : kSwRevU;
-        if (j == kSwGL || j == kSwGU) return sw0[j][l] != 0.0 && sw1[j][l] != 0.0;
-        if (!(sw0[choke][l] < 1.0 && sw1[choke][l] < 1.0)) return false;  // not open
+    // The reversal and tail rules of one flow's switches (rev: p_ch − p_far or the
+    // leak's pressure difference, lin: r − r_lin), for switch j of it that changed sign.
+    bool flow_rule(int j, int l, int rev, int lin, const SwitchValues<W>& sw0,
+                   const SwitchValues<W>& sw1) const {
         const bool tail = c_.tab.r_lin[l] < 1.0;
         const bool in_tail = tail && sw0[lin][l] > 0.0 && sw1[lin][l] > 0.0;
         const bool reversal = (sw0[rev][l] > 0.0) != (sw1[rev][l] > 0.0) && !in_tail;
         if (j == rev) return reversal;
         if (j == lin) return !reversal;
         return true;
+    }
+    bool changed(int j, int l, const SwitchValues<W>& sw0, const SwitchValues<W>& sw1) const {
+        const bool sign = (sw0[j][l] > 0.0) != (sw1[j][l] > 0.0);
+        if (leak_switch(j) && sign) {  // a leak is open throughout: only the flow's rules
+            const bool cross = j <= kSwChokeX;
+            return flow_rule(j, l, cross ? kSwRevX : kSwRevR, cross ? kSwLinX : kSwLinR, sw0, sw1);
+        }
+        if (delayed_switch(j) && sign) {  // the delayed valve flow: the valve's rules
+            const bool lower = j == kSwDRevL || j == kSwDLinL || j == kSwDChokeL;
+            const int choke = lower ? kSwDChokeL : kSwDChokeU;
+            if (!(sw0[choke][l] < 1.0 && sw1[choke][l] < 1.0)) return false;  // not open
+            return flow_rule(j, l, lower ? kSwDRevL : kSwDRevU, lower ? kSwDLinL : kSwDLinU, sw0,
+                             sw1);
+        }
+        if (!valve_switch(j) || !sign) return sign;
+        const bool lower = j == kSwGL || j == kSwLinL || j == kSwChokeL || j == kSwRevL;
+        const int choke = lower ? kSwChokeL : kSwChokeU;
+        if (j == kSwGL || j == kSwGU) return sw0[j][l] != 0.0 && sw1[j][l] != 0.0;
+        if (!(sw0[choke][l] < 1.0 && sw1[choke][l] < 1.0)) return false;  // not open
+        return flow_rule(j, l, lower ? kSwRevL : kSwRevU, lower ? kSwLinL : kSwLinU, sw0, sw1);
     }
 
     // Redo the step of each crossed lane as two RK4 sub-steps cut where its first switch

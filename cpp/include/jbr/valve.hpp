@@ -203,6 +203,40 @@ inline std::vector<double> valve_kink_positions(const ValveGeometry& g, double t
     return out;
 }
 
+// One motion of a run's spool, from the command edge s0 (plus the dead time) to the
+// next, s1: where it starts (x0, with the same arithmetic as Spool::at, so a restart
+// mid-travel is exact), where it heads, and when it would stop there. KinkStream and
+// OpeningStream both read the motions through it, so their instants are the same bits.
+struct SpoolMotion {
+    double s0 = 0.0, s1 = 0.0, x0 = 0.0, target = 0.0, dist = 0.0, t_stop = 0.0;
+    int dir = 0;
+    double a_s = 0.0;
+
+    // motion k of sp (sp's law advanced to its start), k then the next motion's number
+    static SpoolMotion next(Spool& sp, long& k) {
+        SpoolMotion m;
+        m.s0 = sp.edge(k);
+        sp.at(m.s0);  // advance the spool law to this motion: x0, dir, seg_t0 = s0
+        m.s1 = sp.edge(k + 1);
+        ++k;
+        m.x0 = sp.x0;
+        m.dir = sp.dir;
+        m.a_s = sp.a_s;
+        m.target = sp.dir > 0 ? sp.travel : 0.0;
+        m.dist = std::abs(m.target - m.x0);
+        if (m.dist > 0.0) m.t_stop = m.s0 + std::sqrt(2.0 * m.dist / m.a_s);
+        return m;
+    }
+    // the instant tb at which this motion crosses position b strictly between its start
+    // and its target, before the next edge and the stop; false if it does not
+    bool crosses(double b, double& tb) const {
+        const bool ahead = dir > 0 ? (b > x0 && b < target) : (b < x0 && b > target);
+        if (!ahead || !(dist > 0.0)) return false;
+        tb = s0 + std::sqrt(2.0 * std::abs(b - x0) / a_s);
+        return tb < s1 && tb < t_stop;
+    }
+};
+
 // §7: the instants at which the valve law of one run has a kink in time, in closed form
 // from the command timing and the dead time, as a stream in time order: each spool start
 // (command edge + dead time), each spool stop at 0 or travel, and each crossing of a kink
@@ -229,23 +263,13 @@ class KinkStream {
         buf_.clear();
         i_ = 0;
         if (k_ < 0) return;
-        const double s0 = sp_.edge(k_);
-        sp_.at(s0);  // advance the spool law to this motion: x0, dir, seg_t0 = s0
-        const double s1 = sp_.edge(k_ + 1);
-        ++k_;
-        const double x0 = sp_.x0, target = sp_.dir > 0 ? sp_.travel : 0.0;
-        buf_.push_back(s0);
-        const double dist = std::abs(target - x0);
-        if (dist > 0.0) {
-            const double t_stop = s0 + std::sqrt(2.0 * dist / sp_.a_s);
-            if (t_stop < s1) buf_.push_back(t_stop);
-            for (double b : xk_) {
-                const bool ahead = sp_.dir > 0 ? (b > x0 && b < target) : (b < x0 && b > target);
-                if (!ahead) continue;
-                const double tb = s0 + std::sqrt(2.0 * std::abs(b - x0) / sp_.a_s);
-                if (!(tb < s1 && tb < t_stop)) continue;
-                buf_.push_back(tb);
-            }
+        const SpoolMotion m = SpoolMotion::next(sp_, k_);
+        buf_.push_back(m.s0);
+        if (m.dist > 0.0) {
+            if (m.t_stop < m.s1) buf_.push_back(m.t_stop);
+            double tb = 0.0;
+            for (double b : xk_)
+                if (m.crosses(b, tb)) buf_.push_back(tb);
         }
         std::sort(buf_.begin(), buf_.end());
         buf_.erase(std::unique(buf_.begin(), buf_.end()), buf_.end());
@@ -282,21 +306,10 @@ class OpeningStream {
         // motions that cross no opening position (a restart at an end) hold no instant:
         // go on to the next motion, for as long as the spool moves at all
         for (int tries = 0; k_ >= 0 && buf_.empty() && tries < 64; ++tries) {
-            const double s0 = sp_.edge(k_);
-            sp_.at(s0);
-            const double s1 = sp_.edge(k_ + 1);
-            ++k_;
-            const double x0 = sp_.x0, target = sp_.dir > 0 ? sp_.travel : 0.0;
-            const double dist = std::abs(target - x0);
-            if (!(dist > 0.0)) continue;
-            const double t_stop = s0 + std::sqrt(2.0 * dist / sp_.a_s);
-            for (const auto& [b, above] : xs_) {
-                const bool ahead = sp_.dir > 0 ? (b > x0 && b < target) : (b < x0 && b > target);
-                if (!ahead) continue;
-                const double tb = s0 + std::sqrt(2.0 * std::abs(b - x0) / sp_.a_s);
-                if (!(tb < s1 && tb < t_stop)) continue;
-                buf_.emplace_back(tb, (sp_.dir > 0) == (above > 0) ? 1 : -1);
-            }
+            const SpoolMotion m = SpoolMotion::next(sp_, k_);
+            double tb = 0.0;
+            for (const auto& [b, above] : xs_)
+                if (m.crosses(b, tb)) buf_.emplace_back(tb, (m.dir > 0) == (above > 0) ? 1 : -1);
         }
         std::sort(buf_.begin(), buf_.end());
     }
