@@ -116,6 +116,35 @@ def test_unstable_dt_rejected_up_front():
         jbr.simulate_batch([jbr.Params(z0_lower=1e-6, tube_l=0.0, lv=0.0)])
 
 
+@pytest.mark.parametrize(("vs", "sa"), [(5e-3, 1e-4), (5e-4, 1e-5), (1e-4, 1e-4), (3e-5, 3e-5)],
+                         ids=["droop-neutral", "droop-default", "stiff-supply", "small-supply"])
+def test_supply_droop_stability_estimate_matches_the_kernel(vs, sa):
+    """The estimate is right on both sides of it with supply droop: at a step within it
+    the kernel is within 2 µm of a fine step, at 2.5× beyond it over 10 µm off (the
+    relaxation's linear-tail estimate is conservative where the refill chokes). The
+    refill orifice feeds the supply volume, not the chambers: counting it in the
+    chambers' relaxation refused 2e-4 s at supply_droop's neutral point, where the
+    kernel is within 0.4 µm, and so the diagnosis could not refit supply_droop."""
+    from jbr.simulate import stable_dt_limit
+
+    p = jbr.Params(supply_volume=vs, supply_area=sa, p_feed=jbr.psig(30))
+    limit, mode = stable_dt_limit(p)
+    ref = jbr.simulate_batch([p], n_cycles=4, dt=1e-5, sample_dt=1e-3).runs[0]
+
+    def err(dt):
+        r = jbr.simulate_batch([p], n_cycles=4, dt=dt, sample_dt=1e-3, check_stability=False,
+                               throw=False).runs[0]
+        return np.max(np.abs(r.z - ref.z)) if r.success else np.inf
+
+    dt_in = 1e-3 / math.ceil(1e-3 / (0.9 * min(limit, 1e-3)))  # a step within it
+    assert err(dt_in) < 2e-6, (limit, mode)
+    if 2.5 * limit <= 1e-3:  # beyond it (the kernel allows up to 1e-3 s)
+        dt_out = 1e-3 / math.floor(1e-3 / (2.5 * limit))
+        assert err(dt_out) > 1e-5, (limit, mode)
+    if vs == 5e-3:  # the neutral point of the diagnosis' refit, at its 2e-4 s step
+        assert limit > 2e-4 and "chamber" in mode
+
+
 def test_empty_batch():
     assert len(jbr.simulate_batch([])) == 0
 

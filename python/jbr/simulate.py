@@ -319,15 +319,20 @@ def stable_dt_limit(p: Params) -> tuple[float, str]:
     a_eq = max(float(_core.port_equivalent_area(a_port, a_t, a)) for a in (a_l, a_u))
     a_v = min(math.pi * p.valve_rh**2, a_t)
     a_path = a_v * a_eq / math.hypot(a_v, a_eq)
-    cond_area = max(p.cf * a_path, p.leak_cross_area, p.leak_rod_area, p.supply_area)
+    # a chamber exchanges air through the valve path and the leaks; the supply volume
+    # through the valve path and the regulator's refill orifice, which does not reach
+    # the chambers (counting it there refused dt = 2e-4 s at supply_droop's neutral,
+    # 1e-4 m² into 5e-3 m³, where the kernel is within 0.4 µm of dt = 1e-5 s)
+    cond_area = max(p.cf * a_path, p.leak_cross_area, p.leak_rod_area)
     if p.r_lin < 1.0:
         psi_lin = float(_core.psi_exact(np.array([p.r_lin]), p.flow_law, p.r_lin, p.iso_b)[0])
-        k_cond = cond_area * psi_lin / ((1.0 - p.r_lin) * math.sqrt(p.T))  # kg/(s Pa)
-        lam_p = max(p.k_in, p.k_out) * R_AIR * p.T * k_cond / v_min
+        k_per_area = psi_lin / ((1.0 - p.r_lin) * math.sqrt(p.T))  # kg/(s Pa m²)
+        lam_p = max(p.k_in, p.k_out) * R_AIR * p.T * cond_area * k_per_area / v_min
         modes.append((_RK4_REAL_LIMIT / lam_p, f"chamber pressure relaxation through the "
                                                f"linear flow tail (r_lin={p.r_lin:g})"))
         if p.supply_volume > 0:
-            lam_s = R_AIR * p.T * k_cond / p.supply_volume
+            k_supply = max(p.cf * a_path, p.supply_area) * k_per_area
+            lam_s = R_AIR * p.T * k_supply / p.supply_volume
             modes.append((_RK4_REAL_LIMIT / lam_s,
                           f"supply pressure relaxation (supply_volume={p.supply_volume:g} m^3)"))
     # friction smoothed by tanh(v/v_eps): slope up to ~ (F_c/v_eps + 2 beta v_eps^(alpha-1))
