@@ -391,3 +391,18 @@ def test_a_collinear_parameter_must_pass_the_heterogeneity_test_itself(eps):
     else:
         assert idf.multiple_corr[n] > identify.MAX_MULTIPLE_CORR
         assert not idf.ok and "collinear" in idf.reason and "unstable" in idf.reason
+
+
+def test_a_flat_profile_message_has_no_ratio_to_a_rounding_level_prediction():
+    """Where the Jacobian predicts next to no rise (a side at a bound of a parameter it
+    cannot fix: supply_volume at 5e-3 m³ in the timing diagnosis predicted 1.6e-15), the
+    profile is still flat, and the message says so without a ratio of ~1e13 %."""
+    side = identify._ProfileSide(5e-3, -1.2e-4, 1.6e-15, np.zeros(2))
+    msg, cont = identify._profile_fault("supply_volume", [side], 8.3e6)
+    assert cont is None and "is flat at 0.005" in msg
+    assert "%" not in msg and "next to no rise (1.6e-15)" in msg
+    side = identify._ProfileSide(0.7, 0.5, 40.0, np.zeros(2))
+    msg, _ = identify._profile_fault("cf", [side], 8.3e6)
+    assert msg.endswith("it rises 0.5, 1% of the 40 the Jacobian predicts")
+    assert identify._profile_fault("cf", [identify._ProfileSide(0.7, 50, 40.0, None)],
+                                   8.3e6) is None

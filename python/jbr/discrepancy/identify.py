@@ -170,9 +170,14 @@ def _profile_fault(name: str, sides: Sequence[_ProfileSide], cost: float
             return (f"profile of {name}: cost falls below the fit at {sd.value:.3g} "
                     f"(Δ {sd.dcost:.3g}); the refit had not converged", sd)
         if sd.pred > 0 and sd.dcost < MIN_PROFILE_RISE * sd.pred:
+            # a ratio to a predicted rise at rounding level (the Jacobian sees no
+            # curvature: a side at a bound of a parameter it cannot fix) means nothing
+            share = (f", {sd.dcost / sd.pred:.0%} of the {sd.pred:.3g}"
+                     if sd.pred > 1e-9 * max(cost, 1.0) else
+                     f"; the Jacobian predicts next to no rise ({sd.pred:.3g}) either")
+            rest = " the Jacobian predicts" if share.startswith(",") else ""
             return (f"profile of {name} is flat at {sd.value:.3g}: it rises "
-                    f"{sd.dcost:.3g}, {sd.dcost / sd.pred:.0%} of the {sd.pred:.3g} the "
-                    "Jacobian predicts", None)
+                    f"{sd.dcost:.3g}{share}{rest}", None)
     return None
 
 
