@@ -80,6 +80,23 @@ def test_runs_sharing_a_valve_law_are_grouped_with_the_same_bits():
         assert same(res_flipped[j * 3 + i], res[k]), f"run {k} differs in the other order"
 
 
+def test_runs_differing_in_cf_and_lv_share_a_valve_law_with_the_same_bits():
+    # cf does not key the valve law: a lane scales its leader's passage areas by its own
+    # cf (the product valve_state forms), so a cf x lv x feed sweep is one law and its
+    # runs sit side by side; each must come out as alone and as in the reverse order
+    ps = [jbr.Params(cf=cf, lv=lv, p_feed=jbr.psig(pf), valve_dead_time=dead)
+          for cf in (0.45, 0.62, 0.9) for lv in (0.0, 0.03) for pf in (14.0, 33.0)
+          for dead in (0.0, 0.006)]
+    res = jbr.simulate_batch(ps, n_cycles=2, threads=2)
+    rev = jbr.simulate_batch(ps[::-1], n_cycles=2, threads=1)
+    for k, p in enumerate(ps):
+        assert res[k].success
+        assert same(jbr.simulate(p, n_cycles=2), res[k]), f"run {k} differs from its run alone"
+        assert same(rev[len(ps) - 1 - k], res[k]), f"run {k} differs in the reverse order"
+    # and cf is not lost in the sharing: the same law at another cf is another run
+    assert not np.array_equal(res[0].z, res[8].z)
+
+
 def test_runs_have_their_own_lengths(params64, batch64):
     for p, tr in zip(params64, batch64):
         assert tr.success

@@ -123,12 +123,14 @@ struct RunConst {
     }
 };
 
-// What fixes a run's valve law: the command and spool timing and the valve geometry.
-// Runs with equal keys see the same valve at every instant, with the same kinks: a block
-// computes it once for them (rk4.hpp), and run_batch puts them side by side.
-inline std::array<double, 10> valve_law(const RunConst& c) {
-    return {c.period,   c.duty,         c.dead,         c.travel,       c.spool_time,
-            c.valve.rh, c.valve.a_tube, c.valve.a_eq_l, c.valve.a_eq_u, c.valve.cf};
+// What fixes a run's valve law: the command and spool timing and the valve geometry,
+// not cf (a lane scales its leader's A_path by its own cf: the product valve_state
+// forms, so the same bits). Runs with equal keys see the same passages at every
+// instant, with the same kinks: a block computes them once (rk4.hpp), and run_batch
+// puts such runs side by side (a p_feed, m_load, cf or lv sweep shares one law).
+inline std::array<double, 9> valve_law(const RunConst& c) {
+    return {c.period,   c.duty,         c.dead,         c.travel,      c.spool_time,
+            c.valve.rh, c.valve.a_tube, c.valve.a_eq_l, c.valve.a_eq_u};
 }
 
 // The same constants as lane arrays for a block.
@@ -206,6 +208,7 @@ struct BlockConst {
 template <int W>
 struct ValveLanes {
     Vec<W> cal, cau;  // cf·A_path, m²
+    Vec<W> al, au;    // A_path, m² (shared by lanes of one valve law, whatever their cf)
     Vec<W> wl, wu;    // 1 where the passage feeds from the supply, else 0
     Vec<W> x;         // spool position, m
 };
@@ -214,6 +217,8 @@ template <int W>
 inline void set_valve_lane(ValveLanes<W>& vl, int l, double x, const ValveState& s) {
     vl.cal[l] = s.cal;
     vl.cau[l] = s.cau;
+    vl.al[l] = s.al;
+    vl.au[l] = s.au;
     vl.wl[l] = s.model > 0 ? 1.0 : 0.0;
     vl.wu[l] = s.modeu > 0 ? 1.0 : 0.0;
     vl.x[l] = x;

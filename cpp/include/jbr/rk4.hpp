@@ -793,11 +793,7 @@ class BlockIntegrator {
         for (int l = 0; l < W; ++l) {
             const int m = leader_[l];
             if (m != l && t[m] == t[l]) {
-                out.cal[l] = out.cal[m];
-                out.cau[l] = out.cau[m];
-                out.wl[l] = out.wl[m];
-                out.wu[l] = out.wu[m];
-                out.x[l] = out.x[m];
+                share_valve(l, m, out);
             } else {
                 valve_lane(l, t[l], out);
             }
@@ -882,13 +878,22 @@ class BlockIntegrator {
             if (m == l) {
                 valve_lane(l, t, out);
             } else {
-                out.cal[l] = out.cal[m];
-                out.cau[l] = out.cau[m];
-                out.wl[l] = out.wl[m];
-                out.wu[l] = out.wu[m];
-                out.x[l] = out.x[m];
+                share_valve(l, m, out);
             }
         }
+    }
+
+    // Lane l takes the valve of lane m (its leader: the same valve law and instant),
+    // its passage areas scaled by its own cf, as valve_state scales them.
+    void share_valve(int l, int m, ValveLanes<W>& out) const {
+        const double cf = runs_[l]->valve.cf;
+        out.al[l] = out.al[m];
+        out.au[l] = out.au[m];
+        out.cal[l] = cf * out.al[m];
+        out.cau[l] = cf * out.au[m];
+        out.wl[l] = out.wl[m];
+        out.wu[l] = out.wu[m];
+        out.x[l] = out.x[m];
     }
 
     static bool same_valve(const RunConst& a, const RunConst& b) {

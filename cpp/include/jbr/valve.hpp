@@ -129,15 +129,17 @@ struct ValveGeometry {
 struct ValveState {
     double cal = 0.0, cau = 0.0;  // cf·A_path, m²
     int model = 0, modeu = 0;     // +1 inflow, −1 outflow, 0 closed
+    double al = 0.0, au = 0.0;    // A_path, m² (cal = cf·al): the same for every cf
 };
 inline ValveState valve_state(double x, const ValveGeometry& g) {
     const Passages p = passages(x);
-    auto area = [&](const Opening& o, double a_eq) {
+    auto path = [&](const Opening& o, double a_eq) {
         if (o.mode == 0) return 0.0;
         const double a_v = std::min(segment_area(o.h, g.rh), g.a_tube);
-        return g.cf * path_area(a_v, a_eq);
+        return path_area(a_v, a_eq);
     };
-    return {area(p.lower, g.a_eq_l), area(p.upper, g.a_eq_u), p.lower.mode, p.upper.mode};
+    const double al = path(p.lower, g.a_eq_l), au = path(p.upper, g.a_eq_u);
+    return {g.cf * al, g.cf * au, p.lower.mode, p.upper.mode, al, au};
 }
 
 // §7 (landing steps on known instants): the spool positions (m) at which the passage
