@@ -333,18 +333,21 @@ class RunOpenings {
             later.dead += tau;
             late_ = OpeningStream(later, xs);
         }
+        next_ = std::min(now_.peek(), late_.peek());
     }
-    double peek() const { return std::min(now_.peek(), late_.peek()); }
+    double peek() const { return next_; }  // kept, as RunKinks keeps its own
     int side() const { return now_.peek() <= late_.peek() ? now_.side() : late_.side(); }
     void pop() {
         if (now_.peek() <= late_.peek())
             now_.pop();
         else
             late_.pop();
+        next_ = std::min(now_.peek(), late_.peek());
     }
 
  private:
     OpeningStream now_, late_;
+    double next_ = std::numeric_limits<double>::infinity();
 };
 
 // The instants known in advance at which a run's RHS has a kink or a jump, in time
@@ -361,21 +364,25 @@ class RunKinks {
             late_ = KinkStream(later, xk);
             start_ = tau;
         }
+        next_ = std::min({now_.peek(), late_.peek(), start_});
     }
-    double peek() const { return std::min({now_.peek(), late_.peek(), start_}); }
+    // the next instant, kept: the step loop asks for it several times per lane and step
+    double peek() const { return next_; }
     // pops the next instant from every stream that holds it (with no dead time, tau is
     // both the delay's start and the delayed spool's first start: one landing, not two)
     void pop() {
-        const double p = peek();
+        const double p = next_;
         if (start_ == p) start_ = kInf;
         if (now_.peek() == p) now_.pop();
         if (late_.peek() == p) late_.pop();
+        next_ = std::min({now_.peek(), late_.peek(), start_});
     }
 
  private:
     static constexpr double kInf = std::numeric_limits<double>::infinity();
     KinkStream now_, late_;
     double start_ = kInf;
+    double next_ = kInf;
 };
 
 // Every kink instant of KinkStream in [0, t_end] (for tests and the step-plan metadata).
