@@ -475,6 +475,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="3x3 map, two resolutions, 10^3-run sweep; does not write RESULTS.md")
     ap.add_argument("--no-write", action="store_true", help="print, do not write RESULTS.md")
     ap.add_argument("--repeat", type=int, help="runs of the jbr map command (default 3)")
+    ap.add_argument("--section", default="map",
+                    help="RESULTS.md section (another name, e.g. map-amd, keeps a second "
+                         "machine's run beside the first)")
     args = ap.parse_args(argv)
     cfg = dict(QUICK if args.quick else FULL)
     if args.repeat:
@@ -502,8 +505,8 @@ def main(argv: list[str] | None = None) -> int:
     if write:
         from _results import write_section
 
-        write_section("map", md)
-        print(f"wrote the map section of {Path(__file__).with_name('RESULTS.md')}")
+        write_section(args.section, md)
+        print(f"wrote the {args.section} section of {Path(__file__).with_name('RESULTS.md')}")
     if not ok:
         print("ANSWER CHECK FAILED", file=sys.stderr)
     return 0 if ok else 1
