@@ -108,6 +108,7 @@ class BlockIntegrator {
             turns_[l] = land_kinks_ && (r.fc > 0.0 || r.alpha_is_one == 0.0);
         }
         // lanes with the same command timing and valve geometry share one valve law
+        one_law_ = true;
         for (int l = 0; l < W; ++l) {
             leader_[l] = l;
             for (int m = 0; m < l; ++m)
@@ -115,6 +116,8 @@ class BlockIntegrator {
                     leader_[l] = m;
                     break;
                 }
+            one_law_ = one_law_ && leader_[l] == 0;
+            cf_[l] = runs[l]->valve.cf;
         }
         // §7: the instants the valve law has kinks, known in advance; steps land on them
         // (on the plain grid the streams stay empty: their next instant is +inf)
@@ -793,6 +796,15 @@ class BlockIntegrator {
     // The valve per lane at per-lane instants; a lane that shares its leader's valve law
     // (leader_) and instant copies it (the same arithmetic, the same bits).
     void valve_at_lanes(const Vec<W>& t, ValveLanes<W>& out) {
+        if (one_law_) {
+            bool same_t = true;
+            for (int l = 1; l < W; ++l) same_t = same_t && t[l] == t[0];
+            if (same_t) {
+                valve_lane(0, t[0], out);
+                broadcast_valve(out);
+                return;
+            }
+        }
         for (int l = 0; l < W; ++l) {
             const int m = leader_[l];
             if (m != l && t[m] == t[l]) {
@@ -876,6 +888,11 @@ class BlockIntegrator {
     // The valve of every lane at one instant: computed once per distinct valve law
     // (leader_), copied to the lanes that share it (the same arithmetic, the same bits).
     void valve_at(double t, ValveLanes<W>& out) {
+        if (one_law_) {
+            valve_lane(0, t, out);
+            broadcast_valve(out);
+            return;
+        }
         for (int l = 0; l < W; ++l) {
             const int m = leader_[l];
             if (m == l) {
@@ -897,6 +914,20 @@ class BlockIntegrator {
         out.wl[l] = out.wl[m];
         out.wu[l] = out.wu[m];
         out.x[l] = out.x[m];
+    }
+
+    // Every lane takes lane 0's valve (a block of one valve law at one instant), as
+    // share_valve does lane by lane, in whole arrays: cf_ · A_path is the product
+    // valve_state forms for lane 0, so the same bits.
+    void broadcast_valve(ValveLanes<W>& out) const {
+        const double al = out.al[0], au = out.au[0];
+        out.al.setConstant(al);
+        out.au.setConstant(au);
+        out.cal = cf_ * al;
+        out.cau = cf_ * au;
+        out.wl.setConstant(out.wl[0]);
+        out.wu.setConstant(out.wu[0]);
+        out.x.setConstant(out.x[0]);
     }
 
     static bool same_valve(const RunConst& a, const RunConst& b) {
@@ -955,6 +986,8 @@ class BlockIntegrator {
     std::array<bool, W> turns_{};     // the step plan takes friction turns as sub-steps
     bool land_kinks_;  // the §7 step plan; false: the plain grid (stop entries still split)
     std::array<int, W> leader_{};  // first lane with the same valve law
+    bool one_law_ = false;         // every lane's leader is lane 0
+    Vec<W> cf_;                    // each lane's cf
     // A piston resting on a stop (on it at both ends of the plain step, the contact
     // oscillation's speed amplitude √(v² + (a/ω)²) below this at the start and |v| at
     // the end) takes plain steps: its oscillation has died out, and the sub-steps were
