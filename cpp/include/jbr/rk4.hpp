@@ -906,11 +906,10 @@ class BlockIntegrator {
     // Lane l takes the valve of lane m (its leader: the same valve law and instant),
     // its passage areas scaled by its own cf, as valve_state scales them.
     void share_valve(int l, int m, ValveLanes<W>& out) const {
-        const double cf = runs_[l]->valve.cf;
         out.al[l] = out.al[m];
         out.au[l] = out.au[m];
-        out.cal[l] = cf * out.al[m];
-        out.cau[l] = cf * out.au[m];
+        out.cal[l] = cf_[l] * out.al[m];
+        out.cau[l] = cf_[l] * out.au[m];
         out.wl[l] = out.wl[m];
         out.wu[l] = out.wu[m];
         out.x[l] = out.x[m];
@@ -987,7 +986,7 @@ class BlockIntegrator {
     bool land_kinks_;  // the §7 step plan; false: the plain grid (stop entries still split)
     std::array<int, W> leader_{};  // first lane with the same valve law
     bool one_law_ = false;         // every lane's leader is lane 0
-    Vec<W> cf_;                    // each lane's cf
+    Vec<W> cf_;                    // each lane's cf (share_valve, broadcast_valve)
     // A piston resting on a stop (on it at both ends of the plain step, the contact
     // oscillation's speed amplitude √(v² + (a/ω)²) below this at the start and |v| at
     // the end) takes plain steps: its oscillation has died out, and the sub-steps were
