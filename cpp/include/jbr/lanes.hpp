@@ -42,7 +42,12 @@ inline Vec<W> vexp(const Vec<W>& x) {
     std::memcpy(&shift_bits, &kShift, sizeof shift_bits);
     Vec<W> out;
     for (int l = 0; l < W; ++l) {
-        const double xc = std::min(std::max(x[l], -708.0), 708.0);
+        // the clamp on values, not std::min/max references: GCC if-converts selects of
+        // values, and a select between addresses left one instance (the friction's
+        // tanh) a scalar loop ("control flow in loop"); the same NaN-preserving rule
+        const double xi = x[l];
+        const double xlo = xi < -708.0 ? -708.0 : xi;
+        const double xc = 708.0 < xlo ? 708.0 : xlo;
         const double t = std::fma(xc, kLog2e, kShift);  // n in the low bits of t
         const double n = t - kShift;
         const double r = std::fma(-n, kLn2Lo, std::fma(-n, kLn2Hi, xc));
