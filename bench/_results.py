@@ -47,7 +47,24 @@ def machine() -> str:
             cpu = m.group(1).strip()
     except OSError:
         pass
-    return f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}"
+    return (f"{cpu}{_cpu_detail()}, {os.cpu_count()} logical cores, "
+            f"Python {platform.python_version()}")
+
+
+def _cpu_detail() -> str:
+    """The CPU family and model and the widest vector unit, from /proc/cpuinfo: lscpu
+    names machines of different generations alike ("AMD EPYC" for a Zen 3 without
+    AVX-512 and a Zen 5 with it), and the kernel's speed differs between them by 2-3x."""
+    try:
+        info = Path("/proc/cpuinfo").read_text().split("\n\n", 1)[0]
+    except OSError:
+        return ""
+    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    simd = "AVX-512" if "avx512f" in flags else ("AVX2" if "avx2" in flags else "no AVX2")
+    fam, model = fields.get("cpu family"), fields.get("model")
+    return f" (family {fam}, model {model}, {simd})" if fam and model else f" ({simd})"
 
 
 def _markers(name: str) -> tuple[str, str]:
