@@ -360,3 +360,64 @@ def test_step_plan_is_checked_and_the_grid_plan_is_deterministic():
     assert 0 < d < 1e-5
     assert jbr.simulate(ps[0], n_cycles=2, step_plan="grid").to_xarray().attrs[
         "step_plan_plan"] == "grid"
+
+
+@pytest.mark.parametrize("law", ["nozzle", "iso6358"])
+def test_valve_flows_off_the_table_skip_the_look_up_with_the_same_bits(law):
+    """Where no lane of a block has its pressure ratio on the ψ table's nodes (all choked,
+    all in the linear tail, or a mix of the two), the kernel's valve flow skips the root
+    and the look-up (effects.hpp). Each lane's G_v must still be the scalar table flow of
+    the same passage (`_core.mass_flow`, FlowTable::eval) to the bit, at every block width,
+    in blocks wholly off the table and in blocks mixing on- and off-table lanes."""
+    from jbr.simulate import pack_params
+
+    core = jbr._core
+    p = jbr.Params(flow_law=law, iso_b=0.3 if law == "iso6358" else jbr.Params().iso_b,
+                   p_feed=jbr.psig(40.0))
+    b = p.iso_b if law == "iso6358" else core.OMEGA
+    ps, pa = p.p_atm + p.p_feed, p.p_atm
+    rng = np.random.default_rng(3)
+    n = 16 * 6
+    # spool at rest at 0: the lower chamber vents to the atmosphere, the upper fills
+    # r_l = p_atm / p_l and r_u = p_u / p_s, drawn block by block in one regime each:
+    # choked, linear tail, a mix of both (all off the table), and on the nodes
+    def ratios(kind, size):
+        choked = rng.uniform(0.3 * b, 0.999 * b, size)
+        tail = rng.uniform(p.r_lin + 1e-7, 1.0 - 1e-9, size)
+        nodes = rng.uniform(b * 1.001, p.r_lin * 0.9999, size)
+        return {"choked": choked, "tail": tail, "off": np.where(rng.random(size) < 0.5,
+                                                                   choked, tail),
+                "nodes": nodes, "mixed": np.where(rng.random(size) < 0.5, choked, nodes)}[kind]
+    kinds = ["choked", "tail", "off", "off", "nodes", "mixed"]
+    r_l = np.concatenate([ratios(k, 16) for k in kinds])
+    r_u = np.concatenate([ratios(k, 16) for k in kinds[::-1]])
+    p_l, p_u = pa / r_l, ps * r_u
+    y = np.column_stack([np.full(n, 0.01), np.zeros(n), p_l, p_u, np.full(n, ps)])
+    x = np.zeros(n)
+    # areas in RunConst::make's order of operations (π·d·d/4), so the same bits
+    a_t = math.pi * p.tube_d * p.tube_d / 4.0
+    a_port = math.pi * p.port_d * p.port_d / 4.0
+    a_l = math.pi * p.bore * p.bore / 4.0
+    a_u = a_l - p.n_rods * math.pi * p.rod_d * p.rod_d / 4.0
+    (ml, cal, mu, cau), = core.valve_areas(np.zeros(1), p.valve_rh, a_t,
+                                          core.port_equivalent_area(a_port, a_t, a_l),
+                                          core.port_equivalent_area(a_port, a_t, a_u), p.cf)
+    assert (ml, mu) == (-1, 1) and cal > 0 and cau > 0
+    # the kernel's own arithmetic: one reciprocal for both chamber pressures, 1/p_reg for
+    # the supply (model.hpp), then cf·A · ψ(r) · p_up / √T with ψ from the scalar table
+    inv_pp = 1.0 / (p_l * p_u)
+    r_lk, r_uk = pa * (p_u * inv_pp), p_u * (1.0 / ps)
+    inv_sqrt_t = 1.0 / math.sqrt(p.T)
+    psi_l = core.psi_table(r_lk, law, p.r_lin, p.iso_b)
+    psi_u = core.psi_table(r_uk, law, p.r_lin, p.iso_b)
+    ref_l = -(cal * psi_l * p_l * inv_sqrt_t)
+    ref_u = cau * psi_u * ps * inv_sqrt_t
+    assert np.all(ref_l < 0) and np.all(ref_u > 0)
+    # the blocks are what they were drawn to be: off the nodes for the fast path's blocks
+    on_l = (r_lk > b) & (r_lk <= p.r_lin)
+    assert not on_l[:64].any() and on_l[64:80].all()
+    for w in (core.N_SINGLE_LANE, core.N_PAIR_LANES, core.N_SMALL_LANES, core.N_LANES,
+              core.N_WIDE_LANES):
+        out = core.rhs_lanes(pack_params([p]), y, x, np.zeros((n, 2)), w)
+        assert np.array_equal(out[:, 6], ref_l), (w, np.nonzero(out[:, 6] != ref_l)[0][:4])
+        assert np.array_equal(out[:, 7], ref_u), (w, np.nonzero(out[:, 7] != ref_u)[0][:4])

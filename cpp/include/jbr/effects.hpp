@@ -18,6 +18,17 @@ struct TableLanes {
     std::array<int, W> off{}, imax{};
 };
 
+// Whether some lane's r lies on its table's nodes. Where none does (every passage
+// choked or in the linear tail: a block in step through the strong flow after a valve
+// switch, or settled after it), the flows below skip the square root and the gathers of
+// the look-up: FlowTable's own selects give the same bits.
+template <int W>
+inline bool any_on_nodes(const Vec<W>& r, const TableLanes<W>& t) {
+    int on = 0;
+    for (int l = 0; l < W; ++l) on |= FlowTable::in_table(r[l], t.b[l], t.r_lin[l]);
+    return on != 0;
+}
+
 // G(p1 → p2) of eq. 3-7 across a block of lanes, each lane with its own ψ table, kg/s.
 template <int W>
 inline Vec<W> mass_flow_block(const Vec<W>& p1, const Vec<W>& p2, const Vec<W>& cf_area,
@@ -25,11 +36,13 @@ inline Vec<W> mass_flow_block(const Vec<W>& p1, const Vec<W>& p2, const Vec<W>& 
     const Vec<W> pu = p1.max(p2), pd = p1.min(p2);
     const Vec<W> r = pd / pu;
     const double c1 = kC1;
+    const bool nodes = any_on_nodes<W>(r, t);
     Vec<W> g;
     for (int l = 0; l < W; ++l) {
         const double psi =
-            FlowTable::table_lookup(r[l], t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l], t.b[l],
-                                    t.r_lin[l], t.tail_k[l], t.data + t.off[l], c1);
+            nodes ? FlowTable::table_lookup(r[l], t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l],
+                                            t.b[l], t.r_lin[l], t.tail_k[l], t.data + t.off[l], c1)
+                  : FlowTable::off_table(r[l], t.b[l], t.tail_k[l], c1);
         const double m = cf_area[l] * psi * pu[l] * inv_sqrt_t[l];
         g[l] = p1[l] >= p2[l] ? m : -m;
     }
@@ -43,16 +56,31 @@ inline Vec<W> valve_flow_block(const Vec<W>& p_ch, const Vec<W>& inv_ch, const V
                                const Vec<W>& inv_far, const Vec<W>& cf_area,
                                const Vec<W>& inv_sqrt_t, const TableLanes<W>& t) {
     const double c1 = kC1;
+    auto ratio = [&](int l) {
+        return p_ch[l] >= p_far[l] ? p_far[l] * inv_ch[l] : p_ch[l] * inv_far[l];
+    };
+    int on = 0;
+    for (int l = 0; l < W; ++l) on |= FlowTable::in_table(ratio(l), t.b[l], t.r_lin[l]);
     Vec<W> g;
-    for (int l = 0; l < W; ++l) {
-        const bool out = p_ch[l] >= p_far[l];
-        const double pu = out ? p_ch[l] : p_far[l];
-        const double r = out ? p_far[l] * inv_ch[l] : p_ch[l] * inv_far[l];
-        const double psi =
-            FlowTable::table_lookup(r, t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l], t.b[l],
-                                    t.r_lin[l], t.tail_k[l], t.data + t.off[l], c1);
-        const double m = cf_area[l] * psi * pu * inv_sqrt_t[l];
-        g[l] = out ? m : -m;
+    // two loops, not one with the look-up under a select: each stays one vector pass
+    if (on != 0) {
+        for (int l = 0; l < W; ++l) {
+            const bool out = p_ch[l] >= p_far[l];
+            const double pu = out ? p_ch[l] : p_far[l];
+            const double psi =
+                FlowTable::table_lookup(ratio(l), t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l],
+                                        t.b[l], t.r_lin[l], t.tail_k[l], t.data + t.off[l], c1);
+            const double m = cf_area[l] * psi * pu * inv_sqrt_t[l];
+            g[l] = out ? m : -m;
+        }
+    } else {
+        for (int l = 0; l < W; ++l) {
+            const bool out = p_ch[l] >= p_far[l];
+            const double pu = out ? p_ch[l] : p_far[l];
+            const double psi = FlowTable::off_table(ratio(l), t.b[l], t.tail_k[l], c1);
+            const double m = cf_area[l] * psi * pu * inv_sqrt_t[l];
+            g[l] = out ? m : -m;
+        }
     }
     return g;
 }

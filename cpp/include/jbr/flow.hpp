@@ -51,8 +51,15 @@ struct FlowTable {
         const double f = u - static_cast<double>(i);
         // clamped to the node values: exactly monotone across nodes despite rounding
         const double yt = std::min(std::max(y[i] + f * (y[i + 1] - y[i]), y[i]), y[i + 1]);
-        const double tail = tail_k * (1.0 - r);
-        return r <= b ? c1 : (r > r_lin ? tail : yt);
+        return in_table(r, b, r_lin) ? yt : off_table(r, b, tail_k, c1);
+    }
+    // Whether ψ(r) comes from the table's nodes (b < r ≤ r_lin), and its value where it
+    // does not: C1 where choked, the linear tail above r_lin. table_lookup's own rule,
+    // so a caller that finds no lane in the table skips the root and the look-ups with
+    // the same bits.
+    static bool in_table(double r, double b, double r_lin) { return r > b && !(r > r_lin); }
+    static double off_table(double r, double b, double tail_k, double c1) {
+        return r <= b ? c1 : tail_k * (1.0 - r);
     }
 };
 
