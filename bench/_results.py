@@ -39,6 +39,11 @@ REVISION = _revision()
 
 def machine() -> str:
     """CPU model, core count and Python version of this machine."""
+    return f"{cpu_name()}, {os.cpu_count()} logical cores, Python {platform.python_version()}"
+
+
+def cpu_name() -> str:
+    """The CPU model with its family, model number and widest vector unit."""
     cpu = platform.processor() or platform.machine()
     try:
         out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
@@ -47,8 +52,7 @@ def machine() -> str:
             cpu = m.group(1).strip()
     except OSError:
         pass
-    return (f"{cpu}{_cpu_detail()}, {os.cpu_count()} logical cores, "
-            f"Python {platform.python_version()}")
+    return f"{cpu}{_cpu_detail()}"
 
 
 def _cpu_detail() -> str:

@@ -814,10 +814,10 @@ ISSUE2_HEADING = "## Engine: RK4 kernel throughput vs Python baselines (issue 2)
 
 def _on_machine(md: str) -> str:
     """``md`` with the machine named in its heading (a second machine's section)."""
-    from _results import machine
+    from _results import cpu_name
 
     head, _, rest = md.partition("\n")
-    return f"{head}, on {machine().split(',')[0]}\n{rest}"
+    return f"{head}, on {cpu_name()}\n{rest}"
 
 
 def _kept_issue2() -> str:

@@ -158,13 +158,13 @@ def main(argv: list[str] | None = None) -> int:
     t_std, n_std = best("then", "std_cpu_ms"), best("now", "std_cpu_ms")
     t_one, n_one = best("then", "single_ms"), best("now", "single_ms")
     t_map, n_map = best("then", "map_cpu_ms"), best("now", "map_cpu_ms")
-    from _results import machine, publish
+    from _results import cpu_name, publish
 
     t_grid = best("then", "grid_steps_per_cpu_s", hi=True)
     n_grid = best("now", "grid_steps_per_cpu_s", hi=True)
     lines = [
         "## Engine: issue 11 against the kernel it started from, on this machine"
-        + ("" if args.section == "engine-then" else f" ({machine().split(',')[0]})"),
+        + ("" if args.section == "engine-then" else f" ({cpu_name()})"),
         "",
         f"The package at `{then}` (the issue's \"today\", default dt "
         f"{runs['then'][0]['dt']:g} s) built from git and timed in this run against the "
