@@ -2,7 +2,12 @@
 // supply state; leakage paths use cf = 1 (thesis A_leak1, A_leak0). The dead time lives
 // in the Spool (valve.hpp), Coulomb friction in piston.hpp, the tube delay in tube.hpp.
 #pragma once
+#include <algorithm>
 #include <array>
+#include <cmath>
+#if defined(__AVX2__)
+#include <immintrin.h>
+#endif
 
 #include "flow.hpp"
 #include "lanes.hpp"
@@ -17,6 +22,77 @@ struct TableLanes {
     Vec<W> s_lo, inv_h, umax, b, r_lin, tail_k;
     std::array<int, W> off{}, imax{};
 };
+
+#if defined(__AVX2__)
+// {a[0], a[1], b[0], b[1]}: two unaligned 16-byte loads side by side.
+inline __m256d load_two_pairs(const double* a, const double* b) {
+    return _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1);
+}
+#endif
+
+// The two table values each lane interpolates between, y0 = data[k] and y1 = data[k + 1]
+// (k = pos[l]), as one 16-byte load per lane: with AVX2, the pairs of lanes 0, 2 and 1,
+// 3 (and 4, 6 and 5, 7 with AVX-512) side by side, and an unpack of the low and of the
+// high halves puts the lanes in order. GCC's hardware gathers (two per look-up, eight
+// elements each) were the largest single cost of a wide block's RHS. Loads only, so
+// the same bits on every path.
+template <int W>
+inline void load_pairs(const double* data, const std::array<int, W>& pos, Vec<W>& y0, Vec<W>& y1) {
+    const int* k = pos.data();
+#if defined(__AVX512F__)
+    if constexpr (W % 8 == 0) {
+        for (int b = 0; b < W; b += 8, k += 8) {
+            const __m512d even =  // lanes 0, 2, 4, 6: {y0, y1} each
+                _mm512_insertf64x4(_mm512_castpd256_pd512(load_two_pairs(data + k[0], data + k[2])),
+                                   load_two_pairs(data + k[4], data + k[6]), 1);
+            const __m512d odd =
+                _mm512_insertf64x4(_mm512_castpd256_pd512(load_two_pairs(data + k[1], data + k[3])),
+                                   load_two_pairs(data + k[5], data + k[7]), 1);
+            _mm512_storeu_pd(y0.data() + b, _mm512_unpacklo_pd(even, odd));
+            _mm512_storeu_pd(y1.data() + b, _mm512_unpackhi_pd(even, odd));
+        }
+        return;
+    }
+#endif
+#if defined(__AVX2__)
+    if constexpr (W % 4 == 0) {
+        for (int b = 0; b < W; b += 4, k += 4) {
+            const __m256d even = load_two_pairs(data + k[0], data + k[2]);
+            const __m256d odd = load_two_pairs(data + k[1], data + k[3]);
+            _mm256_storeu_pd(y0.data() + b, _mm256_unpacklo_pd(even, odd));
+            _mm256_storeu_pd(y1.data() + b, _mm256_unpackhi_pd(even, odd));
+        }
+        return;
+    }
+#endif
+    for (int l = 0; l < W; ++l) {
+        y0[l] = data[k[l]];
+        y1[l] = data[k[l] + 1];
+    }
+}
+
+// ψ(r) of each lane from its own table: FlowTable::table_lookup's pieces in three passes
+// (the node and fraction, the two node values, the interpolation and the selects), so
+// the same bits, and the node values loaded in pairs.
+template <int W>
+inline Vec<W> table_block(const Vec<W>& r, const TableLanes<W>& t) {
+    Vec<W> f;
+    std::array<int, W> pos;
+    for (int l = 0; l < W; ++l)
+        pos[l] =
+            t.off[l] + FlowTable::node(r[l], t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l], f[l]);
+    Vec<W> y0, y1;
+    load_pairs<W>(t.data, pos, y0, y1);
+    const double c1 = kC1;
+    Vec<W> psi;
+    for (int l = 0; l < W; ++l) {
+        const double yt = FlowTable::interpolate(y0[l], y1[l], f[l]);
+        psi[l] = FlowTable::in_table(r[l], t.b[l], t.r_lin[l])
+                     ? yt
+                     : FlowTable::off_table(r[l], t.b[l], t.tail_k[l], c1);
+    }
+    return psi;
+}
 
 // Whether some lane's r lies on its table's nodes. Where none does (every passage
 // choked or in the linear tail: a block in step through the strong flow after a valve
@@ -36,14 +112,15 @@ inline Vec<W> mass_flow_block(const Vec<W>& p1, const Vec<W>& p2, const Vec<W>& 
     const Vec<W> pu = p1.max(p2), pd = p1.min(p2);
     const Vec<W> r = pd / pu;
     const double c1 = kC1;
-    const bool nodes = any_on_nodes<W>(r, t);
+    Vec<W> psi;
+    if (any_on_nodes<W>(r, t)) {
+        psi = table_block<W>(r, t);
+    } else {
+        for (int l = 0; l < W; ++l) psi[l] = FlowTable::off_table(r[l], t.b[l], t.tail_k[l], c1);
+    }
     Vec<W> g;
     for (int l = 0; l < W; ++l) {
-        const double psi =
-            nodes ? FlowTable::table_lookup(r[l], t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l],
-                                            t.b[l], t.r_lin[l], t.tail_k[l], t.data + t.off[l], c1)
-                  : FlowTable::off_table(r[l], t.b[l], t.tail_k[l], c1);
-        const double m = cf_area[l] * psi * pu[l] * inv_sqrt_t[l];
+        const double m = cf_area[l] * psi[l] * pu[l] * inv_sqrt_t[l];
         g[l] = p1[l] >= p2[l] ? m : -m;
     }
     return g;
@@ -64,13 +141,13 @@ inline Vec<W> valve_flow_block(const Vec<W>& p_ch, const Vec<W>& inv_ch, const V
     Vec<W> g;
     // two loops, not one with the look-up under a select: each stays one vector pass
     if (on != 0) {
+        Vec<W> r;
+        for (int l = 0; l < W; ++l) r[l] = ratio(l);
+        const Vec<W> psi = table_block<W>(r, t);
         for (int l = 0; l < W; ++l) {
             const bool out = p_ch[l] >= p_far[l];
             const double pu = out ? p_ch[l] : p_far[l];
-            const double psi =
-                FlowTable::table_lookup(ratio(l), t.s_lo[l], t.inv_h[l], t.umax[l], t.imax[l],
-                                        t.b[l], t.r_lin[l], t.tail_k[l], t.data + t.off[l], c1);
-            const double m = cf_area[l] * psi * pu * inv_sqrt_t[l];
+            const double m = cf_area[l] * psi[l] * pu * inv_sqrt_t[l];
             g[l] = out ? m : -m;
         }
     } else {

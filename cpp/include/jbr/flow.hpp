@@ -41,17 +41,27 @@ struct FlowTable {
     }
 
     // ψ(r) from a table y[0..imax+1] on s = s_lo + i/inv_h: the one formula the kernel
-    // uses everywhere. Branch-free apart from selects, so a loop over lanes vectorises
-    // (a gather for the two table values).
+    // uses everywhere (a block's look-up, effects.hpp, takes the same three pieces).
+    // Branch-free apart from selects, so a loop over lanes vectorises.
     static double table_lookup(double r, double s_lo, double inv_h, double umax, int imax, double b,
                                double r_lin, double tail_k, const double* y, double c1) {
+        double f;
+        const int i = node(r, s_lo, inv_h, umax, imax, f);
+        const double yt = interpolate(y[i], y[i + 1], f);
+        return in_table(r, b, r_lin) ? yt : off_table(r, b, tail_k, c1);
+    }
+    // The node i below r's abscissa s = sqrt(1 − r) and the fraction f of the way to i + 1.
+    static int node(double r, double s_lo, double inv_h, double umax, int imax, double& f) {
         const double s = std::sqrt(std::max(1.0 - r, 0.0));
         const double u = std::min(std::max((s - s_lo) * inv_h, 0.0), umax);
         const int i = std::min(static_cast<int>(u), imax);
-        const double f = u - static_cast<double>(i);
-        // clamped to the node values: exactly monotone across nodes despite rounding
-        const double yt = std::min(std::max(y[i] + f * (y[i + 1] - y[i]), y[i]), y[i + 1]);
-        return in_table(r, b, r_lin) ? yt : off_table(r, b, tail_k, c1);
+        f = u - static_cast<double>(i);
+        return i;
+    }
+    // Between two node values, clamped to them: exactly monotone across nodes despite
+    // rounding.
+    static double interpolate(double y0, double y1, double f) {
+        return std::min(std::max(y0 + f * (y1 - y0), y0), y1);
     }
     // Whether ψ(r) comes from the table's nodes (b < r ≤ r_lin), and its value where it
     // does not: C1 where choked, the linear tail above r_lin. table_lookup's own rule,
