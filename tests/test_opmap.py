@@ -296,7 +296,8 @@ def test_cli_map_writes_files_and_report(tmp_path, capsys):
 
 @pytest.mark.parametrize(("argv", "msg"), [
     (["map", "--frequency", "8:3:11"], "range in the wrong order"),
-    (["map", "--frequency", "3:8:200", "--load", "1:10:100"], "would take about"),
+    (["map", "--frequency", "3:8:200", "--load", "1:10:100", "--threads", "1"],
+     "would take about"),
     (["map", "--p-range", "60,10"], "range in the wrong order"),
     (["map", "--load", "2:8"], "expected start:stop:count"),
     (["map", "--tol", "-1"], "--tol -1.0"),
@@ -310,9 +311,15 @@ def test_cli_map_writes_files_and_report(tmp_path, capsys):
     (["sweep", "--axis", "p_feed=15:45:3bar"], "unknown unit 'bar'"),
 ], ids=["order", "hours", "p-order", "bad-range", "tol", "resolution", "band", "rating",
         "no-axis", "unknown", "nan", "unit"])
-def test_cli_bad_input(argv, msg, capsys):
+def test_cli_bad_input(argv, msg, capsys, monkeypatch):
+    import sys
+
     from jbr.cli import main
 
+    # the cost estimate from a pinned kernel rate (lane-steps per second per thread), not
+    # this machine's: measured, a fast machine estimated the 20,000-point map of "hours"
+    # at under the 30-minute limit, and the test ran the map instead of refusing it
+    monkeypatch.setattr(sys.modules["jbr.sweep"], "_measured_rate", [1e6])
     assert main(argv) == 2
     assert msg in capsys.readouterr().err
 
