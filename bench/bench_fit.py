@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
@@ -13,7 +14,7 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 sys.path.insert(0, str(HERE))
 
 import jbr  # noqa: E402
-from _results import write_section  # noqa: E402
+from _results import cpu_name, write_section  # noqa: E402
 from jbr._estimation import FINE_DT  # noqa: E402
 from jbr.simulate import default_dt  # noqa: E402
 from synthetic import OPERATING_POINTS, TRUE_RIG, make_runs  # noqa: E402
@@ -21,7 +22,13 @@ from synthetic import OPERATING_POINTS, TRUE_RIG, make_runs  # noqa: E402
 FREE = ("cf", "lv", "fric_beta", "fric_alpha")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--section", default="fit",
+                    help="RESULTS.md section (another name, e.g. fit-zen5, keeps a second "
+                         "machine's run beside the first)")
+    ap.add_argument("--no-write", action="store_true", help="print, do not write RESULTS.md")
+    args = ap.parse_args(argv)
     runs = make_runs(points=OPERATING_POINTS[:6], n_cycles=12, seed=0)
     load0 = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), time.process_time()
@@ -36,7 +43,7 @@ def main() -> None:
                     f"{err / res.stderr[n]:+.2f} |")
         assert abs(err) <= 0.05 * abs(true), (n, res.values[n], true)
     body = "\n".join([
-        "## Fitting (issue 4)",
+        "## Fitting (issue 4)" + ("" if args.section == "fit" else f", on {cpu_name()}"),
         "",
         f"Four empirical parameters fitted jointly to 6 synthetic runs of 12 cycles each "
         f"(0.8 mm position rounding, 0.5 kPa pressure noise, 2 ms transducer lag), 3 starts: "
@@ -50,7 +57,8 @@ def main() -> None:
         "|---|---|---|---|---|",
         *rows,
     ])
-    write_section("fit", body)
+    if not args.no_write:
+        write_section(args.section, body)
     print(body)
 
 
