@@ -79,6 +79,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pairs", type=int, default=20, help="alternated pairs per workload")
     ap.add_argument("--no-write", action="store_true", help="print, do not write RESULTS.md")
     ap.add_argument("--section", default="engine-ab", help="RESULTS.md section")
+    ap.add_argument("--note", default="",
+                    help="a paragraph printed under the description (e.g. how both builds "
+                         "were configured, when not the default native build)")
     args = ap.parse_args(argv)
     base = git("rev-parse", "--short", args.base)
     now = git("log", "-1", "--format=%h", "--", "cpp")
@@ -122,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         "same `jbr.simulate_batch`, one thread; CPU per run (medians) and the ratio of "
         f"each pair, current / base (below 1: the current kernel is faster); load "
         f"average {load0:.2f} at start, {load1:.2f} at end.",
+        *([ "", args.note] if args.note else []),
         "",
         "| workload | runs | base | current | current / base, median | quartiles | pairs "
         "| answers |",
