@@ -362,6 +362,13 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
     # the section's own name heads it, so a tier still running is told from the last one
     out = [f"## {args.section}: `jbr.diagnose` on hidden-effect data "
            "(issues 5, 12)", ""]
+    if not cases:  # `--per-effect 0 --nulls 0 --timing`: the timing case alone
+        out += ["Run: the **timing case alone** (`--timing --per-effect 0 --nulls 0`), no "
+                "tier; the tier's figures are in section diagnose. Per-case rows (with the "
+                f"Diagnosis repr): `bench/{CSV_PATH.name}`.", ""]
+        if args.note:
+            out += [f"Note: {args.note}", ""]
+        return "\n".join(out + _timing_rows(rows))
     tier_name = ("the **full tier**" if full else "a **reduced tier**, not the full one "
                  "(≥ 10 per effect + 20 nulls, `python bench/diagnose_benchmark.py`)")
     out.append(
@@ -516,6 +523,12 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
                            f"{_f(r['gap_after']):.3g} noise units:")
                 out += ["", "  ```", *("  " + ln for ln in r["repr"].splitlines()), "  ```"]
             out.append("")
+    return "\n".join(out + _timing_rows(rows))
+
+
+def _timing_rows(rows: dict) -> list[str]:
+    """The timing case's table and repr, from the CSV rows."""
+    out: list[str] = []
     timing = [r for r in rows.values() if r["kind"] == "timing"]
     if timing:
         out += ["**Performance**: one diagnosis of 6 runs (the six operating points, "
@@ -539,7 +552,7 @@ def summary(cases: list[Case], args: argparse.Namespace, load_run: tuple) -> str
             out += [f"Timing case `{r['case_id']}`: truth {r['magnitude']}, fitted "
                     f"{r['fitted']}. What it said:", "", "```", *r["repr"].splitlines(), "```",
                     ""]
-    return "\n".join(out)
+    return out
 
 
 def _col(c: str) -> str:
