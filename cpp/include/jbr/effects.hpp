@@ -71,9 +71,9 @@ inline void load_pairs(const double* data, const std::array<int, W>& pos, Vec<W>
     }
 }
 
-// ψ(r) of each lane from its own table: FlowTable::table_lookup's pieces in three passes
-// (the node and fraction, the two node values, the interpolation and the selects), so
-// the same bits, and the node values loaded in pairs.
+// ψ(r) of each lane from its own table (MODEL.md §4.3, √K·s/m): FlowTable's pieces in
+// three passes (the node and fraction, the two node values, the interpolation and the
+// selects), so the same bits as table_lookup, with the node values loaded in pairs.
 template <int W>
 inline Vec<W> table_block(const Vec<W>& r, const TableLanes<W>& t) {
     Vec<W> f;
