@@ -133,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-write", action="store_true", help="print, do not write RESULTS.md")
     ap.add_argument("--section", default="engine-then",
                     help="RESULTS.md section (another name keeps a second machine's run)")
+    ap.add_argument("--note", default="",
+                    help="a paragraph printed under the description (e.g. how both packages "
+                         "were built, when not the default native build)")
     args = ap.parse_args(argv)
     then = git("rev-parse", "--short", args.then)
     now = git("log", "-1", "--format=%h", "--", "python/jbr", "cpp")
@@ -172,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         f"fresh processes, {args.rounds} rounds each, best of each; load average "
         f"{load0:.2f} at start, {load1:.2f} at end. The issue's targets were set on "
         "another machine; its ratios are what carries over.",
+        *(["", args.note] if args.note else []),
         "",
         "| | then | now | now vs then | the issue's target |",
         "|---|---:|---:|---:|---|",
