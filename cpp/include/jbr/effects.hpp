@@ -94,15 +94,19 @@ inline Vec<W> table_block(const Vec<W>& r, const TableLanes<W>& t) {
     return psi;
 }
 
-// Whether some lane's r lies on its table's nodes. Where none does (every passage
-// choked or in the linear tail: a block in step through the strong flow after a valve
-// switch, or settled after it), the flows below skip the square root and the gathers of
-// the look-up: FlowTable's own selects give the same bits.
+// ψ(r) of each lane. Where no lane's r lies on its table's nodes (every passage choked
+// or in the linear tail: a block in step through the strong flow after a valve switch,
+// or settled after it), the root and the look-up are skipped: FlowTable's own rule for
+// those lanes (off_table) gives the same bits.
 template <int W>
-inline bool any_on_nodes(const Vec<W>& r, const TableLanes<W>& t) {
+inline Vec<W> psi_block(const Vec<W>& r, const TableLanes<W>& t) {
     int on = 0;
     for (int l = 0; l < W; ++l) on |= FlowTable::in_table(r[l], t.b[l], t.r_lin[l]);
-    return on != 0;
+    if (on != 0) return table_block<W>(r, t);
+    const double c1 = kC1;
+    Vec<W> psi;
+    for (int l = 0; l < W; ++l) psi[l] = FlowTable::off_table(r[l], t.b[l], t.tail_k[l], c1);
+    return psi;
 }
 
 // G(p1 → p2) of eq. 3-7 across a block of lanes, each lane with its own ψ table, kg/s.
@@ -110,14 +114,7 @@ template <int W>
 inline Vec<W> mass_flow_block(const Vec<W>& p1, const Vec<W>& p2, const Vec<W>& cf_area,
                               const Vec<W>& inv_sqrt_t, const TableLanes<W>& t) {
     const Vec<W> pu = p1.max(p2), pd = p1.min(p2);
-    const Vec<W> r = pd / pu;
-    const double c1 = kC1;
-    Vec<W> psi;
-    if (any_on_nodes<W>(r, t)) {
-        psi = table_block<W>(r, t);
-    } else {
-        for (int l = 0; l < W; ++l) psi[l] = FlowTable::off_table(r[l], t.b[l], t.tail_k[l], c1);
-    }
+    const Vec<W> psi = psi_block<W>(pd / pu, t);
     Vec<W> g;
     for (int l = 0; l < W; ++l) {
         const double m = cf_area[l] * psi[l] * pu[l] * inv_sqrt_t[l];
@@ -132,32 +129,16 @@ template <int W>
 inline Vec<W> valve_flow_block(const Vec<W>& p_ch, const Vec<W>& inv_ch, const Vec<W>& p_far,
                                const Vec<W>& inv_far, const Vec<W>& cf_area,
                                const Vec<W>& inv_sqrt_t, const TableLanes<W>& t) {
-    const double c1 = kC1;
-    auto ratio = [&](int l) {
-        return p_ch[l] >= p_far[l] ? p_far[l] * inv_ch[l] : p_ch[l] * inv_far[l];
-    };
-    int on = 0;
-    for (int l = 0; l < W; ++l) on |= FlowTable::in_table(ratio(l), t.b[l], t.r_lin[l]);
+    Vec<W> r;
+    for (int l = 0; l < W; ++l)
+        r[l] = p_ch[l] >= p_far[l] ? p_far[l] * inv_ch[l] : p_ch[l] * inv_far[l];
+    const Vec<W> psi = psi_block<W>(r, t);
     Vec<W> g;
-    // two loops, not one with the look-up under a select: each stays one vector pass
-    if (on != 0) {
-        Vec<W> r;
-        for (int l = 0; l < W; ++l) r[l] = ratio(l);
-        const Vec<W> psi = table_block<W>(r, t);
-        for (int l = 0; l < W; ++l) {
-            const bool out = p_ch[l] >= p_far[l];
-            const double pu = out ? p_ch[l] : p_far[l];
-            const double m = cf_area[l] * psi[l] * pu * inv_sqrt_t[l];
-            g[l] = out ? m : -m;
-        }
-    } else {
-        for (int l = 0; l < W; ++l) {
-            const bool out = p_ch[l] >= p_far[l];
-            const double pu = out ? p_ch[l] : p_far[l];
-            const double psi = FlowTable::off_table(ratio(l), t.b[l], t.tail_k[l], c1);
-            const double m = cf_area[l] * psi * pu * inv_sqrt_t[l];
-            g[l] = out ? m : -m;
-        }
+    for (int l = 0; l < W; ++l) {
+        const bool out = p_ch[l] >= p_far[l];
+        const double pu = out ? p_ch[l] : p_far[l];
+        const double m = cf_area[l] * psi[l] * pu * inv_sqrt_t[l];
+        g[l] = out ? m : -m;
     }
     return g;
 }

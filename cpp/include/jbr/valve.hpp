@@ -333,7 +333,7 @@ class RunOpenings {
             later.dead += tau;
             late_ = OpeningStream(later, xs);
         }
-        next_ = std::min(now_.peek(), late_.peek());
+        refresh();
     }
     double peek() const { return next_; }  // kept, as RunKinks keeps its own
     int side() const { return now_.peek() <= late_.peek() ? now_.side() : late_.side(); }
@@ -342,10 +342,11 @@ class RunOpenings {
             now_.pop();
         else
             late_.pop();
-        next_ = std::min(now_.peek(), late_.peek());
+        refresh();
     }
 
  private:
+    void refresh() { next_ = std::min(now_.peek(), late_.peek()); }
     OpeningStream now_, late_;
     double next_ = std::numeric_limits<double>::infinity();
 };
@@ -364,7 +365,7 @@ class RunKinks {
             late_ = KinkStream(later, xk);
             start_ = tau;
         }
-        next_ = std::min({now_.peek(), late_.peek(), start_});
+        refresh();
     }
     // the next instant, kept: the step loop asks for it several times per lane and step
     double peek() const { return next_; }
@@ -375,11 +376,12 @@ class RunKinks {
         if (start_ == p) start_ = kInf;
         if (now_.peek() == p) now_.pop();
         if (late_.peek() == p) late_.pop();
-        next_ = std::min({now_.peek(), late_.peek(), start_});
+        refresh();
     }
 
  private:
     static constexpr double kInf = std::numeric_limits<double>::infinity();
+    void refresh() { next_ = std::min({now_.peek(), late_.peek(), start_}); }
     KinkStream now_, late_;
     double start_ = kInf;
     double next_ = kInf;
