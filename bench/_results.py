@@ -42,6 +42,13 @@ def machine() -> str:
     return f"{cpu_name()}, {os.cpu_count()} logical cores, Python {platform.python_version()}"
 
 
+def on_machine(md: str) -> str:
+    """``md`` with this machine named at the end of its first line, the heading: how a
+    second machine's section is told from the first."""
+    head, _, rest = md.partition("\n")
+    return f"{head}, on {cpu_name()}\n{rest}"
+
+
 def cpu_name() -> str:
     """The CPU model with its family, model number and widest vector unit."""
     cpu = platform.processor() or platform.machine()

@@ -812,14 +812,6 @@ the steps 5× — worth more than (1)–(5) together. Even (1)–(3) together (�
 ISSUE2_HEADING = "## Engine: RK4 kernel throughput vs Python baselines (issue 2)"
 
 
-def _on_machine(md: str) -> str:
-    """``md`` with the machine named in its heading (a second machine's section)."""
-    from _results import cpu_name
-
-    head, _, rest = md.partition("\n")
-    return f"{head}, on {cpu_name()}\n{rest}"
-
-
 def _kept_issue2() -> str:
     """The issue 2 part of the engine section now in RESULTS.md, for ``--issue11-only``
     to keep (with the note saying from which run it is), or "" if there is none."""
@@ -861,12 +853,12 @@ def main(argv: list[str] | None = None) -> int:
     print(md11, flush=True)
     if args.issue11_only:
         if write:
-            from _results import write_section
+            from _results import on_machine, write_section
 
             wall = f"\n\nBenchmark wall time {time.perf_counter() - t_start:.0f} s."
             # the issue 2 part is kept only in the main section, not in another machine's
             kept = _kept_issue2() if args.section == "engine" else ""
-            body = md11 if args.section == "engine" else _on_machine(md11)
+            body = md11 if args.section == "engine" else on_machine(md11)
             write_section(args.section, body + wall + kept)
         return 0
     print("checking answers ...", flush=True)

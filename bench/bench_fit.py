@@ -14,7 +14,7 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 sys.path.insert(0, str(HERE))
 
 import jbr  # noqa: E402
-from _results import cpu_name, write_section  # noqa: E402
+from _results import on_machine, write_section  # noqa: E402
 from jbr._estimation import FINE_DT  # noqa: E402
 from jbr.simulate import default_dt  # noqa: E402
 from synthetic import OPERATING_POINTS, TRUE_RIG, make_runs  # noqa: E402
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> None:
                     f"{err / res.stderr[n]:+.2f} |")
         assert abs(err) <= 0.05 * abs(true), (n, res.values[n], true)
     body = "\n".join([
-        "## Fitting (issue 4)" + ("" if args.section == "fit" else f", on {cpu_name()}"),
+        "## Fitting (issue 4)",
         "",
         f"Four empirical parameters fitted jointly to 6 synthetic runs of 12 cycles each "
         f"(0.8 mm position rounding, 0.5 kPa pressure noise, 2 ms transducer lag), 3 starts: "
@@ -57,6 +57,8 @@ def main(argv: list[str] | None = None) -> None:
         "|---|---|---|---|---|",
         *rows,
     ])
+    if args.section != "fit":  # a second machine's run: its heading names the machine
+        body = on_machine(body)
     if not args.no_write:
         write_section(args.section, body)
     print(body)

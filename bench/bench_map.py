@@ -503,11 +503,10 @@ def main(argv: list[str] | None = None) -> int:
     print(md)
     ok = all(c["ok"] for c in chk) and all(c["ok"] for c in S["checks"])
     if write:
-        from _results import cpu_name, write_section
+        from _results import on_machine, write_section
 
         if args.section != "map":  # a second machine's run: its heading names the machine
-            head, _, rest = md.partition("\n")
-            md = f"{head}, on {cpu_name()}\n{rest}"
+            md = on_machine(md)
         write_section(args.section, md)
         print(f"wrote the {args.section} section of {Path(__file__).with_name('RESULTS.md')}")
     if not ok:

@@ -25,3 +25,17 @@ def _close_figures():
     import matplotlib.pyplot as plt
 
     plt.close("all")
+
+
+@pytest.fixture
+def pin_kernel_rate(monkeypatch):
+    """Set the kernel rate the cost estimates use (lane-steps per second per thread,
+    `jbr.sweep.lane_steps_per_second`) instead of this machine's measured one, so a test
+    of a refusal "it would take hours" does not depend on the machine's speed (on a fast
+    machine the measured rate put such a run under the limit, and the test ran it)."""
+    import sys
+
+    def pin(rate: float) -> None:
+        monkeypatch.setattr(sys.modules["jbr.sweep"], "_measured_rate", [rate])
+
+    return pin

@@ -319,16 +319,12 @@ def test_settled_figures_are_those_of_one_long_run(settled):
             SETTLE_POINTS[i], "spread")
 
 
-def test_cli_refuses_a_run_of_hours_without_yes(capsys, monkeypatch):
-    import sys
-
+def test_cli_refuses_a_run_of_hours_without_yes(capsys, pin_kernel_rate):
     from jbr.cli import main
 
-    # the estimate from a pinned kernel rate (lane-steps per second per thread) on one
-    # thread, not this machine's measured rate on all its cores: on a Zen 5 with the
-    # faster kernel that put this run at 44 min, and a faster machine would run it
-    # instead of refusing it
-    monkeypatch.setattr(sys.modules["jbr.sweep"], "_measured_rate", [2e6])
+    # a pinned kernel rate on one thread, not this machine's rate on all its cores (the
+    # measured one put this run at 44 min on a Zen 5)
+    pin_kernel_rate(2e6)
     args = ["design", "--load", "2:10:30", "--frequency", "4:8:30", "--no-progress",
             "--threads", "1"]
     est = jbr.rigdesign.design_estimate(loads=np.linspace(2, 10, 30),

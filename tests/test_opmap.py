@@ -311,15 +311,10 @@ def test_cli_map_writes_files_and_report(tmp_path, capsys):
     (["sweep", "--axis", "p_feed=15:45:3bar"], "unknown unit 'bar'"),
 ], ids=["order", "hours", "p-order", "bad-range", "tol", "resolution", "band", "rating",
         "no-axis", "unknown", "nan", "unit"])
-def test_cli_bad_input(argv, msg, capsys, monkeypatch):
-    import sys
-
+def test_cli_bad_input(argv, msg, capsys, pin_kernel_rate):
     from jbr.cli import main
 
-    # the cost estimate from a pinned kernel rate (lane-steps per second per thread), not
-    # this machine's: measured, a fast machine estimated the 20,000-point map of "hours"
-    # at under the 30-minute limit, and the test ran the map instead of refusing it
-    monkeypatch.setattr(sys.modules["jbr.sweep"], "_measured_rate", [1e6])
+    pin_kernel_rate(1e6)  # the 20,000-point map of "hours" is hours on every machine
     assert main(argv) == 2
     assert msg in capsys.readouterr().err
 
